@@ -1,0 +1,139 @@
+//! The `hsne-volume` command line: each subcommand is a thin call into the core.
+
+mod data;
+mod info;
+mod phantom;
+
+use anyhow::Result;
+use clap::{Parser, Subcommand};
+use std::path::PathBuf;
+
+pub use data::DataArgs;
+
+/// Explore large multivariate volumes through HSNE landmark embeddings and 2D transfer
+/// functions.
+///
+/// With no subcommand, opens the viewer on the built-in phantom. DATA is one or more NIfTI
+/// files (.nii, .nii.gz; several files are the channels of one volume and must share a grid),
+/// a raw file with a JSON sidecar (.json or .raw), or the word `phantom`.
+#[derive(Debug, Parser)]
+#[command(name = "hsne-volume", version, about, long_about = None)]
+#[command(args_conflicts_with_subcommands = true)]
+pub struct Cli {
+    #[command(subcommand)]
+    command: Option<Command>,
+    #[command(flatten)]
+    view: ViewArgs,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Print dims, voxel count, channels, spacing, channel names and per-channel ranges.
+    Info(info::InfoArgs),
+    /// Write the built-in phantom (attributes as 4D NIfTI, labels as 3D NIfTI) into a folder.
+    Phantom(phantom::PhantomArgs),
+    /// Export the (normalised) attributes as a float32 N×D .npy, and labels as int32 .npy.
+    Export(ExportArgs),
+    /// Open the viewer (the default when no subcommand is given).
+    View(ViewArgs),
+}
+
+/// Arguments of `export`.
+#[derive(Debug, clap::Args)]
+struct ExportArgs {
+    #[command(flatten)]
+    data: DataArgs,
+    /// Write the attributes, N×D float32 (voxel i = x + X·(y + Y·z)), after normalisation.
+    #[arg(long, value_name = "OUT.npy")]
+    npy: Option<PathBuf>,
+    /// Write the ground-truth labels, N int32 (needs labelled data, e.g. the phantom).
+    #[arg(long, value_name = "OUT.npy")]
+    labels: Option<PathBuf>,
+}
+
+/// Arguments of `view`.
+#[derive(Debug, clap::Args)]
+pub struct ViewArgs {
+    #[command(flatten)]
+    data: DataArgs,
+    /// Save a screenshot of the window to this PNG after --frames frames, then exit.
+    #[arg(long, value_name = "PNG")]
+    screenshot: Option<PathBuf>,
+    /// Frame at which --screenshot is taken (the scene needs a few frames to appear).
+    #[arg(long, default_value_t = 10)]
+    frames: u32,
+    /// Window size in pixels, WIDTHxHEIGHT.
+    #[arg(long, default_value = "1280x720", value_parser = data::parse_size)]
+    size: (u32, u32),
+    /// Channel shown first (switch with [ and ] in the viewer).
+    #[arg(long, default_value_t = 0)]
+    channel: usize,
+}
+
+/// Parses the command line and runs it.
+pub fn run() -> Result<()> {
+    let cli = Cli::parse();
+    match cli.command {
+        Some(Command::Info(args)) => info::run(&args),
+        Some(Command::Phantom(args)) => phantom::run(&args),
+        Some(Command::Export(args)) => export(&args),
+        Some(Command::View(args)) => view(args),
+        None => view(cli.view),
+    }
+}
+
+fn export(args: &ExportArgs) -> Result<()> {
+    use anyhow::Context;
+    if args.npy.is_none() && args.labels.is_none() {
+        anyhow::bail!("nothing to export: give --npy OUT.npy and/or --labels OUT.npy");
+    }
+    let volume = args.data.load_normalised()?;
+    let labels = match &args.labels {
+        Some(_) => Some(volume.labels().context(
+            "--labels needs labelled data (the phantom, or --label-file FILE); this data has none",
+        )?),
+        None => None,
+    };
+    if let Some(path) = &args.npy {
+        crate::volume::npy::write_attributes(&volume, path)
+            .with_context(|| format!("exporting attributes to {}", path.display()))?;
+        eprintln!(
+            "wrote {} ({} voxels × {} channels, float32)",
+            path.display(),
+            volume.voxel_count(),
+            volume.channel_count()
+        );
+    }
+    if let (Some(path), Some(labels)) = (&args.labels, labels) {
+        let as_i32: Vec<i32> = labels.iter().map(|&l| l as i32).collect();
+        crate::volume::npy::write(path, &[as_i32.len()], &as_i32)
+            .with_context(|| format!("exporting labels to {}", path.display()))?;
+        eprintln!("wrote {} ({} labels, int32)", path.display(), as_i32.len());
+    }
+    Ok(())
+}
+
+#[cfg(feature = "viewer")]
+fn view(args: ViewArgs) -> Result<()> {
+    let volume = args.data.load_normalised()?;
+    anyhow::ensure!(
+        args.channel < volume.channel_count(),
+        "--channel {} is out of range: the volume has {} channels",
+        args.channel,
+        volume.channel_count()
+    );
+    crate::app::run(
+        volume,
+        crate::app::ViewerOptions {
+            screenshot: args.screenshot,
+            screenshot_frame: args.frames.max(1),
+            window_size: args.size,
+            channel: args.channel,
+        },
+    )
+}
+
+#[cfg(not(feature = "viewer"))]
+fn view(_args: ViewArgs) -> Result<()> {
+    anyhow::bail!("this build has no viewer: rebuild with the default `viewer` feature")
+}

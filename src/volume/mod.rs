@@ -1,0 +1,271 @@
+//! Multivariate volumes: an X×Y×Z grid (x fastest) of N voxels with D float attributes each,
+//! plus voxel spacing, channel names and optional ground-truth labels.
+//!
+//! Attributes live in one contiguous N×D `f32` block (voxel-major: the D attributes of a voxel
+//! are adjacent), because every later stage — kNN search, nearest-landmark lookups, trilinear
+//! reconstruction — reads whole attribute vectors of one voxel at a time.
+
+mod error;
+mod memory;
+pub mod nifti_io;
+pub mod npy;
+pub mod phantom;
+pub mod raw;
+mod source;
+
+pub use error::VolumeError;
+pub use memory::{available_memory_bytes, check_allocation, format_bytes};
+pub use source::{load_sources, DataSource, LoadOptions};
+
+use ndarray::{Array2, ArrayView1};
+
+/// Physical unit of the voxel spacing.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum SpacingUnit {
+    /// Millimetres (NIfTI's `xyzt_units` = 2, or given as such in a raw sidecar).
+    Mm,
+    /// Micrometres (NIfTI `xyzt_units` = 3), common for microscopy.
+    Um,
+    /// Metres (NIfTI `xyzt_units` = 1).
+    M,
+    /// No physical unit: spacing only gives the voxel aspect ratio.
+    #[default]
+    Unitless,
+}
+
+/// A multivariate volume: every voxel of an X×Y×Z grid carries D attributes.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Volume {
+    dims: [usize; 3],
+    spacing: [f32; 3],
+    spacing_unit: SpacingUnit,
+    channel_names: Vec<String>,
+    /// N × D, row `i` is voxel `i = x + X·(y + Y·z)`.
+    attributes: Array2<f32>,
+    labels: Option<Vec<u32>>,
+}
+
+/// How [`Volume::normalise`] rescales each channel.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Normalisation {
+    /// Min–max to [0, 1] per channel (the default). A constant channel becomes all 0.
+    #[default]
+    MinMax,
+    /// Zero mean, unit standard deviation per channel. A constant channel becomes all 0.
+    ZScore,
+    /// Leave the values as loaded.
+    None,
+}
+
+impl Volume {
+    /// Builds a volume from an N×D attribute block, checking that every shape agrees and that
+    /// every value is finite.
+    pub fn new(
+        dims: [usize; 3],
+        spacing: [f32; 3],
+        spacing_unit: SpacingUnit,
+        channel_names: Vec<String>,
+        attributes: Array2<f32>,
+        labels: Option<Vec<u32>>,
+    ) -> Result<Self, VolumeError> {
+        if dims.contains(&0) {
+            return Err(VolumeError::ZeroSizedDims { dims });
+        }
+        let voxels = dims[0] * dims[1] * dims[2];
+        if attributes.nrows() != voxels {
+            return Err(VolumeError::ShapeMismatch(format!(
+                "{} attribute rows for a {}×{}×{} grid of {} voxels",
+                attributes.nrows(),
+                dims[0],
+                dims[1],
+                dims[2],
+                voxels
+            )));
+        }
+        if attributes.ncols() == 0 {
+            return Err(VolumeError::ShapeMismatch(
+                "a volume needs at least one channel".into(),
+            ));
+        }
+        if channel_names.len() != attributes.ncols() {
+            return Err(VolumeError::ShapeMismatch(format!(
+                "{} channel names for {} channels",
+                channel_names.len(),
+                attributes.ncols()
+            )));
+        }
+        if let Some(l) = &labels {
+            if l.len() != voxels {
+                return Err(VolumeError::ShapeMismatch(format!(
+                    "{} labels for {} voxels",
+                    l.len(),
+                    voxels
+                )));
+            }
+        }
+        if spacing.iter().any(|s| !s.is_finite() || *s <= 0.0) {
+            return Err(VolumeError::InvalidSpacing { spacing });
+        }
+        let non_finite = count_non_finite(attributes.as_slice().unwrap_or(&[]));
+        if non_finite > 0 {
+            return Err(VolumeError::NonFinite {
+                count: non_finite,
+                what: "the attribute block".into(),
+            });
+        }
+        let attributes = if attributes.is_standard_layout() {
+            attributes
+        } else {
+            attributes.as_standard_layout().into_owned()
+        };
+        Ok(Self {
+            dims,
+            spacing,
+            spacing_unit,
+            channel_names,
+            attributes,
+            labels,
+        })
+    }
+
+    /// Grid size (X, Y, Z); x varies fastest in voxel order.
+    pub fn dims(&self) -> [usize; 3] {
+        self.dims
+    }
+
+    /// Number of voxels N = X·Y·Z.
+    pub fn voxel_count(&self) -> usize {
+        self.attributes.nrows()
+    }
+
+    /// Number of attributes D per voxel.
+    pub fn channel_count(&self) -> usize {
+        self.attributes.ncols()
+    }
+
+    /// Voxel spacing along x, y, z in [`Self::spacing_unit`].
+    pub fn spacing(&self) -> [f32; 3] {
+        self.spacing
+    }
+
+    /// Unit of [`Self::spacing`].
+    pub fn spacing_unit(&self) -> SpacingUnit {
+        self.spacing_unit
+    }
+
+    /// One name per channel.
+    pub fn channel_names(&self) -> &[String] {
+        &self.channel_names
+    }
+
+    /// The N×D attribute block.
+    pub fn attributes(&self) -> &Array2<f32> {
+        &self.attributes
+    }
+
+    /// The attribute block as one contiguous slice, voxel-major.
+    pub fn attributes_slice(&self) -> &[f32] {
+        self.attributes
+            .as_slice()
+            .expect("attributes are kept in standard layout")
+    }
+
+    /// The D attributes of voxel `i`.
+    pub fn voxel(&self, i: usize) -> ArrayView1<'_, f32> {
+        self.attributes.row(i)
+    }
+
+    /// Ground-truth labels per voxel, when the data has them (the phantom does).
+    pub fn labels(&self) -> Option<&[u32]> {
+        self.labels.as_deref()
+    }
+
+    /// Attaches ground-truth labels (one per voxel).
+    pub fn with_labels(mut self, labels: Vec<u32>) -> Result<Self, VolumeError> {
+        if labels.len() != self.voxel_count() {
+            return Err(VolumeError::ShapeMismatch(format!(
+                "{} labels for {} voxels",
+                labels.len(),
+                self.voxel_count()
+            )));
+        }
+        self.labels = Some(labels);
+        Ok(self)
+    }
+
+    /// Linear voxel index of grid position (x, y, z).
+    pub fn index(&self, x: usize, y: usize, z: usize) -> usize {
+        x + self.dims[0] * (y + self.dims[1] * z)
+    }
+
+    /// Per-channel (min, max) of the attributes as stored.
+    pub fn channel_ranges(&self) -> Vec<[f32; 2]> {
+        let d = self.channel_count();
+        let mut ranges = vec![[f32::INFINITY, f32::NEG_INFINITY]; d];
+        for row in self.attributes_slice().chunks_exact(d) {
+            for (r, &v) in ranges.iter_mut().zip(row) {
+                r[0] = r[0].min(v);
+                r[1] = r[1].max(v);
+            }
+        }
+        ranges
+    }
+
+    /// Rescales every channel in place. Constant channels become 0 instead of dividing by zero.
+    pub fn normalise(&mut self, how: Normalisation) {
+        let d = self.channel_count();
+        let n = self.voxel_count() as f64;
+        let (offset, scale): (Vec<f64>, Vec<f64>) = match how {
+            Normalisation::None => return,
+            Normalisation::MinMax => self
+                .channel_ranges()
+                .into_iter()
+                .map(|[lo, hi]| {
+                    // In f64: the span of ±3e38 overflows f32.
+                    let span = hi as f64 - lo as f64;
+                    (lo as f64, if span > 0.0 { 1.0 / span } else { 0.0 })
+                })
+                .unzip(),
+            Normalisation::ZScore => {
+                // Accumulate in f64: N can be millions and values can be large.
+                let mut sum = vec![0f64; d];
+                for row in self.attributes_slice().chunks_exact(d) {
+                    for (s, &v) in sum.iter_mut().zip(row) {
+                        *s += v as f64;
+                    }
+                }
+                let mean: Vec<f64> = sum.iter().map(|s| s / n).collect();
+                let mut var = vec![0f64; d];
+                for row in self.attributes_slice().chunks_exact(d) {
+                    for ((s, &v), m) in var.iter_mut().zip(row).zip(&mean) {
+                        *s += (v as f64 - m).powi(2);
+                    }
+                }
+                mean.iter()
+                    .zip(&var)
+                    .map(|(&m, &v)| {
+                        let sd = (v / n).sqrt();
+                        (m, if sd > 0.0 { 1.0 / sd } else { 0.0 })
+                    })
+                    .unzip()
+            }
+        };
+        let block = self
+            .attributes
+            .as_slice_mut()
+            .expect("attributes are kept in standard layout");
+        for row in block.chunks_exact_mut(d) {
+            for ((v, o), s) in row.iter_mut().zip(&offset).zip(&scale) {
+                // Subtract in f64 so that huge magnitudes (1e30) do not overflow to inf.
+                *v = ((*v as f64 - o) * s) as f32;
+            }
+        }
+    }
+}
+
+/// Counts NaN and ±Inf values.
+pub fn count_non_finite(values: &[f32]) -> usize {
+    values.iter().filter(|v| !v.is_finite()).count()
+}
