@@ -269,3 +269,92 @@ impl Volume {
 pub fn count_non_finite(values: &[f32]) -> usize {
     values.iter().filter(|v| !v.is_finite()).count()
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn volume(values: Vec<f32>, d: usize) -> Volume {
+        let n = values.len() / d;
+        Volume::new(
+            [n, 1, 1],
+            [1.0; 3],
+            SpacingUnit::Unitless,
+            (0..d).map(|c| format!("c{c}")).collect(),
+            Array2::from_shape_vec((n, d), values).unwrap(),
+            None,
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn min_max_maps_to_unit_interval_and_constant_channels_to_zero() {
+        let mut v = volume(vec![1.0, 5.0, 3.0, 5.0, 5.0, 5.0], 2);
+        v.normalise(Normalisation::MinMax);
+        assert_eq!(v.attributes_slice(), &[0.0, 0.0, 0.5, 0.0, 1.0, 0.0]);
+    }
+
+    #[test]
+    fn z_score_has_zero_mean_unit_sd_and_constant_channels_to_zero() {
+        let mut v = volume(vec![1.0, 7.0, 2.0, 7.0, 3.0, 7.0, 4.0, 7.0], 2);
+        v.normalise(Normalisation::ZScore);
+        let col: Vec<f32> = v.attributes().column(0).to_vec();
+        let mean: f32 = col.iter().sum::<f32>() / 4.0;
+        let sd = (col.iter().map(|x| (x - mean).powi(2)).sum::<f32>() / 4.0).sqrt();
+        assert!(mean.abs() < 1e-6 && (sd - 1.0).abs() < 1e-5);
+        assert!(v.attributes().column(1).iter().all(|&x| x == 0.0));
+    }
+
+    #[test]
+    fn huge_and_tiny_magnitudes_stay_finite() {
+        for how in [Normalisation::MinMax, Normalisation::ZScore] {
+            let mut v = volume(vec![-3e38, 1e-30, 3e38, 3e-30, 0.0, 2e-30], 2);
+            v.normalise(how);
+            assert!(
+                v.attributes_slice().iter().all(|x| x.is_finite()),
+                "{how:?}"
+            );
+            // The tiny channel keeps its order after rescaling.
+            let tiny: Vec<f32> = v.attributes().column(1).to_vec();
+            assert!(tiny[0] < tiny[2] && tiny[2] < tiny[1], "{how:?}: {tiny:?}");
+        }
+    }
+
+    #[test]
+    fn new_rejects_bad_shapes_nan_and_spacing() {
+        let a = || Array2::<f32>::zeros((4, 2));
+        let names = || vec!["a".to_string(), "b".to_string()];
+        let u = SpacingUnit::Unitless;
+        assert!(matches!(
+            Volume::new([2, 2, 0], [1.0; 3], u, names(), a(), None),
+            Err(VolumeError::ZeroSizedDims { .. })
+        ));
+        assert!(Volume::new([2, 2, 2], [1.0; 3], u, names(), a(), None).is_err());
+        assert!(Volume::new([2, 2, 1], [1.0; 3], u, vec![], a(), None).is_err());
+        assert!(Volume::new([2, 2, 1], [0.0, 1.0, 1.0], u, names(), a(), None).is_err());
+        assert!(Volume::new([2, 2, 1], [1.0; 3], u, names(), a(), Some(vec![0; 3])).is_err());
+        let mut bad = a();
+        bad[[1, 1]] = f32::NAN;
+        bad[[2, 0]] = f32::INFINITY;
+        match Volume::new([2, 2, 1], [1.0; 3], u, names(), bad, None) {
+            Err(VolumeError::NonFinite { count, .. }) => assert_eq!(count, 2),
+            other => panic!("expected NonFinite, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn voxel_index_is_x_fastest() {
+        let v = volume(vec![0.0; 6], 1);
+        assert_eq!(v.index(3, 0, 0), 3);
+        let v = Volume::new(
+            [3, 2, 2],
+            [1.0; 3],
+            SpacingUnit::Mm,
+            vec!["a".into()],
+            Array2::zeros((12, 1)),
+            None,
+        )
+        .unwrap();
+        assert_eq!(v.index(1, 1, 1), 1 + 3 * (1 + 2));
+    }
+}

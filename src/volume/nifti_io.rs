@@ -8,6 +8,7 @@ use ndarray::{Array2, ArrayView3, ArrayView4, ShapeBuilder};
 use nifti::writer::WriterOptions;
 use nifti::{Endianness, NiftiHeader, NiftiObject, NiftiType, ReaderOptions};
 use rayon::prelude::*;
+use std::io::Read;
 use std::path::{Path, PathBuf};
 
 /// What a NIfTI header says, checked before any voxel is read.
@@ -227,14 +228,27 @@ fn read_decoded(path: &Path) -> Result<Decoded, VolumeError> {
             ));
         }
     }
-    let object = ReaderOptions::new().read_file(path).map_err(|e| match e {
+    let object = if is_gz(path) {
+        // Decompress the whole stream ourselves: reading to its end checks the gzip CRC, which
+        // the nifti crate skips (it stops after the voxel bytes), so corruption cannot pass as
+        // data.
+        let file = std::fs::File::open(path).map_err(|e| read_error(path, e))?;
+        let mut bytes = Vec::new();
+        bytes
+            .try_reserve(count * elem as usize + 352)
+            .map_err(|e| read_error(path, e))?;
+        flate2::read::GzDecoder::new(std::io::BufReader::new(file))
+            .read_to_end(&mut bytes)
+            .map_err(|e| read_error(path, format!("gzip stream is corrupt or truncated: {e}")))?;
+        nifti::InMemNiftiObject::from_reader(std::io::Cursor::new(bytes))
+    } else {
+        ReaderOptions::new().read_file(path)
+    }
+    .map_err(|e| match e {
         nifti::NiftiError::IncompatibleLength(got, want) => read_error(
             path,
             format!("voxel data is truncated: {got} of {want} bytes"),
         ),
-        nifti::NiftiError::Io(io) if is_gz(path) => {
-            read_error(path, format!("gzip stream is corrupt or truncated: {io}"))
-        }
         other => read_error(path, other),
     })?;
     let little = object.header().endianness == Endianness::Little;
@@ -365,7 +379,8 @@ fn write_atomically(
         .unwrap_or_default();
     let gz = name.ends_with(".gz");
     let tmp: PathBuf = path.with_file_name(format!(
-        ".{name}.partial.{}",
+        ".partial-{}.{}",
+        name.replace('.', "_"),
         if gz { "nii.gz" } else { "nii" }
     ));
     let result = write(&tmp).map_err(|e| VolumeError::Write {
