@@ -11,6 +11,7 @@
 //! subcommands of the `hsne-volume` binary, each a thin call into the core.
 
 pub mod cli;
+pub mod dr;
 pub mod volume;
 
 #[cfg(feature = "viewer")]

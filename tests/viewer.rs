@@ -54,7 +54,9 @@ fn run_viewer(args: &[&str]) -> Option<std::process::Output> {
         let stderr = String::from_utf8_lossy(&out.stderr);
         let lower = stderr.to_lowercase();
         if lower.contains("adapter") || lower.contains("unable to find a gpu") {
-            skip(&format!("no GPU adapter (install mesa-vulkan-drivers): {stderr}"));
+            skip(&format!(
+                "no GPU adapter (install mesa-vulkan-drivers): {stderr}"
+            ));
             return None;
         }
         panic!("viewer failed ({}): {stderr}", out.status);
@@ -63,7 +65,9 @@ fn run_viewer(args: &[&str]) -> Option<std::process::Output> {
 }
 
 fn screenshot_pixels(path: &Path) -> image::RgbImage {
-    image::open(path).expect("screenshot is a readable PNG").to_rgb8()
+    image::open(path)
+        .expect("screenshot is a readable PNG")
+        .to_rgb8()
 }
 
 #[test]
@@ -87,7 +91,12 @@ fn viewer_window_screenshot_shows_the_volume() {
         return;
     };
     let img = screenshot_pixels(&shot);
-    assert!(img.width() >= 300 && img.height() >= 200, "{}x{}", img.width(), img.height());
+    assert!(
+        img.width() >= 300 && img.height() >= 200,
+        "{}x{}",
+        img.width(),
+        img.height()
+    );
     // The clear colour is a near-black grey; the volume is drawn in the ramp's colours.
     let background = image::Rgb([16u8, 16, 20]);
     let far = |p: &image::Rgb<u8>| {
@@ -101,8 +110,16 @@ fn viewer_window_screenshot_shows_the_volume() {
     let mut colours: Vec<[u8; 3]> = img.pixels().map(|p| p.0).collect();
     colours.sort_unstable();
     colours.dedup();
-    assert!(drawn > 0.05, "only {:.1}% of pixels show the volume", drawn * 100.0);
-    assert!(colours.len() > 30, "only {} distinct colours: no structure", colours.len());
+    assert!(
+        drawn > 0.05,
+        "only {:.1}% of pixels show the volume",
+        drawn * 100.0
+    );
+    assert!(
+        colours.len() > 30,
+        "only {} distinct colours: no structure",
+        colours.len()
+    );
     // The corners lie outside the box: background.
     assert!(!far(img.get_pixel(0, 0)) && !far(img.get_pixel(img.width() - 1, img.height() - 1)));
     eprintln!(

@@ -3,6 +3,8 @@
 mod data;
 mod info;
 mod phantom;
+pub mod preprocess;
+mod progress;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
@@ -34,6 +36,8 @@ enum Command {
     Phantom(phantom::PhantomArgs),
     /// Export the (normalised) attributes as a float32 N×D .npy, and labels as int32 .npy.
     Export(ExportArgs),
+    /// Build the HSNE hierarchy (kNN graph, landmark levels, influence) and cache it.
+    Preprocess(preprocess::PreprocessArgs),
     /// Open the viewer (the default when no subcommand is given).
     View(ViewArgs),
 }
@@ -77,6 +81,7 @@ pub fn run() -> Result<()> {
         Some(Command::Info(args)) => info::run(&args),
         Some(Command::Phantom(args)) => phantom::run(&args),
         Some(Command::Export(args)) => export(&args),
+        Some(Command::Preprocess(args)) => preprocess::run(&args),
         Some(Command::View(args)) => view(args),
         None => view(cli.view),
     }

@@ -1,0 +1,244 @@
+//! `hsne-volume preprocess`: build (or load) the HSNE hierarchy of the data.
+
+use super::progress::Bars;
+use super::DataArgs;
+use crate::dr::cache::{self, CacheError};
+use crate::dr::hierarchy::BuildSeconds;
+use crate::dr::influence::{influence_map, DEFAULT_THRESHOLD};
+use crate::dr::knn::KnnBackend;
+use crate::dr::{build_hierarchy, Hierarchy, HierarchyParams};
+use crate::volume::Volume;
+use anyhow::{Context, Result};
+use std::path::PathBuf;
+use std::time::Instant;
+
+/// Hierarchy options shared by every subcommand that needs one.
+#[derive(Debug, Clone, clap::Args)]
+pub struct HierarchyArgs {
+    /// Landmark levels to build above the voxels (3 gives scales 0..3, as in the thesis).
+    #[arg(long, default_value_t = 3)]
+    pub levels: usize,
+    /// Neighbours per voxel in the kNN graph.
+    #[arg(long, default_value_t = 90)]
+    pub knn: usize,
+    /// Seed of every random walk (default: --seed, which also seeds the phantom).
+    #[arg(long = "hsne-seed")]
+    pub hsne_seed: Option<u64>,
+    /// kNN backend: descent (deterministic NN-descent), hnsw (hnsw_rs) or exact.
+    #[arg(long, value_enum, default_value_t = KnnBackendArg::Descent)]
+    pub knn_backend: KnnBackendArg,
+    /// HNSW links per node.
+    #[arg(long, default_value_t = 16)]
+    pub hnsw_m: usize,
+    /// HNSW construction beam width.
+    #[arg(long, default_value_t = 200)]
+    pub ef_construction: usize,
+    /// HNSW search beam width when building the kNN graph.
+    #[arg(long, default_value_t = 200)]
+    pub ef_search: usize,
+    /// Insert into HNSW from all threads: faster, but the graph (and so the hierarchy) then
+    /// depends on thread timing.
+    #[arg(long)]
+    pub parallel_insert: bool,
+    /// Cache folder (default: $HSNE_VOLUME_CACHE, else ~/.cache/hsne-volume).
+    #[arg(long, value_name = "DIR")]
+    pub cache: Option<PathBuf>,
+    /// Ignore any cached hierarchy and build it again.
+    #[arg(long)]
+    pub rebuild: bool,
+}
+
+/// `--knn-backend` values.
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+pub enum KnnBackendArg {
+    /// Deterministic NN-descent (reproducible on any thread count).
+    Descent,
+    /// HNSW via hnsw_rs (M, ef_construction, ef_search apply).
+    Hnsw,
+    /// Brute force.
+    Exact,
+}
+
+impl HierarchyArgs {
+    /// The core's parameters; `seed` is used when --hsne-seed is not given.
+    pub fn params(&self, seed: u64) -> HierarchyParams {
+        let mut p = HierarchyParams::default();
+        p.knn.k = self.knn;
+        p.knn.backend = match self.knn_backend {
+            KnnBackendArg::Descent => KnnBackend::Descent,
+            KnnBackendArg::Hnsw => KnnBackend::Hnsw,
+            KnnBackendArg::Exact => KnnBackend::Exact,
+        };
+
+        p.knn.m = self.hnsw_m;
+        p.knn.ef_construction = self.ef_construction;
+        p.knn.ef_search = self.ef_search;
+        p.knn.parallel_insert = self.parallel_insert;
+        p.hsne.scales = self.levels + 1;
+        p.hsne.seed = self.hsne_seed.unwrap_or(seed);
+        p.knn.descent.seed = p.hsne.seed;
+        p
+    }
+}
+
+/// Arguments of `preprocess`.
+#[derive(Debug, clap::Args)]
+pub struct PreprocessArgs {
+    #[command(flatten)]
+    data: DataArgs,
+    #[command(flatten)]
+    hierarchy: HierarchyArgs,
+    /// Worker threads (default: all cores). The result does not depend on it.
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Print a JSON summary on stdout.
+    #[arg(long)]
+    json: bool,
+}
+
+/// A hierarchy and where it came from.
+pub struct Loaded {
+    /// The hierarchy.
+    pub hierarchy: Hierarchy,
+    /// Cache file.
+    pub path: PathBuf,
+    /// Seconds per stage when it was built now; `None` when loaded.
+    pub built: Option<BuildSeconds>,
+    /// Seconds spent loading or building.
+    pub seconds: f64,
+}
+
+/// Loads the cached hierarchy of `volume` or builds and caches it.
+pub fn load_or_build(volume: &Volume, args: &HierarchyArgs, seed: u64) -> Result<Loaded> {
+    let params = args.params(seed);
+    let clock = Instant::now();
+    let key = cache::key(
+        volume.attributes_slice(),
+        volume.dims(),
+        volume.channel_count(),
+        &params,
+    );
+    let dir = args.cache.clone().unwrap_or_else(cache::default_dir);
+    let path = cache::path_for(&dir, key);
+    if !args.rebuild {
+        match cache::load(&path, key) {
+            Ok(hierarchy) => {
+                return Ok(Loaded {
+                    hierarchy,
+                    path,
+                    built: None,
+                    seconds: clock.elapsed().as_secs_f64(),
+                })
+            }
+            Err(CacheError::Missing(_)) => {}
+            Err(e) => eprintln!("warning: {e}; rebuilding it"),
+        }
+    }
+    let (hierarchy, seconds) = build_hierarchy(
+        volume.attributes_slice(),
+        volume.channel_count(),
+        Some(volume.dims()),
+        &params,
+        &Bars::default(),
+    )
+    .context("building the HSNE hierarchy")?;
+    if let Some(reason) = &hierarchy.stopped {
+        eprintln!("note: {reason}");
+    }
+    cache::save(&hierarchy, key, &path).context("saving the hierarchy to the cache")?;
+    Ok(Loaded {
+        hierarchy,
+        path,
+        built: Some(seconds),
+        seconds: clock.elapsed().as_secs_f64(),
+    })
+}
+
+/// Share of landmarks whose area of influence (over voxels) is more than half one label.
+pub fn label_purity(hierarchy: &Hierarchy, level: usize, labels: &[u32]) -> f64 {
+    let map = influence_map(&hierarchy.levels, level, DEFAULT_THRESHOLD);
+    let classes = labels.iter().copied().max().unwrap_or(0) as usize + 1;
+    let landmarks = hierarchy.points(level);
+    let mut mass = vec![0f64; landmarks * classes];
+    for (v, &label) in labels.iter().enumerate() {
+        let (ls, ws) = map.rows.row(v);
+        for (&l, &w) in ls.iter().zip(ws) {
+            mass[l as usize * classes + label as usize] += w as f64;
+        }
+    }
+    let dominated = mass
+        .chunks_exact(classes)
+        .filter(|m| {
+            let total: f64 = m.iter().sum();
+            total > 0.0 && m.iter().cloned().fold(0.0, f64::max) > 0.5 * total
+        })
+        .count();
+    dominated as f64 / landmarks as f64
+}
+
+/// Runs `preprocess`.
+pub fn run(args: &PreprocessArgs) -> Result<()> {
+    if let Some(t) = args.threads {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(t)
+            .build_global()
+            .context("setting the thread count")?;
+    }
+    let volume = args.data.load_normalised()?;
+    let loaded = load_or_build(&volume, &args.hierarchy, args.data.seed)?;
+    let h = &loaded.hierarchy;
+    let mut levels = vec![serde_json::json!({
+        "level": 0,
+        "points": h.voxels,
+        "seconds": loaded.built.as_ref().map(|s| serde_json::json!({
+            "knn": s.knn, "knn_insert": s.knn_stages.insert, "knn_search": s.knn_stages.search,
+            "knn_recall_check": s.knn_stages.recall, "markov_chain": s.markov_chain })),
+        "knn_recall": h.knn_report.recall,
+        "knn_exact": h.knn_report.exact,
+        "calibration_fallback_rows": h.calibration.uniform_fallback,
+    })];
+    for (i, level) in h.levels.iter().enumerate() {
+        let weight_sum: f64 = level.weights.iter().map(|&w| w as f64).sum();
+        let purity = volume.labels().map(|l| label_purity(h, i + 1, l));
+        levels.push(serde_json::json!({
+            "level": i + 1,
+            "points": level.len(),
+            "ratio_to_previous": level.len() as f64 / h.points(i) as f64,
+            "seconds": loaded.built.as_ref().map(|s| s.levels[i]),
+            "weight_sum": weight_sum,
+            "unreached_share": level.unreached_share,
+            "label_purity": purity,
+        }));
+    }
+    let summary = serde_json::json!({
+        "cached": loaded.built.is_none(),
+        "cache_file": loaded.path,
+        "seconds": loaded.seconds,
+        "threads": rayon::current_num_threads(),
+        "voxels": h.voxels,
+        "channels": h.channels,
+        "knn": { "k": h.knn_report.k, "recall": h.knn_report.recall,
+                 "recall_sample": h.knn_report.recall_sample, "exact": h.knn_report.exact },
+        "levels": levels,
+        "stopped": h.stopped.as_ref().map(|s| s.to_string()),
+    });
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    } else {
+        eprintln!(
+            "{} hierarchy in {:.1} s ({}): {}",
+            if loaded.built.is_some() {
+                "built"
+            } else {
+                "loaded"
+            },
+            loaded.seconds,
+            loaded.path.display(),
+            (0..=h.levels.len())
+                .map(|s| format!("level {s}: {}", h.points(s)))
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+    }
+    Ok(())
+}

@@ -1,0 +1,359 @@
+//! Saving and loading hierarchies: versioned, checksummed, keyed by the data and the
+//! parameters, so a second run loads in seconds and a stale or damaged file is never trusted.
+//!
+//! File layout (little-endian): magic `HSNEVOL\0`, format version (u32), key (u64), payload
+//! length (u64), CRC-32 of the payload (u32), then the payload: the parameters as JSON, the
+//! kNN graph, the calibration report and every level's arrays.
+
+use super::hierarchy::{Hierarchy, HierarchyParams};
+use super::hsne::{LandmarkLevel, StopReason};
+use super::knn::{KnnGraph, KnnReport};
+use super::markov::CalibrationReport;
+use super::sparse::Csr;
+use std::io::{BufReader, BufWriter, Read, Seek, SeekFrom, Write};
+use std::path::{Path, PathBuf};
+
+const MAGIC: &[u8; 8] = b"HSNEVOL\0";
+/// Bumped whenever the payload layout or the algorithm's output changes.
+pub const FORMAT_VERSION: u32 = 1;
+const HEADER_LEN: u64 = 8 + 4 + 8 + 8 + 4;
+
+/// Why a cache file was not used.
+#[derive(Debug, thiserror::Error)]
+pub enum CacheError {
+    /// No file for this key yet.
+    #[error("no cached hierarchy at {0}")]
+    Missing(PathBuf),
+    /// Written by another format version or for other data/parameters.
+    #[error("cached hierarchy {path} is stale ({why})")]
+    Stale {
+        /// The file.
+        path: PathBuf,
+        /// What differed.
+        why: String,
+    },
+    /// Checksum mismatch, truncation or undecodable content.
+    #[error("cached hierarchy {path} is corrupt ({why})")]
+    Corrupt {
+        /// The file.
+        path: PathBuf,
+        /// What was wrong.
+        why: String,
+    },
+    /// The file system refused.
+    #[error("cache I/O on {path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The error.
+        source: std::io::Error,
+    },
+}
+
+/// The cache key of `attributes` (with its grid) and `params`.
+pub fn key(attributes: &[f32], dims: [usize; 3], channels: usize, params: &HierarchyParams) -> u64 {
+    let mut data = crc32fast::Hasher::new();
+    data.update(bytemuck::cast_slice(attributes));
+    for v in dims.iter().chain(&[channels]) {
+        data.update(&(*v as u64).to_le_bytes());
+    }
+    let mut p = crc32fast::Hasher::new();
+    p.update(
+        serde_json::to_string(params)
+            .expect("params serialise")
+            .as_bytes(),
+    );
+    p.update(&FORMAT_VERSION.to_le_bytes());
+    ((data.finalize() as u64) << 32) | p.finalize() as u64
+}
+
+/// The file for `key` in `dir`.
+pub fn path_for(dir: &Path, key: u64) -> PathBuf {
+    dir.join(format!("hierarchy-{key:016x}.hsne"))
+}
+
+/// The default cache folder: `$HSNE_VOLUME_CACHE`, else `$XDG_CACHE_HOME/hsne-volume`, else
+/// `~/.cache/hsne-volume`, else `./.hsne-cache`.
+pub fn default_dir() -> PathBuf {
+    if let Some(d) = std::env::var_os("HSNE_VOLUME_CACHE") {
+        return PathBuf::from(d);
+    }
+    if let Some(d) = std::env::var_os("XDG_CACHE_HOME") {
+        return PathBuf::from(d).join("hsne-volume");
+    }
+    if let Some(h) = std::env::var_os("HOME") {
+        return PathBuf::from(h).join(".cache/hsne-volume");
+    }
+    PathBuf::from(".hsne-cache")
+}
+
+struct CrcWriter<W: Write> {
+    inner: W,
+    crc: crc32fast::Hasher,
+    len: u64,
+}
+
+impl<W: Write> Write for CrcWriter<W> {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        let n = self.inner.write(buf)?;
+        self.crc.update(&buf[..n]);
+        self.len += n as u64;
+        Ok(n)
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.inner.flush()
+    }
+}
+
+struct CrcReader<R: Read> {
+    inner: R,
+    crc: crc32fast::Hasher,
+    remaining: u64,
+}
+
+impl<R: Read> Read for CrcReader<R> {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        let cap = buf.len().min(self.remaining as usize);
+        let n = self.inner.read(&mut buf[..cap])?;
+        self.crc.update(&buf[..n]);
+        self.remaining -= n as u64;
+        Ok(n)
+    }
+}
+
+fn put_u64(w: &mut impl Write, v: u64) -> std::io::Result<()> {
+    w.write_all(&v.to_le_bytes())
+}
+
+fn put_slice<T: bytemuck::Pod>(w: &mut impl Write, v: &[T]) -> std::io::Result<()> {
+    put_u64(w, v.len() as u64)?;
+    w.write_all(bytemuck::cast_slice(v))
+}
+
+fn put_csr(w: &mut impl Write, m: &Csr) -> std::io::Result<()> {
+    put_u64(w, m.ncols as u64)?;
+    let ptr: Vec<u64> = m.row_ptr.iter().map(|&p| p as u64).collect();
+    put_slice(w, &ptr)?;
+    put_slice(w, &m.cols)?;
+    put_slice(w, &m.vals)
+}
+
+fn put_json<T: serde::Serialize>(w: &mut impl Write, v: &T) -> std::io::Result<()> {
+    put_slice(
+        w,
+        serde_json::to_string(v).expect("serialisable").as_bytes(),
+    )
+}
+
+/// Saves `h` under `key`, atomically (temporary file, then rename).
+pub fn save(h: &Hierarchy, key: u64, path: &Path) -> Result<(), CacheError> {
+    let io = |source| CacheError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir).map_err(io)?;
+    }
+    let tmp = path.with_extension("partial");
+    let result = (|| -> std::io::Result<()> {
+        let mut file = std::fs::File::create(&tmp)?;
+        file.write_all(&[0u8; HEADER_LEN as usize])?;
+        let mut w = CrcWriter {
+            inner: BufWriter::new(&mut file),
+            crc: crc32fast::Hasher::new(),
+            len: 0,
+        };
+        put_json(&mut w, &h.params)?;
+        put_u64(&mut w, h.voxels as u64)?;
+        put_u64(&mut w, h.channels as u64)?;
+        put_u64(&mut w, h.knn.n as u64)?;
+        put_u64(&mut w, h.knn.k as u64)?;
+        put_slice(&mut w, &h.knn.neighbours)?;
+        put_slice(&mut w, &h.knn.sq_distances)?;
+        put_json(&mut w, &h.knn_report)?;
+        put_json(&mut w, &h.calibration)?;
+        put_json(&mut w, &h.stopped)?;
+        put_u64(&mut w, h.levels.len() as u64)?;
+        for l in &h.levels {
+            put_slice(&mut w, &l.previous_index)?;
+            put_slice(&mut w, &l.original_voxel)?;
+            put_slice(&mut w, &l.weights)?;
+            put_csr(&mut w, &l.influence)?;
+            put_csr(&mut w, &l.transition)?;
+            w.write_all(&l.unreached_share.to_le_bytes())?;
+        }
+        w.flush()?;
+        let (len, crc) = (w.len, w.crc.clone().finalize());
+        drop(w);
+        file.seek(SeekFrom::Start(0))?;
+        file.write_all(MAGIC)?;
+        file.write_all(&FORMAT_VERSION.to_le_bytes())?;
+        file.write_all(&key.to_le_bytes())?;
+        file.write_all(&len.to_le_bytes())?;
+        file.write_all(&crc.to_le_bytes())?;
+        file.sync_all()
+    })();
+    if let Err(e) = result {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(io(e));
+    }
+    std::fs::rename(&tmp, path).map_err(io)
+}
+
+fn get_u64(r: &mut impl Read) -> std::io::Result<u64> {
+    let mut b = [0u8; 8];
+    r.read_exact(&mut b)?;
+    Ok(u64::from_le_bytes(b))
+}
+
+fn get_slice<T: bytemuck::Pod>(r: &mut impl Read, limit: u64) -> std::io::Result<Vec<T>> {
+    let n = get_u64(r)?;
+    let bytes = n.checked_mul(std::mem::size_of::<T>() as u64);
+    if bytes.is_none_or(|b| b > limit) {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            format!("array of {n} elements does not fit in the file"),
+        ));
+    }
+    let mut v = vec![T::zeroed(); n as usize];
+    r.read_exact(bytemuck::cast_slice_mut(&mut v))?;
+    Ok(v)
+}
+
+fn get_csr(r: &mut impl Read, limit: u64) -> std::io::Result<Csr> {
+    let ncols = get_u64(r)? as usize;
+    let ptr: Vec<u64> = get_slice(r, limit)?;
+    let m = Csr {
+        row_ptr: ptr.iter().map(|&p| p as usize).collect(),
+        cols: get_slice(r, limit)?,
+        vals: get_slice(r, limit)?,
+        ncols,
+    };
+    let consistent = m.row_ptr.first() == Some(&0)
+        && m.row_ptr.last() == Some(&m.cols.len())
+        && m.row_ptr.windows(2).all(|w| w[0] <= w[1])
+        && m.cols.len() == m.vals.len()
+        && m.cols.iter().all(|&c| (c as usize) < ncols);
+    if !consistent {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            "inconsistent sparse matrix",
+        ));
+    }
+    Ok(m)
+}
+
+fn get_json<T: serde::de::DeserializeOwned>(r: &mut impl Read, limit: u64) -> std::io::Result<T> {
+    let bytes: Vec<u8> = get_slice(r, limit)?;
+    serde_json::from_slice(&bytes)
+        .map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidData, e))
+}
+
+/// Loads the hierarchy cached at `path` if it was saved under `key`; verifies the checksum
+/// before returning anything.
+pub fn load(path: &Path, key: u64) -> Result<Hierarchy, CacheError> {
+    let corrupt = |why: String| CacheError::Corrupt {
+        path: path.to_path_buf(),
+        why,
+    };
+    let file = match std::fs::File::open(path) {
+        Ok(f) => f,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            return Err(CacheError::Missing(path.to_path_buf()))
+        }
+        Err(source) => {
+            return Err(CacheError::Io {
+                path: path.to_path_buf(),
+                source,
+            })
+        }
+    };
+    let file_len = file.metadata().map(|m| m.len()).unwrap_or(0);
+    let mut r = BufReader::new(file);
+    let mut header = [0u8; HEADER_LEN as usize];
+    r.read_exact(&mut header)
+        .map_err(|e| corrupt(format!("header: {e}")))?;
+    if &header[..8] != MAGIC {
+        return Err(corrupt("not a hierarchy cache file".into()));
+    }
+    let version = u32::from_le_bytes(header[8..12].try_into().expect("4 bytes"));
+    let stored_key = u64::from_le_bytes(header[12..20].try_into().expect("8 bytes"));
+    let len = u64::from_le_bytes(header[20..28].try_into().expect("8 bytes"));
+    let crc = u32::from_le_bytes(header[28..32].try_into().expect("4 bytes"));
+    if version != FORMAT_VERSION {
+        return Err(CacheError::Stale {
+            path: path.to_path_buf(),
+            why: format!("format version {version}, this build writes {FORMAT_VERSION}"),
+        });
+    }
+    if stored_key != key {
+        return Err(CacheError::Stale {
+            path: path.to_path_buf(),
+            why: "built for other data or parameters".into(),
+        });
+    }
+    if HEADER_LEN + len != file_len {
+        return Err(corrupt(format!(
+            "payload of {len} bytes, file has {}",
+            file_len.saturating_sub(HEADER_LEN)
+        )));
+    }
+    let mut r = CrcReader {
+        inner: r,
+        crc: crc32fast::Hasher::new(),
+        remaining: len,
+    };
+    let parsed = (|| -> std::io::Result<Hierarchy> {
+        let params: HierarchyParams = get_json(&mut r, len)?;
+        let voxels = get_u64(&mut r)? as usize;
+        let channels = get_u64(&mut r)? as usize;
+        let n = get_u64(&mut r)? as usize;
+        let k = get_u64(&mut r)? as usize;
+        let knn = KnnGraph {
+            n,
+            k,
+            neighbours: get_slice(&mut r, len)?,
+            sq_distances: get_slice(&mut r, len)?,
+        };
+        let knn_report: KnnReport = get_json(&mut r, len)?;
+        let calibration: CalibrationReport = get_json(&mut r, len)?;
+        let stopped: Option<StopReason> = get_json(&mut r, len)?;
+        let count = get_u64(&mut r)?;
+        let mut levels = Vec::new();
+        for _ in 0..count.min(64) {
+            let previous_index = get_slice(&mut r, len)?;
+            let original_voxel = get_slice(&mut r, len)?;
+            let weights = get_slice(&mut r, len)?;
+            let influence = get_csr(&mut r, len)?;
+            let transition = get_csr(&mut r, len)?;
+            let mut b = [0u8; 8];
+            r.read_exact(&mut b)?;
+            levels.push(LandmarkLevel {
+                previous_index,
+                original_voxel,
+                weights,
+                influence,
+                transition,
+                unreached_share: f64::from_le_bytes(b),
+            });
+        }
+        Ok(Hierarchy {
+            params,
+            voxels,
+            channels,
+            knn,
+            knn_report,
+            calibration,
+            levels,
+            stopped,
+        })
+    })()
+    .map_err(|e| corrupt(e.to_string()))?;
+    if r.remaining != 0 {
+        return Err(corrupt(format!("{} unread payload bytes", r.remaining)));
+    }
+    if r.crc.finalize() != crc {
+        return Err(corrupt("checksum mismatch".into()));
+    }
+    Ok(parsed)
+}

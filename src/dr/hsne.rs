@@ -1,0 +1,368 @@
+//! The HSNE hierarchy (Pezzotti et al. 2016) as HDILib/ManiVault run it, made reproducible:
+//! landmark selection by Monte-Carlo random walks, areas of influence, next-scale transition
+//! matrices and landmark weights, for any number of scales.
+
+use super::progress::Progress;
+use super::sparse::Csr;
+use super::walk::{Sampler, WalkRng};
+use rayon::prelude::*;
+
+/// Random-walk parameters of the hierarchy (METHOD.md section 2 defaults).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct HsneParams {
+    /// Total scales including scale 0 (the voxels): 4 gives landmark levels 1..3.
+    pub scales: usize,
+    /// Landmark-selection walks per point.
+    pub walks: usize,
+    /// Steps per landmark-selection walk (exactly this many; HDILib takes one more).
+    pub walk_length: usize,
+    /// A point is a landmark when more than ⌊walks × threshold⌋ walks end on it.
+    pub landmark_threshold: f64,
+    /// Area-of-influence walks per point.
+    pub aoi_walks: usize,
+    /// An area-of-influence walk that reaches no landmark in this many steps is dropped.
+    pub aoi_max_steps: usize,
+    /// Entries of a next-scale transition row at or below this (after normalising) are
+    /// dropped.
+    pub prune: f32,
+    /// Seed of every random walk.
+    pub seed: u64,
+}
+
+impl Default for HsneParams {
+    fn default() -> Self {
+        Self {
+            scales: 4,
+            walks: 15,
+            walk_length: 15,
+            landmark_threshold: 1.5,
+            aoi_walks: 100,
+            aoi_max_steps: 200,
+            prune: 0.001,
+            seed: 1,
+        }
+    }
+}
+
+/// One landmark level of the hierarchy (scale s ≥ 1).
+#[derive(Debug, Clone, PartialEq)]
+pub struct LandmarkLevel {
+    /// Index of each landmark among the points of scale s − 1.
+    pub previous_index: Vec<u32>,
+    /// Index of each landmark's own voxel.
+    pub original_voxel: Vec<u32>,
+    /// How many voxels each landmark stands for: wˢ(l) = Σ_d I(d, l) · wˢ⁻¹(d).
+    pub weights: Vec<f32>,
+    /// Area of influence: rows = points of scale s − 1, columns = landmarks of scale s,
+    /// I(d, l) = share of d's walks that first reached l. Rows may sum to less than 1.
+    pub influence: Csr,
+    /// Tˢ, row-stochastic over the landmarks.
+    pub transition: Csr,
+    /// Share of the previous scale's weight whose walks reached no landmark.
+    pub unreached_share: f64,
+}
+
+impl LandmarkLevel {
+    /// Number of landmarks.
+    pub fn len(&self) -> usize {
+        self.original_voxel.len()
+    }
+
+    /// True when the level has no landmarks (never stored: building stops instead).
+    pub fn is_empty(&self) -> bool {
+        self.original_voxel.is_empty()
+    }
+}
+
+/// Why the hierarchy has fewer levels than asked for, if it has.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum StopReason {
+    /// No point of scale `scale` − 1 was visited often enough to become a landmark.
+    NoLandmarks {
+        /// The scale that came out empty.
+        scale: usize,
+    },
+    /// Scale `scale` has a single landmark: no further level is possible.
+    SingleLandmark {
+        /// The scale with one landmark.
+        scale: usize,
+    },
+    /// Scale 0 has fewer than two points: there is nothing to walk on.
+    TooFewPoints,
+}
+
+impl std::fmt::Display for StopReason {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::NoLandmarks { scale } => write!(
+                f,
+                "scale {scale} would have no landmarks (no point was visited often enough); \
+                 stopped at {} level(s)",
+                scale - 1
+            ),
+            Self::SingleLandmark { scale } => write!(
+                f,
+                "scale {scale} has a single landmark; no coarser level is possible"
+            ),
+            Self::TooFewPoints => write!(f, "fewer than two voxels: no landmark levels"),
+        }
+    }
+}
+
+/// Landmark levels built on top of scale 0.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Levels {
+    /// Levels 1, 2, ...
+    pub levels: Vec<LandmarkLevel>,
+    /// Set when fewer levels were built than asked for.
+    pub stopped: Option<StopReason>,
+    /// Seconds per stage of each level built (not part of the result's identity).
+    pub seconds: Vec<LevelSeconds>,
+}
+
+/// Wall-clock seconds of the stages of one level.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct LevelSeconds {
+    /// Landmark-selection walks.
+    pub landmark_walks: f64,
+    /// Area-of-influence walks.
+    pub influence_walks: f64,
+    /// Next transition matrix and weights.
+    pub transition: f64,
+}
+
+const STREAM_SELECTION: u64 = 0;
+const STREAM_INFLUENCE: u64 = 1;
+
+/// How many landmark-selection walks end on each point of a scale.
+fn walk_end_counts(t: &Csr, scale: usize, p: &HsneParams, progress: &dyn Progress) -> Vec<u32> {
+    let n = t.nrows();
+    let sampler = Sampler::new(t);
+    const CHUNK: usize = 4096;
+    let counts = (0..n.div_ceil(CHUNK))
+        .into_par_iter()
+        .fold(
+            || vec![0u32; n],
+            |mut counts, chunk| {
+                for start in chunk * CHUNK..((chunk + 1) * CHUNK).min(n) {
+                    for w in 0..p.walks {
+                        let mut rng = WalkRng::new(
+                            p.seed,
+                            STREAM_SELECTION,
+                            scale as u64,
+                            start as u64,
+                            w as u64,
+                        );
+                        let mut at = start;
+                        for _ in 0..p.walk_length {
+                            match sampler.step(at, &mut rng) {
+                                Some(next) => at = next,
+                                None => break,
+                            }
+                        }
+                        counts[at] += 1;
+                    }
+                }
+                progress.advance(((chunk + 1) * CHUNK).min(n) as u64 - (chunk * CHUNK) as u64);
+                counts
+            },
+        )
+        .reduce(
+            || vec![0u32; n],
+            |mut a, b| {
+                a.iter_mut().zip(b).for_each(|(x, y)| *x += y);
+                a
+            },
+        );
+    counts
+}
+
+/// Area of influence of the landmarks on every point of the scale below, and the number of
+/// walks per point that reached no landmark.
+fn areas_of_influence(
+    t: &Csr,
+    landmark_of: &[u32],
+    landmarks: usize,
+    scale: usize,
+    p: &HsneParams,
+    progress: &dyn Progress,
+) -> (Csr, Vec<u32>) {
+    let sampler = Sampler::new(t);
+    let per_point: Vec<(Vec<(u32, f32)>, u32)> = (0..t.nrows())
+        .into_par_iter()
+        .map(|d| {
+            let mut hits: Vec<(u32, f32)> = Vec::new();
+            let mut dropped = 0u32;
+            let share = 1.0 / p.aoi_walks as f32;
+            for w in 0..p.aoi_walks {
+                let mut rng =
+                    WalkRng::new(p.seed, STREAM_INFLUENCE, scale as u64, d as u64, w as u64);
+                let mut at = d;
+                let mut reached = None;
+                for _ in 0..p.aoi_max_steps {
+                    match sampler.step(at, &mut rng) {
+                        Some(next) => at = next,
+                        None => break,
+                    }
+                    if landmark_of[at] != u32::MAX {
+                        reached = Some(landmark_of[at]);
+                        break;
+                    }
+                }
+                match reached {
+                    Some(l) => hits.push((l, share)),
+                    None => dropped += 1,
+                }
+            }
+            if d % 8192 == 0 {
+                progress.advance(8192.min(t.nrows() as u64));
+            }
+            (hits, dropped)
+        })
+        .collect();
+    let dropped = per_point.iter().map(|r| r.1).collect();
+    let rows = per_point.into_iter().map(|r| r.0).collect();
+    (Csr::from_rows(rows, landmarks), dropped)
+}
+
+/// Tˢ[l][k] = Σ_d I(d,l)·I(d,k)·w(d) for l ≠ k, row-normalised, pruned at `prune`, normalised
+/// again. Each row accumulates in a fixed order, so the result does not depend on threads.
+fn next_transition(influence: &Csr, weights: &[f32], prune: f32) -> Csr {
+    let by_landmark = influence.transpose();
+    let landmarks = influence.ncols;
+    let rows: Vec<Vec<(u32, f32)>> = (0..landmarks)
+        .into_par_iter()
+        .map_init(
+            || (vec![0f64; landmarks], Vec::<u32>::new()),
+            |(acc, touched), l| {
+                let (points, i_l) = by_landmark.row(l);
+                for (&d, &idl) in points.iter().zip(i_l) {
+                    let (ks, iks) = influence.row(d as usize);
+                    let f = idl as f64 * weights[d as usize] as f64;
+                    for (&k, &idk) in ks.iter().zip(iks) {
+                        if k as usize == l {
+                            continue;
+                        }
+                        if acc[k as usize] == 0.0 {
+                            touched.push(k);
+                        }
+                        acc[k as usize] += f * idk as f64;
+                    }
+                }
+                touched.sort_unstable();
+                let total: f64 = touched.iter().map(|&k| acc[k as usize]).sum();
+                let mut row: Vec<(u32, f32)> = Vec::with_capacity(touched.len());
+                if total > 0.0 {
+                    for &k in touched.iter() {
+                        let v = acc[k as usize] / total;
+                        if v > prune as f64 {
+                            row.push((k, v as f32));
+                        }
+                    }
+                }
+                for &k in touched.iter() {
+                    acc[k as usize] = 0.0;
+                }
+                touched.clear();
+                let kept: f64 = row.iter().map(|e| e.1 as f64).sum();
+                for e in &mut row {
+                    e.1 = (e.1 as f64 / kept) as f32;
+                }
+                row
+            },
+        )
+        .collect();
+    Csr::from_rows(rows, landmarks)
+}
+
+/// Builds landmark levels 1.. on top of scale 0 (`t0`, every voxel of weight 1).
+pub fn build_levels(t0: &Csr, params: &HsneParams, progress: &dyn Progress) -> Levels {
+    let mut levels: Vec<LandmarkLevel> = Vec::new();
+    let mut seconds: Vec<LevelSeconds> = Vec::new();
+    if t0.nrows() < 2 {
+        return Levels {
+            levels,
+            stopped: (params.scales > 1).then_some(StopReason::TooFewPoints),
+            seconds,
+        };
+    }
+    let ones = vec![1f32; t0.nrows()];
+    let threshold = (params.walks as f64 * params.landmark_threshold).floor() as u32;
+    for scale in 1..params.scales {
+        let (t, weights, originals): (&Csr, &[f32], Option<&[u32]>) = match levels.last() {
+            None => (t0, &ones, None),
+            Some(l) => (&l.transition, &l.weights, Some(&l.original_voxel)),
+        };
+        let n = t.nrows();
+        let clock = std::time::Instant::now();
+        let mut times = LevelSeconds::default();
+        progress.stage(&format!("level {scale}: landmark walks"), n as u64);
+        let counts = walk_end_counts(t, scale, params, progress);
+        progress.finish();
+        let chosen: Vec<u32> = (0..n as u32)
+            .filter(|&i| counts[i as usize] > threshold)
+            .collect();
+        times.landmark_walks = clock.elapsed().as_secs_f64();
+        if chosen.is_empty() {
+            return Levels {
+                levels,
+                stopped: Some(StopReason::NoLandmarks { scale }),
+                seconds,
+            };
+        }
+        let mut landmark_of = vec![u32::MAX; n];
+        for (l, &i) in chosen.iter().enumerate() {
+            landmark_of[i as usize] = l as u32;
+        }
+        progress.stage(&format!("level {scale}: influence walks"), n as u64);
+        let (influence, dropped) =
+            areas_of_influence(t, &landmark_of, chosen.len(), scale, params, progress);
+        progress.finish();
+        times.influence_walks = clock.elapsed().as_secs_f64() - times.landmark_walks;
+        let by_landmark = influence.transpose();
+        let next_weights: Vec<f32> = (0..chosen.len())
+            .map(|l| {
+                let (ds, is) = by_landmark.row(l);
+                ds.iter()
+                    .zip(is)
+                    .map(|(&d, &i)| i as f64 * weights[d as usize] as f64)
+                    .sum::<f64>() as f32
+            })
+            .collect();
+        let total_weight: f64 = weights.iter().map(|&w| w as f64).sum();
+        let unreached: f64 = dropped
+            .iter()
+            .zip(weights)
+            .map(|(&k, &w)| k as f64 / params.aoi_walks as f64 * w as f64)
+            .sum();
+        let transition = next_transition(&influence, weights, params.prune);
+        let original_voxel = chosen
+            .iter()
+            .map(|&i| originals.map_or(i, |o| o[i as usize]))
+            .collect();
+        let single = chosen.len() == 1;
+        times.transition =
+            clock.elapsed().as_secs_f64() - times.landmark_walks - times.influence_walks;
+        seconds.push(times);
+        levels.push(LandmarkLevel {
+            previous_index: chosen,
+            original_voxel,
+            weights: next_weights,
+            influence,
+            transition,
+            unreached_share: unreached / total_weight,
+        });
+        if single && scale + 1 < params.scales {
+            return Levels {
+                levels,
+                stopped: Some(StopReason::SingleLandmark { scale }),
+                seconds,
+            };
+        }
+    }
+    Levels {
+        levels,
+        stopped: None,
+        seconds,
+    }
+}

@@ -1,0 +1,141 @@
+//! Influence of a level's landmarks on every voxel: the areas of influence chained down from
+//! scale 1, with the threshold and fallbacks ManiVault uses.
+
+use super::hsne::LandmarkLevel;
+use super::sparse::Csr;
+use rayon::prelude::*;
+
+/// Landmarks with at least this influence pass it on to the next scale (thesis: 0.05).
+pub const DEFAULT_THRESHOLD: f32 = 0.05;
+
+/// Per-voxel influence of the landmarks of one level.
+#[derive(Debug, Clone, PartialEq)]
+pub struct InfluenceMap {
+    /// N × L, every non-empty row normalised to sum 1. An empty row means no walk from that
+    /// voxel reached the level (see `fallback_voxels`).
+    pub rows: Csr,
+    /// Voxels whose chain came out empty even after lowering the threshold three times.
+    pub fallback_voxels: Vec<u32>,
+}
+
+/// Chains the areas of influence of `levels[0..level]` (level ≥ 1) for every voxel.
+pub fn influence_map(levels: &[LandmarkLevel], level: usize, threshold: f32) -> InfluenceMap {
+    assert!(
+        level >= 1 && level <= levels.len(),
+        "level {level} out of range"
+    );
+    let voxels = levels[0].influence.nrows();
+    let rows: Vec<Vec<(u32, f32)>> = (0..voxels)
+        .into_par_iter()
+        .map_init(Vec::new, |acc: &mut Vec<f32>, v| {
+            chain_one(levels, level, threshold, v, acc)
+        })
+        .collect();
+    let fallback_voxels = rows
+        .iter()
+        .enumerate()
+        .filter(|(_, r)| r.is_empty())
+        .map(|(v, _)| v as u32)
+        .collect();
+    InfluenceMap {
+        rows: Csr::from_rows(rows, levels[level - 1].len()),
+        fallback_voxels,
+    }
+}
+
+fn normalised(mut row: Vec<(u32, f32)>) -> Vec<(u32, f32)> {
+    let sum: f64 = row.iter().map(|e| e.1 as f64).sum();
+    if sum > 0.0 {
+        row.iter_mut().for_each(|e| e.1 = (e.1 as f64 / sum) as f32);
+        row
+    } else {
+        Vec::new()
+    }
+}
+
+fn chain_one(
+    levels: &[LandmarkLevel],
+    level: usize,
+    threshold: f32,
+    voxel: usize,
+    acc: &mut Vec<f32>,
+) -> Vec<(u32, f32)> {
+    let (c, w) = levels[0].influence.row(voxel);
+    let mut row = normalised(c.iter().copied().zip(w.iter().copied()).collect());
+    for next in &levels[1..level] {
+        if row.is_empty() {
+            return row;
+        }
+        acc.clear();
+        acc.resize(next.len(), 0.0);
+        let mut theta = threshold;
+        let mut out = Vec::new();
+        for _attempt in 0..4 {
+            let mut touched: Vec<u32> = Vec::new();
+            for &(l, wl) in row.iter().filter(|e| e.1 >= theta) {
+                let (ks, iks) = next.influence.row(l as usize);
+                for (&k, &ik) in ks.iter().zip(iks) {
+                    if acc[k as usize] == 0.0 {
+                        touched.push(k);
+                    }
+                    acc[k as usize] += wl * ik;
+                }
+            }
+            touched.sort_unstable();
+            out = touched
+                .iter()
+                .map(|&k| (k, std::mem::take(&mut acc[k as usize])))
+                .collect();
+            if !out.is_empty() {
+                break;
+            }
+            theta *= 0.1;
+        }
+        row = normalised(out);
+    }
+    row
+}
+
+impl InfluenceMap {
+    /// The `top` most influential landmarks of voxel `v`, strongest first (ties: lower index).
+    pub fn top(&self, v: usize, top: usize) -> Vec<(u32, f32)> {
+        let (c, w) = self.rows.row(v);
+        let mut all: Vec<(u32, f32)> = c.iter().copied().zip(w.iter().copied()).collect();
+        all.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
+        all.truncate(top);
+        all
+    }
+
+    /// The max-influence landmark of every voxel; `None` where the chain was empty.
+    pub fn max_influence(&self) -> Vec<Option<u32>> {
+        (0..self.rows.nrows())
+            .into_par_iter()
+            .map(|v| self.top(v, 1).first().map(|e| e.0))
+            .collect()
+    }
+}
+
+/// Nearest landmark (Euclidean, in attribute space) of each listed voxel, by brute force: the
+/// last fallback for voxels no walk connected to the level.
+pub fn nearest_landmarks(
+    attributes: &[f32],
+    channels: usize,
+    landmark_voxels: &[u32],
+    voxels: &[u32],
+) -> Vec<u32> {
+    voxels
+        .par_iter()
+        .map(|&v| {
+            let x = &attributes[v as usize * channels..(v as usize + 1) * channels];
+            let mut best = (f32::INFINITY, 0u32);
+            for (l, &lv) in landmark_voxels.iter().enumerate() {
+                let y = &attributes[lv as usize * channels..(lv as usize + 1) * channels];
+                let d: f32 = x.iter().zip(y).map(|(a, b)| (a - b) * (a - b)).sum();
+                if d < best.0 {
+                    best = (d, l as u32);
+                }
+            }
+            best.1
+        })
+        .collect()
+}

@@ -1,0 +1,21 @@
+//! Dimensionality reduction: the kNN graph of all voxels, the scale-0 Markov chain, the HSNE
+//! hierarchy of landmark levels and the influence of landmarks on voxels. Plain Rust over
+//! rayon and hnsw_rs; no Bevy.
+//!
+//! Every random choice draws from a generator keyed by (seed, scale, start point, walk), and
+//! every sum is taken in a fixed order, so a hierarchy is bit-identical for a seed on any
+//! number of threads.
+
+pub mod cache;
+pub mod descent;
+pub mod hierarchy;
+pub mod hsne;
+pub mod influence;
+pub mod knn;
+pub mod markov;
+pub mod progress;
+pub mod sparse;
+pub mod walk;
+
+pub use hierarchy::{build_hierarchy, Hierarchy, HierarchyParams};
+pub use progress::{NoProgress, Progress};

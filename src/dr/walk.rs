@@ -1,0 +1,103 @@
+//! Random walks on a row-stochastic sparse matrix, reproducible on any number of threads:
+//! every walk draws from its own generator, seeded by (seed, scale, start point, walk number).
+
+use super::sparse::Csr;
+
+/// A small, fast, statistically sound generator (SplitMix64) for one walk.
+#[derive(Debug, Clone)]
+pub struct WalkRng(u64);
+
+fn mix(mut z: u64) -> u64 {
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
+}
+
+impl WalkRng {
+    /// The generator of walk `walk` from point `start` at `scale` for `seed`, with `stream`
+    /// separating the landmark-selection walks from the area-of-influence walks.
+    pub fn new(seed: u64, stream: u64, scale: u64, start: u64, walk: u64) -> Self {
+        let mut h = mix(seed ^ 0x9e37_79b9_7f4a_7c15);
+        for part in [stream, scale, start, walk] {
+            h = mix(h ^ part.wrapping_mul(0x9e37_79b9_7f4a_7c15));
+        }
+        Self(h)
+    }
+
+    /// The next 64 random bits.
+    pub fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        mix(self.0)
+    }
+
+    /// A uniform value in [0, 1).
+    pub fn next_f64(&mut self) -> f64 {
+        (self.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+    }
+}
+
+/// A transition matrix prepared for sampling: each row's cumulative sums.
+pub struct Sampler<'a> {
+    matrix: &'a Csr,
+    cumulative: Vec<f64>,
+}
+
+impl<'a> Sampler<'a> {
+    /// Precomputes the cumulative row sums of `matrix`.
+    pub fn new(matrix: &'a Csr) -> Self {
+        let mut cumulative = Vec::with_capacity(matrix.nnz());
+        for r in 0..matrix.nrows() {
+            let mut acc = 0.0f64;
+            for &v in matrix.row(r).1 {
+                acc += v as f64;
+                cumulative.push(acc);
+            }
+        }
+        Self { matrix, cumulative }
+    }
+
+    /// One step from `from`; `None` when the row is empty (an isolated point).
+    pub fn step(&self, from: usize, rng: &mut WalkRng) -> Option<usize> {
+        let span = self.matrix.row_ptr[from]..self.matrix.row_ptr[from + 1];
+        if span.is_empty() {
+            return None;
+        }
+        let cum = &self.cumulative[span.clone()];
+        let total = *cum.last().expect("non-empty row");
+        let u = rng.next_f64() * total;
+        let k = cum.partition_point(|&c| c <= u).min(cum.len() - 1);
+        Some(self.matrix.cols[span.start + k] as usize)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn generators_differ_by_every_key_part() {
+        let base = WalkRng::new(1, 0, 0, 0, 0).next_u64();
+        for rng in [
+            WalkRng::new(2, 0, 0, 0, 0),
+            WalkRng::new(1, 1, 0, 0, 0),
+            WalkRng::new(1, 0, 1, 0, 0),
+            WalkRng::new(1, 0, 0, 1, 0),
+            WalkRng::new(1, 0, 0, 0, 1),
+        ] {
+            assert_ne!(rng.clone().next_u64(), base);
+        }
+    }
+
+    #[test]
+    fn steps_follow_the_row_distribution() {
+        let m = Csr::from_rows(vec![vec![(1, 0.25), (2, 0.75)], vec![(0, 1.0)], vec![]], 3);
+        let s = Sampler::new(&m);
+        let mut rng = WalkRng::new(7, 0, 0, 0, 0);
+        let hits = (0..20000)
+            .filter(|_| s.step(0, &mut rng) == Some(2))
+            .count();
+        assert!((hits as f64 / 20000.0 - 0.75).abs() < 0.02, "{hits}");
+        assert_eq!(s.step(1, &mut rng), Some(0));
+        assert_eq!(s.step(2, &mut rng), None);
+    }
+}

@@ -1,0 +1,250 @@
+//! The HSNE hierarchy: reproducibility, weights, extremes, cache.
+
+mod common;
+
+use hsne_volume::dr::cache;
+use hsne_volume::dr::hsne::StopReason;
+use hsne_volume::dr::influence::{influence_map, DEFAULT_THRESHOLD};
+use hsne_volume::dr::{build_hierarchy, Hierarchy, HierarchyParams, NoProgress};
+use hsne_volume::volume::phantom::{generate, PhantomParams};
+use hsne_volume::volume::{Normalisation, Volume};
+
+fn phantom(dims: [usize; 3], channels: usize) -> Volume {
+    let mut v = generate(&PhantomParams {
+        dims,
+        channels,
+        seed: 3,
+    })
+    .unwrap();
+    v.normalise(Normalisation::MinMax);
+    v
+}
+
+fn small_params(seed: u64) -> HierarchyParams {
+    let mut p = HierarchyParams::default();
+    p.knn.k = 30;
+    p.knn.exact_up_to = 0; // exercise HNSW even on small inputs
+    p.knn.recall_sample = 100;
+    p.hsne.seed = seed;
+    p
+}
+
+fn build(data: &[f32], d: usize, p: &HierarchyParams) -> Hierarchy {
+    build_hierarchy(data, d, None, p, &NoProgress).unwrap().0
+}
+
+fn on_threads<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> T {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .unwrap()
+        .install(f)
+}
+
+#[test]
+fn same_seed_is_bit_identical_on_one_and_two_threads_and_seeds_differ() {
+    let v = phantom([18, 16, 14], 8);
+    let p = small_params(11);
+    let one = on_threads(1, || build(v.attributes_slice(), 8, &p));
+    let two = on_threads(2, || build(v.attributes_slice(), 8, &p));
+    assert_eq!(one, two);
+    assert_eq!(one.levels.len(), 3, "{:?}", one.stopped);
+    // Identical files, byte for byte.
+    let dir = tempfile::tempdir().unwrap();
+    let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+    cache::save(&one, 7, &a).unwrap();
+    cache::save(&two, 7, &b).unwrap();
+    assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
+    // Another seed picks other landmarks.
+    let other = build(v.attributes_slice(), 8, &small_params(12));
+    assert_ne!(other.levels[0].original_voxel, one.levels[0].original_voxel);
+}
+
+#[test]
+fn levels_shrink_weights_add_up_and_classes_stay_apart() {
+    let v = phantom([20, 20, 20], 10);
+    let h = build(v.attributes_slice(), 10, &small_params(1));
+    let mut previous_total = h.voxels as f64;
+    for (i, level) in h.levels.iter().enumerate() {
+        let ratio = level.len() as f64 / h.points(i) as f64;
+        assert!(ratio > 0.02 && ratio < 0.6, "level {} ratio {ratio}", i + 1);
+        let total: f64 = level.weights.iter().map(|&w| w as f64).sum();
+        let expected = previous_total * (1.0 - level.unreached_share);
+        assert!(
+            (total - expected).abs() <= 1e-3 * expected,
+            "level {}: weights {total} vs {expected}",
+            i + 1
+        );
+        assert!(
+            level.unreached_share < 0.1,
+            "level {} unreached {}",
+            i + 1,
+            level.unreached_share
+        );
+        // Transition rows are stochastic.
+        for r in 0..level.transition.nrows() {
+            let s = level.transition.row_sum(r);
+            assert!(s == 0.0 || (s - 1.0).abs() < 1e-4, "row {r} sums to {s}");
+        }
+        // Landmarks keep their original voxel by composition.
+        let prev = &level.previous_index;
+        for (l, &ov) in level.original_voxel.iter().enumerate() {
+            let expect = if i == 0 {
+                prev[l]
+            } else {
+                h.levels[i - 1].original_voxel[prev[l] as usize]
+            };
+            assert_eq!(ov, expect);
+        }
+        previous_total = total;
+    }
+    // Influence rows are normalised and the max-influence landmark's own label usually
+    // matches the voxel's.
+    let labels = v.labels().unwrap();
+    let map = influence_map(&h.levels, 2, DEFAULT_THRESHOLD);
+    let best = map.max_influence();
+    let mut agree = 0;
+    for (vox, b) in best.iter().enumerate() {
+        let s = map.rows.row_sum(vox);
+        assert!(s == 0.0 || (s - 1.0).abs() < 1e-4);
+        if let Some(l) = b {
+            let lv = h.levels[1].original_voxel[*l as usize];
+            agree += (labels[lv as usize] == labels[vox]) as usize;
+        }
+    }
+    assert!(
+        agree as f64 / h.voxels as f64 > 0.8,
+        "label agreement {agree}"
+    );
+}
+
+#[test]
+fn extremes_duplicates_constant_tiny_and_huge_values() {
+    // All voxels identical: every distance is 0, rows fall back to uniform.
+    let same = vec![0.25f32; 300 * 4];
+    let h = build(&same, 4, &small_params(1));
+    assert_eq!(h.calibration.uniform_fallback, 300);
+    assert!(h.knn.sq_distances.iter().all(|&d| d == 0.0));
+    // Values near 1e30 and 1e-30 give the same hierarchy as the same data near 1.
+    let v = phantom([10, 10, 8], 5);
+    let base = build(v.attributes_slice(), 5, &small_params(2));
+    for scale in [2f32.powi(100), 2f32.powi(-100)] {
+        let scaled: Vec<f32> = v.attributes_slice().iter().map(|x| x * scale).collect();
+        let h = build(&scaled, 5, &small_params(2));
+        assert_eq!(h.levels, base.levels, "scale {scale}");
+    }
+    // NaN input is rejected.
+    let mut bad = v.attributes_slice().to_vec();
+    bad[3] = f32::NAN;
+    assert!(build_hierarchy(&bad, 5, None, &small_params(2), &NoProgress).is_err());
+}
+
+#[test]
+fn tiny_inputs_k_at_least_n_and_degenerate_levels() {
+    for n in [1usize, 2, 10] {
+        let data: Vec<f32> = (0..n * 3).map(|i| i as f32).collect();
+        let h = build(&data, 3, &HierarchyParams::default());
+        assert_eq!(h.knn.k, n - 1);
+        if n == 1 {
+            assert_eq!(h.stopped, Some(StopReason::TooFewPoints));
+            assert!(h.levels.is_empty());
+        }
+        // Whatever happens, it says why it stopped or built every level.
+        assert!(h.stopped.is_some() || h.levels.len() == 3, "n={n}");
+        if let Some(last) = h.levels.last() {
+            assert!(!last.is_empty());
+        }
+    }
+    // Two points: whichever way it ends, the reason is a clear sentence.
+    let h = build(&[0.0, 1.0], 1, &HierarchyParams::default());
+    if let Some(r) = &h.stopped {
+        assert!(r.to_string().contains("landmark"), "{r}");
+    }
+}
+
+#[test]
+fn cache_round_trip_and_damage_detection() {
+    let v = phantom([10, 9, 8], 4);
+    let h = build(v.attributes_slice(), 4, &small_params(5));
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("h.hsne");
+    cache::save(&h, 42, &path).unwrap();
+    assert_eq!(cache::load(&path, 42).unwrap(), h);
+    assert!(matches!(
+        cache::load(&path, 43),
+        Err(cache::CacheError::Stale { .. })
+    ));
+    let mut bytes = std::fs::read(&path).unwrap();
+    let middle = bytes.len() / 2;
+    bytes[middle] ^= 0xff;
+    std::fs::write(&path, &bytes).unwrap();
+    assert!(matches!(
+        cache::load(&path, 42),
+        Err(cache::CacheError::Corrupt { .. })
+    ));
+    bytes.truncate(middle);
+    std::fs::write(&path, &bytes).unwrap();
+    assert!(matches!(
+        cache::load(&path, 42),
+        Err(cache::CacheError::Corrupt { .. })
+    ));
+    assert!(matches!(
+        cache::load(&dir.path().join("none"), 42),
+        Err(cache::CacheError::Missing(_))
+    ));
+}
+
+#[test]
+fn preprocess_caches_and_rebuilds_a_damaged_cache() {
+    let dir = tempfile::tempdir().unwrap();
+    let c = dir.path().to_str().unwrap();
+    let args = [
+        "preprocess",
+        "phantom",
+        "--dims",
+        "12,10,9",
+        "--channels",
+        "6",
+        "--knn",
+        "20",
+        "--cache",
+        c,
+        "--json",
+    ];
+    let first = common::run(&args);
+    assert!(
+        first.status.success(),
+        "{}",
+        String::from_utf8_lossy(&first.stderr)
+    );
+    let j: serde_json::Value = serde_json::from_slice(&first.stdout).unwrap();
+    assert_eq!(j["cached"], false);
+    assert_eq!(j["levels"][0]["points"], 1080);
+    assert!(j["levels"][1]["points"].as_u64().unwrap() > 0);
+    assert!(j["levels"][0]["knn_recall"].as_f64().unwrap() > 0.9);
+    assert!(j["levels"][1]["seconds"]["influence_walks"].is_number());
+    let second = common::run(&args);
+    let j2: serde_json::Value = serde_json::from_slice(&second.stdout).unwrap();
+    assert_eq!(j2["cached"], true);
+    assert_eq!(j2["levels"], {
+        let mut l = j["levels"].clone();
+        for e in l.as_array_mut().unwrap() {
+            e["seconds"] = serde_json::Value::Null;
+        }
+        l
+    });
+    // Damage the file: it is detected and rebuilt.
+    let file = j["cache_file"].as_str().unwrap();
+    let mut bytes = std::fs::read(file).unwrap();
+    let n = bytes.len();
+    bytes[n - 10] ^= 0x55;
+    std::fs::write(file, &bytes).unwrap();
+    let third = common::run(&args);
+    let stderr = String::from_utf8_lossy(&third.stderr);
+    assert!(
+        stderr.contains("corrupt") && stderr.contains("rebuilding"),
+        "{stderr}"
+    );
+    let j3: serde_json::Value = serde_json::from_slice(&third.stdout).unwrap();
+    assert_eq!(j3["cached"], false);
+}
