@@ -4,6 +4,8 @@
 //! Without a display server or a GPU adapter the test is skipped with a printed reason;
 //! `HSNE_VOLUME_REQUIRE_GPU=1` (set by CI) turns that skip into a failure.
 
+#![cfg(feature = "viewer")]
+
 use std::path::Path;
 use std::process::Command;
 

@@ -14,7 +14,7 @@ pub struct DataArgs {
     #[arg(value_name = "DATA")]
     pub data: Vec<String>,
     /// Phantom grid size X,Y,Z.
-    #[arg(long, value_parser = parse_dims, default_value = "64,64,64")]
+    #[arg(long, value_parser = parse_dims, default_value = "48,48,48")]
     pub dims: [usize; 3],
     /// Phantom attributes per voxel.
     #[arg(long, default_value_t = PhantomParams::DEFAULT_CHANNELS)]
@@ -123,4 +123,32 @@ pub fn parse_size(s: &str) -> Result<(u32, u32), String> {
         _ => Err(format!("{p:?} is not a positive whole number")),
     };
     Ok((num(w)?, num(h)?))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct Probe {
+        #[command(flatten)]
+        data: DataArgs,
+    }
+
+    #[test]
+    fn cli_defaults_are_the_phantom_defaults() {
+        let p = Probe::parse_from(["probe"]);
+        assert_eq!(p.data.dims, PhantomParams::DEFAULT_DIMS);
+        assert_eq!(p.data.channels, PhantomParams::DEFAULT_CHANNELS);
+        assert_eq!(p.data.seed, PhantomParams::DEFAULT_SEED);
+    }
+
+    #[test]
+    fn parses_dims_and_sizes() {
+        assert_eq!(parse_dims("3, 4,5"), Ok([3, 4, 5]));
+        assert!(parse_dims("3,4").is_err() && parse_dims("a,b,c").is_err());
+        assert_eq!(parse_size("800x600"), Ok((800, 600)));
+        assert!(parse_size("0x600").is_err() && parse_size("800").is_err());
+    }
 }

@@ -13,7 +13,7 @@ pub struct PhantomArgs {
     #[arg(long, value_name = "DIR")]
     out: PathBuf,
     /// Grid size X,Y,Z.
-    #[arg(long, value_parser = parse_dims, default_value = "64,64,64")]
+    #[arg(long, value_parser = parse_dims, default_value = "48,48,48")]
     dims: [usize; 3],
     /// Attributes per voxel.
     #[arg(long, default_value_t = phantom::PhantomParams::DEFAULT_CHANNELS)]

@@ -21,6 +21,8 @@ pub struct DescentParams {
     pub min_change: f64,
     /// How many of a neighbour's own neighbours are looked at (nearest first).
     pub sample: usize,
+    /// How many of a point's own neighbours (nearest first) are expanded per round.
+    pub expand: usize,
     /// Reverse neighbours kept per point.
     pub reverse: usize,
     /// Seed of the random start candidates.
@@ -32,8 +34,12 @@ impl Default for DescentParams {
         Self {
             max_rounds: 12,
             min_change: 0.001,
-            sample: 40,
-            reverse: 30,
+            // Measured on the phantom (32³ and 48³, k = 90): expanding the 15 nearest
+            // neighbours fully reaches the recall of expanding all 90 by 40 in two thirds
+            // of the time.
+            sample: 90,
+            expand: 15,
+            reverse: 15,
             seed: 1,
         }
     }
@@ -135,6 +141,10 @@ pub fn build(
         });
     progress.finish();
 
+    // Rounds read one graph and write the other; the two swap.
+    let mut next_nbr = vec![0u32; n * k];
+    let mut next_dist = vec![0f32; n * k];
+    let mut next_fresh = vec![false; n * k];
     let mut rounds = 0;
     for round in 0..params.max_rounds {
         rounds = round + 1;
@@ -153,17 +163,21 @@ pub fn build(
         }
         let sample = params.sample.min(k);
         let (nbr_ref, dist_ref, fresh_ref) = (&nbr, &dist, &fresh);
-        let results: Vec<(Vec<(f32, u32)>, Vec<bool>, usize)> = (0..n)
-            .into_par_iter()
+        let changed: usize = next_nbr
+            .par_chunks_mut(k)
+            .zip(next_dist.par_chunks_mut(k))
+            .zip(next_fresh.par_chunks_mut(k))
+            .enumerate()
             .map_init(
-                || vec![u32::MAX; n],
-                |stamp, p| {
+                || (vec![u32::MAX; n], Vec::new(), Vec::new()),
+                |(stamp, cand, scored), (p, ((out_nbr, out_dist), out_fresh))| {
                     let own = &nbr_ref[p * k..(p + 1) * k];
+                    let own_dist = &dist_ref[p * k..(p + 1) * k];
                     stamp[p] = p as u32;
                     for &q in own {
                         stamp[q as usize] = p as u32;
                     }
-                    let mut cand: Vec<u32> = Vec::new();
+                    cand.clear();
                     let mut take = |q: usize, only_fresh: bool, cand: &mut Vec<u32>| {
                         let row = &nbr_ref[q * k..q * k + sample];
                         let fr = &fresh_ref[q * k..q * k + sample];
@@ -174,63 +188,51 @@ pub fn build(
                             }
                         }
                     };
-                    for j in 0..k {
-                        let q = own[j] as usize;
-                        take(q, !fresh_ref[p * k + j], &mut cand);
+                    for j in 0..params.expand.min(k) {
+                        take(own[j] as usize, !fresh_ref[p * k + j], cand);
                     }
                     for &q in &rev[p * params.reverse..(p + 1) * params.reverse] {
                         if q == u32::MAX {
                             break;
                         }
-                        take(q as usize, true, &mut cand);
+                        take(q as usize, true, cand);
                     }
-                    let old: Vec<(f32, u32)> = own
-                        .iter()
-                        .zip(&dist_ref[p * k..(p + 1) * k])
-                        .map(|(&q, &dq)| (dq, q))
-                        .collect();
                     // Only candidates that beat the current k-th neighbour can enter the row.
-                    let worst = old[k - 1];
-                    let mut scored: Vec<(f32, u32)> = cand
-                        .iter()
-                        .map(|&c| (sq_dist(point(p), point(c as usize)), c))
-                        .filter(|e| cmp(e, &worst).is_lt())
-                        .collect();
+                    let worst = (own_dist[k - 1], own[k - 1]);
+                    scored.clear();
+                    scored.extend(
+                        cand.iter()
+                            .map(|&c| (sq_dist(point(p), point(c as usize)), c))
+                            .filter(|e| cmp(e, &worst).is_lt()),
+                    );
                     scored.sort_unstable_by(cmp);
                     // Merge the sorted candidates into the sorted row, keeping k.
-                    let mut merged = Vec::with_capacity(k);
-                    let mut is_new = Vec::with_capacity(k);
                     let (mut i, mut j, mut changed) = (0, 0, 0);
-                    while merged.len() < k {
+                    for slot in 0..k {
                         let take_new = j < scored.len()
-                            && (i >= old.len() || cmp(&scored[j], &old[i]).is_lt());
+                            && (i >= k || cmp(&scored[j], &(own_dist[i], own[i])).is_lt());
                         if take_new {
-                            merged.push(scored[j]);
-                            is_new.push(true);
+                            (out_dist[slot], out_nbr[slot]) = scored[j];
+                            out_fresh[slot] = true;
                             changed += 1;
                             j += 1;
                         } else {
-                            merged.push(old[i]);
-                            is_new.push(false);
+                            out_dist[slot] = own_dist[i];
+                            out_nbr[slot] = own[i];
+                            out_fresh[slot] = false;
                             i += 1;
                         }
                     }
                     if p % 4096 == 0 {
                         progress.advance(4096);
                     }
-                    (merged, is_new, changed)
+                    changed
                 },
             )
-            .collect();
-        let mut changed = 0usize;
-        for (p, (row, is_new, c)) in results.into_iter().enumerate() {
-            for j in 0..k {
-                nbr[p * k + j] = row[j].1;
-                dist[p * k + j] = row[j].0;
-                fresh[p * k + j] = is_new[j];
-            }
-            changed += c;
-        }
+            .sum();
+        std::mem::swap(&mut nbr, &mut next_nbr);
+        std::mem::swap(&mut dist, &mut next_dist);
+        std::mem::swap(&mut fresh, &mut next_fresh);
         progress.finish();
         progress.message(&format!(
             "kNN graph: descent round {}: {changed} of {} entries changed",

@@ -214,6 +214,16 @@ fn areas_of_influence(
                     None => dropped += 1,
                 }
             }
+            // Merge repeated hits now: 100 entries per point would not fit for millions.
+            hits.sort_unstable_by_key(|h| h.0);
+            hits.dedup_by(|later, first| {
+                let same = later.0 == first.0;
+                if same {
+                    first.1 += later.1;
+                }
+                same
+            });
+            hits.shrink_to_fit();
             if d % 8192 == 0 {
                 progress.advance(8192.min(t.nrows() as u64));
             }

@@ -39,7 +39,8 @@ impl WalkRng {
 /// A transition matrix prepared for sampling: each row's cumulative sums.
 pub struct Sampler<'a> {
     matrix: &'a Csr,
-    cumulative: Vec<f64>,
+    /// Per-entry cumulative row sums (f32 halves the memory of the largest matrix, T⁰).
+    cumulative: Vec<f32>,
 }
 
 impl<'a> Sampler<'a> {
@@ -50,7 +51,7 @@ impl<'a> Sampler<'a> {
             let mut acc = 0.0f64;
             for &v in matrix.row(r).1 {
                 acc += v as f64;
-                cumulative.push(acc);
+                cumulative.push(acc as f32);
             }
         }
         Self { matrix, cumulative }
@@ -64,7 +65,7 @@ impl<'a> Sampler<'a> {
         }
         let cum = &self.cumulative[span.clone()];
         let total = *cum.last().expect("non-empty row");
-        let u = rng.next_f64() * total;
+        let u = (rng.next_f64() * total as f64) as f32;
         let k = cum.partition_point(|&c| c <= u).min(cum.len() - 1);
         Some(self.matrix.cols[span.start + k] as usize)
     }

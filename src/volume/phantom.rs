@@ -55,9 +55,9 @@ pub struct PhantomParams {
 }
 
 impl PhantomParams {
-    /// Default grid: the whole pipeline reaches an interactive TF on it within about a
-    /// minute on two cores.
-    pub const DEFAULT_DIMS: [usize; 3] = [64, 64, 64];
+    /// Default grid (110,592 voxels): `preprocess` builds its hierarchy in under a minute on
+    /// two cores, so the first run reaches an interactive TF quickly.
+    pub const DEFAULT_DIMS: [usize; 3] = [48, 48, 48];
     /// The thesis's Dataset 1 grid (5,941,250 voxels), for benchmarks.
     pub const THESIS_DIMS: [usize; 3] = [194, 175, 175];
     /// Default attribute count, like the thesis's 26-marker tissue data.
