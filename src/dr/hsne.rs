@@ -144,23 +144,31 @@ fn walk_end_counts(t: &Csr, scale: usize, p: &HsneParams, progress: &dyn Progres
         .fold(
             || vec![0u32; n],
             |mut counts, chunk| {
+                let mut at = vec![0usize; p.walks];
+                let mut rngs = Vec::with_capacity(p.walks);
                 for start in chunk * CHUNK..((chunk + 1) * CHUNK).min(n) {
-                    for w in 0..p.walks {
-                        let mut rng = WalkRng::new(
+                    // All walks of a point advance in lockstep: their memory reads are
+                    // independent, so the CPU overlaps the cache misses.
+                    rngs.clear();
+                    rngs.extend((0..p.walks).map(|w| {
+                        WalkRng::new(
                             p.seed,
                             STREAM_SELECTION,
                             scale as u64,
                             start as u64,
                             w as u64,
-                        );
-                        let mut at = start;
-                        for _ in 0..p.walk_length {
-                            match sampler.step(at, &mut rng) {
-                                Some(next) => at = next,
-                                None => break,
+                        )
+                    }));
+                    at.iter_mut().for_each(|a| *a = start);
+                    for _ in 0..p.walk_length {
+                        for (a, rng) in at.iter_mut().zip(rngs.iter_mut()) {
+                            if let Some(next) = sampler.step(*a, rng) {
+                                *a = next;
                             }
                         }
-                        counts[at] += 1;
+                    }
+                    for &a in &at {
+                        counts[a] += 1;
                     }
                 }
                 progress.advance(((chunk + 1) * CHUNK).min(n) as u64 - (chunk * CHUNK) as u64);
@@ -192,28 +200,34 @@ fn areas_of_influence(
         .into_par_iter()
         .map(|d| {
             let mut hits: Vec<(u32, f32)> = Vec::new();
-            let mut dropped = 0u32;
             let share = 1.0 / p.aoi_walks as f32;
-            for w in 0..p.aoi_walks {
-                let mut rng =
-                    WalkRng::new(p.seed, STREAM_INFLUENCE, scale as u64, d as u64, w as u64);
-                let mut at = d;
-                let mut reached = None;
-                for _ in 0..p.aoi_max_steps {
-                    match sampler.step(at, &mut rng) {
-                        Some(next) => at = next,
-                        None => break,
-                    }
-                    if landmark_of[at] != u32::MAX {
-                        reached = Some(landmark_of[at]);
-                        break;
-                    }
+            // Walks advance in lockstep (see walk_end_counts); `active` holds the walks still
+            // looking for a landmark.
+            let mut active: Vec<(usize, WalkRng)> = (0..p.aoi_walks)
+                .map(|w| {
+                    let rng =
+                        WalkRng::new(p.seed, STREAM_INFLUENCE, scale as u64, d as u64, w as u64);
+                    (d, rng)
+                })
+                .collect();
+            for _ in 0..p.aoi_max_steps {
+                if active.is_empty() {
+                    break;
                 }
-                match reached {
-                    Some(l) => hits.push((l, share)),
-                    None => dropped += 1,
-                }
+                active.retain_mut(|(at, rng)| match sampler.step(*at, rng) {
+                    None => false,
+                    Some(next) => {
+                        *at = next;
+                        if landmark_of[next] != u32::MAX {
+                            hits.push((landmark_of[next], share));
+                            false
+                        } else {
+                            true
+                        }
+                    }
+                });
             }
+            let dropped = (p.aoi_walks - hits.len()) as u32;
             // Merge repeated hits now: 100 entries per point would not fit for millions.
             hits.sort_unstable_by_key(|h| h.0);
             hits.dedup_by(|later, first| {
