@@ -142,7 +142,7 @@ pub fn build(
     progress: &dyn Progress,
 ) -> (KnnGraph, KnnReport, KnnSeconds) {
     let mut seconds = KnnSeconds::default();
-    let n = if d == 0 { 0 } else { data.len() / d };
+    let n = data.len().checked_div(d).unwrap_or(0);
     let k = params.k.min(n.saturating_sub(1));
     if k == 0 {
         let report = KnnReport {

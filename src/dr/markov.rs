@@ -29,7 +29,8 @@ pub fn calibrate_row(sq_distances: &[f32], perplexity: f64, out: &mut [f64]) -> 
         .iter()
         .map(|&d| d as f64 - d_min)
         .fold(0.0f64, f64::max);
-    if !(scale > 0.0) {
+    // NaN-safe: a range that is not positive (or not a number) cannot be calibrated.
+    if scale.is_nan() || scale <= 0.0 {
         return false;
     }
     for _ in 0..MAX_ITERATIONS {
