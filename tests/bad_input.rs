@@ -6,7 +6,7 @@ use std::path::Path;
 
 /// Runs `export DATA... --npy OUT` and checks it fails cleanly without creating OUT.
 fn export_fails(data: &[&Path], needle: &str) {
-    let dir = tempfile::tempdir().unwrap();
+    let dir = common::tempdir();
     let out_path = dir.path().join("out.npy");
     let mut args = vec!["export".to_string()];
     args.extend(data.iter().map(|p| p.to_str().unwrap().to_string()));
@@ -23,10 +23,10 @@ fn edited(
     name: &str,
     new_name: &str,
     edit: impl FnOnce(&mut Vec<u8>),
-) -> (tempfile::TempDir, std::path::PathBuf) {
+) -> (common::TempDir, std::path::PathBuf) {
     let mut bytes = std::fs::read(common::data(name)).unwrap();
     edit(&mut bytes);
-    let dir = tempfile::tempdir().unwrap();
+    let dir = common::tempdir();
     let path = dir.path().join(new_name);
     std::fs::write(&path, bytes).unwrap();
     (dir, path)
@@ -118,7 +118,7 @@ fn channel_grids_that_do_not_match() {
 #[test]
 fn nan_and_inf_voxels_are_counted_and_can_be_replaced() {
     export_fails(&[&common::data("nonfinite.nii.gz")], "3 voxel value(s)");
-    let dir = tempfile::tempdir().unwrap();
+    let dir = common::tempdir();
     let out_path = dir.path().join("fixed.npy");
     let out = common::run(&[
         "export",
@@ -143,7 +143,7 @@ fn nan_and_inf_voxels_are_counted_and_can_be_replaced() {
 
 #[test]
 fn bad_raw_sidecars() {
-    let dir = tempfile::tempdir().unwrap();
+    let dir = common::tempdir();
     let json = dir.path().join("v.json");
     std::fs::write(
         &json,
@@ -164,7 +164,7 @@ fn bad_raw_sidecars() {
 
 #[test]
 fn phantom_refuses_bad_sizes_and_writes_nothing() {
-    let dir = tempfile::tempdir().unwrap();
+    let dir = common::tempdir();
     let out_dir = dir.path().join("ph");
     for dims in ["0,4,4", "100000,100000,100000"] {
         let out = common::run(&[
@@ -198,7 +198,7 @@ fn phantom_refuses_bad_sizes_and_writes_nothing() {
 fn export_without_an_output_or_labels_says_so() {
     let out = common::run(&["export", "phantom", "--dims", "4,4,4"]);
     common::assert_clean_failure(&out, "nothing to export");
-    let dir = tempfile::tempdir().unwrap();
+    let dir = common::tempdir();
     let p = dir.path().join("l.npy");
     let out = common::run(&[
         "export",

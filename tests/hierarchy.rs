@@ -50,7 +50,7 @@ fn same_seed_is_bit_identical_on_one_and_two_threads_and_seeds_differ() {
     assert_eq!(one, two);
     assert_eq!(one.levels.len(), 3, "{:?}", one.stopped);
     // Identical files, byte for byte.
-    let dir = tempfile::tempdir().unwrap();
+    let dir = common::tempdir();
     let (a, b) = (dir.path().join("a"), dir.path().join("b"));
     cache::save(&one, 7, &a).unwrap();
     cache::save(&two, 7, &b).unwrap();
@@ -166,7 +166,7 @@ fn tiny_inputs_k_at_least_n_and_degenerate_levels() {
 fn cache_round_trip_and_damage_detection() {
     let v = phantom([10, 9, 8], 4);
     let h = build(v.attributes_slice(), 4, &small_params(5));
-    let dir = tempfile::tempdir().unwrap();
+    let dir = common::tempdir();
     let path = dir.path().join("h.hsne");
     cache::save(&h, 42, &path).unwrap();
     assert_eq!(cache::load(&path, 42).unwrap(), h);
@@ -196,7 +196,7 @@ fn cache_round_trip_and_damage_detection() {
 
 #[test]
 fn preprocess_caches_and_rebuilds_a_damaged_cache() {
-    let dir = tempfile::tempdir().unwrap();
+    let dir = common::tempdir();
     let c = dir.path().to_str().unwrap();
     let args = [
         "preprocess",

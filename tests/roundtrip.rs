@@ -7,7 +7,7 @@ use hsne_volume::volume::{load_sources, nifti_io, DataSource, LoadOptions, Norma
 
 #[test]
 fn phantom_nifti_round_trip_is_identical() {
-    let dir = tempfile::tempdir().unwrap();
+    let dir = common::tempdir();
     let out = common::run(&[
         "phantom",
         "--out",
@@ -51,7 +51,7 @@ fn phantom_nifti_round_trip_is_identical() {
 
 #[test]
 fn single_channel_volume_round_trips_as_3d() {
-    let dir = tempfile::tempdir().unwrap();
+    let dir = common::tempdir();
     let v = generate(&PhantomParams {
         dims: [6, 5, 4],
         channels: 1,
@@ -70,7 +70,7 @@ fn single_channel_volume_round_trips_as_3d() {
 
 #[test]
 fn raw_with_sidecar_reads_both_layouts() {
-    let dir = tempfile::tempdir().unwrap();
+    let dir = common::tempdir();
     let v = generate(&PhantomParams {
         dims: [5, 4, 3],
         channels: 3,
@@ -124,7 +124,7 @@ fn raw_with_sidecar_reads_both_layouts() {
 
 #[test]
 fn npy_export_holds_the_normalised_attributes() {
-    let dir = tempfile::tempdir().unwrap();
+    let dir = common::tempdir();
     let npy = dir.path().join("a.npy");
     let labels = dir.path().join("l.npy");
     let out = common::run(&[

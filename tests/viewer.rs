@@ -6,6 +6,8 @@
 
 #![cfg(feature = "viewer")]
 
+mod common;
+
 use std::path::Path;
 use std::process::Command;
 
@@ -30,7 +32,7 @@ fn run_viewer(args: &[&str]) -> Option<std::process::Output> {
         skip("no DISPLAY and no xvfb-run (install xvfb)");
         return None;
     }
-    let runtime = tempfile::tempdir().unwrap();
+    let runtime = common::tempdir();
     #[cfg(unix)]
     {
         use std::os::unix::fs::PermissionsExt;
@@ -74,7 +76,7 @@ fn screenshot_pixels(path: &Path) -> image::RgbImage {
 
 #[test]
 fn viewer_window_screenshot_shows_the_volume() {
-    let dir = tempfile::tempdir().unwrap();
+    let dir = common::tempdir();
     let shot = dir.path().join("viewer.png");
     let Some(_) = run_viewer(&[
         "view",

@@ -66,8 +66,10 @@ fn chain_one(
         if row.is_empty() {
             return row;
         }
-        acc.clear();
-        acc.resize(next.len(), 0.0);
+        // Entries are reset as they are read, so the buffer only ever needs growing.
+        if acc.len() < next.len() {
+            acc.resize(next.len(), 0.0);
+        }
         let mut theta = threshold;
         let mut out = Vec::new();
         for _attempt in 0..4 {

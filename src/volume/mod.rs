@@ -265,6 +265,29 @@ impl Volume {
     }
 }
 
+/// Refuses NaN/±Inf values (counting them, naming `source`) unless `replace`, which sets them
+/// to 0.
+pub fn handle_non_finite(
+    values: &mut [f32],
+    replace: bool,
+    source: &std::path::Path,
+) -> Result<(), VolumeError> {
+    let bad = count_non_finite(values);
+    if bad > 0 {
+        if !replace {
+            return Err(VolumeError::NonFinite {
+                count: bad,
+                what: source.display().to_string(),
+            });
+        }
+        values
+            .iter_mut()
+            .filter(|v| !v.is_finite())
+            .for_each(|v| *v = 0.0);
+    }
+    Ok(())
+}
+
 /// Counts NaN and ±Inf values.
 pub fn count_non_finite(values: &[f32]) -> usize {
     values.iter().filter(|v| !v.is_finite()).count()

@@ -3,7 +3,7 @@
 //! channel. `scl_slope`/`scl_inter` are applied when set (a slope of 0 or NaN means "not set",
 //! as in the NIfTI standard and nibabel).
 
-use super::{check_allocation, count_non_finite, SpacingUnit, Volume, VolumeError};
+use super::{check_allocation, SpacingUnit, Volume, VolumeError};
 use ndarray::{Array2, ArrayView3, ArrayView4, ShapeBuilder};
 use nifti::writer::WriterOptions;
 use nifti::{Endianness, NiftiHeader, NiftiObject, NiftiType, ReaderOptions};
@@ -293,20 +293,7 @@ fn stem_of(path: &Path) -> String {
 /// `replace_non_finite`, which sets them to 0.
 pub fn read_volume(path: &Path, replace_non_finite: bool) -> Result<Volume, VolumeError> {
     let Decoded { info, mut values } = read_decoded(path)?;
-    let bad = count_non_finite(&values);
-    if bad > 0 {
-        if !replace_non_finite {
-            return Err(VolumeError::NonFinite {
-                count: bad,
-                what: path.display().to_string(),
-            });
-        }
-        values.par_iter_mut().for_each(|v| {
-            if !v.is_finite() {
-                *v = 0.0
-            }
-        });
-    }
+    super::handle_non_finite(&mut values, replace_non_finite, path)?;
     let stem = stem_of(path);
     let names = if info.channels == 1 {
         vec![stem]

@@ -13,7 +13,7 @@
 //! required: `channels` defaults to 1, `spacing` to 1, `layout` to interleaved, `file` to the
 //! sidecar's name with `.raw`, and channel names to `channel_0`, `channel_1`, ...
 
-use super::{check_allocation, count_non_finite, SpacingUnit, Volume, VolumeError};
+use super::{check_allocation, SpacingUnit, Volume, VolumeError};
 use ndarray::Array2;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -207,19 +207,7 @@ pub fn read_volume(path: &Path, replace_non_finite: bool) -> Result<Volume, Volu
             }
         }),
     }
-    let bad = count_non_finite(&values);
-    if bad > 0 {
-        if !replace_non_finite {
-            return Err(VolumeError::NonFinite {
-                count: bad,
-                what: data_path.display().to_string(),
-            });
-        }
-        values
-            .iter_mut()
-            .filter(|v| !v.is_finite())
-            .for_each(|v| *v = 0.0);
-    }
+    super::handle_non_finite(&mut values, replace_non_finite, &data_path)?;
     let names = sidecar
         .channel_names
         .clone()

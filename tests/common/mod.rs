@@ -33,3 +33,37 @@ pub fn assert_clean_failure(out: &Output, needle: &str) {
         "stderr lacks {needle:?}: {stderr}"
     );
 }
+
+/// A temporary folder removed on drop. Written here rather than taken from the `tempfile`
+/// crate, whose default features change `rustix`'s and so force a second build of Bevy for
+/// tests.
+pub struct TempDir(PathBuf);
+
+impl TempDir {
+    /// The folder.
+    pub fn path(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+/// A fresh, empty temporary folder.
+pub fn tempdir() -> TempDir {
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    static NEXT: AtomicUsize = AtomicUsize::new(0);
+    let n = NEXT.fetch_add(1, Ordering::Relaxed);
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.subsec_nanos());
+    let dir = std::env::temp_dir().join(format!(
+        "hsne-volume-test-{}-{n}-{nanos}",
+        std::process::id()
+    ));
+    std::fs::create_dir_all(&dir).expect("create a temporary folder");
+    TempDir(dir)
+}
