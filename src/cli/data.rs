@@ -19,7 +19,8 @@ pub struct DataArgs {
     /// Phantom attributes per voxel.
     #[arg(long, default_value_t = PhantomParams::DEFAULT_CHANNELS)]
     pub channels: usize,
-    /// Phantom random seed.
+    /// Random seed of the phantom; `preprocess` also seeds its random walks with it unless
+    /// --hsne-seed is given.
     #[arg(long, default_value_t = PhantomParams::DEFAULT_SEED)]
     pub seed: u64,
     /// Replace NaN and infinite voxel values with 0 instead of refusing the file.

@@ -273,9 +273,11 @@ fn next_transition(influence: &Csr, weights: &[f32], prune: f32) -> Csr {
                         acc[k as usize] += f * idk as f64;
                     }
                 }
-                touched.sort_unstable();
+                // `touched` is in first-touch order, fixed by the loops above, so the sums
+                // below do not depend on threads; only the few survivors of the pruning are
+                // sorted (by from_rows).
                 let total: f64 = touched.iter().map(|&k| acc[k as usize]).sum();
-                let mut row: Vec<(u32, f32)> = Vec::with_capacity(touched.len());
+                let mut row: Vec<(u32, f32)> = Vec::new();
                 if total > 0.0 {
                     for &k in touched.iter() {
                         let v = acc[k as usize] / total;
