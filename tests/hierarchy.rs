@@ -248,3 +248,33 @@ fn preprocess_caches_and_rebuilds_a_damaged_cache() {
     let j3: serde_json::Value = serde_json::from_slice(&third.stdout).unwrap();
     assert_eq!(j3["cached"], false);
 }
+
+#[test]
+fn a_level_with_one_landmark_or_none_stops_the_hierarchy_clearly() {
+    use hsne_volume::dr::hsne::{build_levels, HsneParams};
+    use hsne_volume::dr::sparse::Csr;
+    let n = 50u32;
+    // A star: every leaf steps to the hub, the hub to any leaf. After 15 (odd) steps every
+    // walk from a leaf sits on the hub, so the hub is the only landmark.
+    let mut rows = vec![(1..n)
+        .map(|l| (l, 1.0 / (n - 1) as f32))
+        .collect::<Vec<_>>()];
+    rows.extend((1..n).map(|_| vec![(0u32, 1.0f32)]));
+    let star = Csr::from_rows(rows, n as usize);
+    let levels = build_levels(&star, &HsneParams::default(), &NoProgress);
+    assert_eq!(levels.levels.len(), 1);
+    assert_eq!(levels.levels[0].original_voxel, vec![0]);
+    let reason = levels.stopped.expect("stops after one landmark");
+    assert_eq!(reason, StopReason::SingleLandmark { scale: 1 });
+    assert!(reason.to_string().contains("single landmark"), "{reason}");
+    // A directed cycle: every point ends exactly 15 walks, never more than 22: no landmark.
+    let cycle = Csr::from_rows(
+        (0..n).map(|i| vec![((i + 1) % n, 1.0f32)]).collect(),
+        n as usize,
+    );
+    let levels = build_levels(&cycle, &HsneParams::default(), &NoProgress);
+    assert!(levels.levels.is_empty());
+    let reason = levels.stopped.expect("stops without landmarks");
+    assert_eq!(reason, StopReason::NoLandmarks { scale: 1 });
+    assert!(reason.to_string().contains("no landmarks"), "{reason}");
+}
