@@ -74,7 +74,8 @@ pub fn load_sources(sources: &[DataSource], options: &LoadOptions) -> Result<Vol
     let Some((first, rest)) = sources.split_first() else {
         return Err(VolumeError::InvalidParameter("no data given".into()));
     };
-    // Check every header's grid before reading any voxel, so mismatches fail fast.
+    // Each further NIfTI file's header is checked before its voxels are read, so a
+    // mismatched grid fails before the (possibly large) read.
     let mut volume = load_one(first, options)?;
     for source in rest {
         if let DataSource::Nifti(p) = source {
