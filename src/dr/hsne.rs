@@ -250,9 +250,9 @@ fn areas_of_influence(
 }
 
 /// Tˢ[l][k] = Σ_d I(d,l)·I(d,k)·w(d) for l ≠ k, row-normalised, pruned at `prune`, normalised
-/// again. Each row accumulates in a fixed order, so the result does not depend on threads.
-fn next_transition(influence: &Csr, weights: &[f32], prune: f32) -> Csr {
-    let by_landmark = influence.transpose();
+/// again (`by_landmark` is `influence` transposed). Each row accumulates in a fixed order, so
+/// the result does not depend on threads.
+fn next_transition(influence: &Csr, by_landmark: &Csr, weights: &[f32], prune: f32) -> Csr {
     let landmarks = influence.ncols;
     let rows: Vec<Vec<(u32, f32)>> = (0..landmarks)
         .into_par_iter()
@@ -361,7 +361,7 @@ pub fn build_levels(t0: &Csr, params: &HsneParams, progress: &dyn Progress) -> L
             .zip(weights)
             .map(|(&k, &w)| k as f64 / params.aoi_walks as f64 * w as f64)
             .sum();
-        let transition = next_transition(&influence, weights, params.prune);
+        let transition = next_transition(&influence, &by_landmark, weights, params.prune);
         let original_voxel = chosen
             .iter()
             .map(|&i| originals.map_or(i, |o| o[i as usize]))

@@ -224,17 +224,12 @@ fn finish(
     mut seconds: KnnSeconds,
 ) -> (KnnGraph, KnnReport, KnnSeconds) {
     let k = graph.k;
-    let exact = false;
     let clock = std::time::Instant::now();
-    let (recall, sample) = if exact {
-        (1.0, 0)
-    } else {
-        measure_recall(data, d, &graph, params.recall_sample, progress)
-    };
+    let (recall, sample) = measure_recall(data, d, &graph, params.recall_sample, progress);
     seconds.recall = clock.elapsed().as_secs_f64();
     let report = KnnReport {
         k,
-        exact,
+        exact: false,
         recall,
         recall_sample: sample,
     };
@@ -337,6 +332,21 @@ mod tests {
     use super::*;
     use crate::dr::progress::NoProgress;
 
+    /// Builds the graph on a pool of `threads` threads.
+    fn build_on(
+        threads: usize,
+        data: &[f32],
+        d: usize,
+        grid: Option<[usize; 3]>,
+        params: &KnnParams,
+    ) -> (KnnGraph, KnnReport, KnnSeconds) {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(|| build(data, d, grid, params, &NoProgress))
+    }
+
     fn grid_points(n: usize, d: usize) -> Vec<f32> {
         (0..n * d)
             .map(|i| ((i * 7919) % 1000) as f32 / 1000.0)
@@ -374,13 +384,7 @@ mod tests {
             recall_sample: 200,
             ..Default::default()
         };
-        let run = |threads| {
-            rayon::ThreadPoolBuilder::new()
-                .num_threads(threads)
-                .build()
-                .unwrap()
-                .install(|| build(&data, 4, None, &params, &NoProgress))
-        };
+        let run = |threads| build_on(threads, &data, 4, None, &params);
         let (g1, r1, _) = run(1);
         let (g2, r2, _) = run(2);
         assert_eq!(g1, g2);
@@ -397,13 +401,7 @@ mod tests {
             recall_sample: 300,
             ..Default::default()
         };
-        let run = |threads| {
-            rayon::ThreadPoolBuilder::new()
-                .num_threads(threads)
-                .build()
-                .unwrap()
-                .install(|| build(&data, 5, Some([20, 20, 10]), &params, &NoProgress))
-        };
+        let run = |threads| build_on(threads, &data, 5, Some([20, 20, 10]), &params);
         let (g1, r1, _) = run(1);
         let (g2, r2, _) = run(2);
         assert_eq!(g1, g2);
