@@ -3,8 +3,8 @@
 //! embedding, and ray-marched renderings of the volume with that transfer function.
 //!
 //! The crate is layered so that data flows one way:
-//! [`volume`] (grids of attributes, loaders, writers, the built-in phantom) → `dr` (kNN graph,
-//! HSNE, t-SNE) → `mapping` (level maps, NN backends) → `tf` (transfer functions) → `render`
+//! [`volume`] (grids of attributes, loaders, writers, the built-in phantom) → [`dr`] (kNN graph,
+//! HSNE, t-SNE) → [`mapping`] (level maps, NN backends) → [`tf`] (transfer functions) → [`render`]
 //! (CPU reference renderer, image metrics) → [`app`] (the Bevy viewer, behind the `viewer`
 //! feature). Only [`app`] imports Bevy; everything above it is plain Rust over
 //! ndarray/rayon/glam and is tested and benchmarked without a window. [`cli`] holds the
@@ -12,6 +12,9 @@
 
 pub mod cli;
 pub mod dr;
+pub mod mapping;
+pub mod render;
+pub mod tf;
 pub mod volume;
 
 #[cfg(feature = "viewer")]
