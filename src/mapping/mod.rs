@@ -1,1 +1,343 @@
 //! Level maps: which landmark stands for each voxel at the selected level, and the nearest-neighbour backends of the full-data renderer.
+//!
+//! [`LandmarkSet`] holds the landmarks' attribute rows in the two layouts the searches want
+//! (row-major for single distances, blocks of eight landmarks for brute-force scans), padded
+//! to a multiple of eight channels so that every distance is a run of 8-lane chunks.
+//! [`LevelMaps`] holds the per-voxel maps of one level (nearest landmark, max-influence
+//! landmark) and the landmark kNN graph. Three [`NearestLandmark`] backends answer the
+//! full-data renderer's query "which landmark is this sample?": [`ExactBackend`] (the accuracy
+//! reference), [`HnswBackend`] and [`CellBackend`].
+//!
+//! Every backend and map computes squared distances with the same arithmetic
+//! ([`sq_dist`]: eight partial sums over the channels, channel `c` going to sum `c mod 8`,
+//! combined in a fixed tree) and breaks ties towards the lower landmark index, so their answers
+//! can be compared bit for bit.
+
+mod cell;
+mod error;
+mod exact;
+mod hnsw;
+mod maps;
+
+pub use cell::{CellBackend, CellParams};
+pub use error::MappingError;
+pub use exact::ExactBackend;
+pub use hnsw::{HnswBackend, HnswParams};
+pub use maps::{
+    every_nth_voxel, max_influence_map, nearest_landmark_map, voxel_positions, weighted_positions,
+    LandmarkGraph, LevelMaps, MapSeconds, PositionRule, DEFAULT_GRAPH_K,
+};
+
+use crate::volume::Volume;
+
+/// Lanes of every distance chunk.
+pub const LANES: usize = 8;
+
+/// `channels` rounded up to a multiple of [`LANES`]: the length of every padded attribute row
+/// and of every sample handed to a backend.
+pub fn padded_len(channels: usize) -> usize {
+    channels.div_ceil(LANES) * LANES
+}
+
+/// The fixed combination of the eight partial sums: both distance kernels end with it, so
+/// that they agree to the bit.
+#[inline(always)]
+fn reduce8(a: [f32; 8]) -> f32 {
+    ((a[0] + a[4]) + (a[1] + a[5])) + ((a[2] + a[6]) + (a[3] + a[7]))
+}
+
+/// Squared Euclidean distance between two padded rows (same length, a multiple of
+/// [`LANES`]); channel `c` accumulates into partial sum `c mod 8`.
+#[inline(always)]
+pub fn sq_dist(a: &[f32], b: &[f32]) -> f32 {
+    let mut acc = [0.0f32; LANES];
+    for (x, y) in a.chunks_exact(LANES).zip(b.chunks_exact(LANES)) {
+        for j in 0..LANES {
+            let d = x[j] - y[j];
+            acc[j] += d * d;
+        }
+    }
+    reduce8(acc)
+}
+
+/// The squared distances from padded `q` to the eight landmarks of one block (layout
+/// `block[channel][lane]`); lane by lane the same arithmetic as [`sq_dist`].
+#[inline(always)]
+fn block_distances(block: &[[f32; LANES]], q: &[f32]) -> [f32; LANES] {
+    let mut acc = [[0.0f32; LANES]; LANES];
+    for (xs, qs) in block.chunks_exact(LANES).zip(q.chunks_exact(LANES)) {
+        for j in 0..LANES {
+            let qj = qs[j];
+            for lane in 0..LANES {
+                let d = xs[j][lane] - qj;
+                acc[j][lane] += d * d;
+            }
+        }
+    }
+    let mut out = [0.0f32; LANES];
+    for (lane, o) in out.iter_mut().enumerate() {
+        *o = reduce8(std::array::from_fn(|j| acc[j][lane]));
+    }
+    out
+}
+
+/// The attribute rows of one level's landmarks.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LandmarkSet {
+    channels: usize,
+    stride: usize,
+    original_voxel: Vec<u32>,
+    /// L × stride, zero-padded.
+    rows: Vec<f32>,
+    /// ⌈L/8⌉ × stride chunks of eight lanes; lanes past L are +∞ so they are never nearest.
+    blocks: Vec<[f32; LANES]>,
+}
+
+impl LandmarkSet {
+    /// The landmarks whose own voxels are `original_voxel`, reading their attributes from the
+    /// N × `channels` voxel-major block `attributes`.
+    pub fn new(
+        attributes: &[f32],
+        channels: usize,
+        original_voxel: &[u32],
+    ) -> Result<Self, MappingError> {
+        if original_voxel.is_empty() {
+            return Err(MappingError::NoLandmarks);
+        }
+        if channels == 0 || attributes.len() % channels != 0 {
+            return Err(MappingError::LengthMismatch {
+                what: "attribute block vs channel count",
+                expected: channels,
+                found: attributes.len(),
+            });
+        }
+        let voxels = attributes.len() / channels;
+        let stride = padded_len(channels);
+        let mut rows = vec![0.0f32; original_voxel.len() * stride];
+        for (row, &v) in rows.chunks_exact_mut(stride).zip(original_voxel) {
+            let v = v as usize;
+            if v >= voxels {
+                return Err(MappingError::IndexOutOfRange {
+                    what: "landmark voxel",
+                    index: v,
+                    len: voxels,
+                });
+            }
+            row[..channels].copy_from_slice(&attributes[v * channels..(v + 1) * channels]);
+        }
+        let nblocks = original_voxel.len().div_ceil(LANES);
+        let mut blocks = vec![[f32::INFINITY; LANES]; nblocks * stride];
+        for (l, row) in rows.chunks_exact(stride).enumerate() {
+            let (b, lane) = (l / LANES, l % LANES);
+            for (c, &x) in row.iter().enumerate() {
+                blocks[b * stride + c][lane] = x;
+            }
+        }
+        Ok(Self {
+            channels,
+            stride,
+            original_voxel: original_voxel.to_vec(),
+            rows,
+            blocks,
+        })
+    }
+
+    /// [`Self::new`] over a volume's attributes.
+    pub fn from_volume(volume: &Volume, original_voxel: &[u32]) -> Result<Self, MappingError> {
+        Self::new(
+            volume.attributes_slice(),
+            volume.channel_count(),
+            original_voxel,
+        )
+    }
+
+    /// Number of landmarks L.
+    pub fn len(&self) -> usize {
+        self.original_voxel.len()
+    }
+
+    /// Always false: a set has at least one landmark.
+    pub fn is_empty(&self) -> bool {
+        self.original_voxel.is_empty()
+    }
+
+    /// Attributes per landmark D.
+    pub fn channels(&self) -> usize {
+        self.channels
+    }
+
+    /// Length of a padded row, [`padded_len`]`(D)`.
+    pub fn stride(&self) -> usize {
+        self.stride
+    }
+
+    /// Each landmark's own voxel.
+    pub fn original_voxel(&self) -> &[u32] {
+        &self.original_voxel
+    }
+
+    /// Landmark `l`'s padded attribute row.
+    #[inline(always)]
+    pub fn row(&self, l: usize) -> &[f32] {
+        &self.rows[l * self.stride..(l + 1) * self.stride]
+    }
+
+    /// Copies the first D values of `sample` into `out` (length [`Self::stride`]) and zeroes
+    /// the padding.
+    pub fn pad_into(&self, sample: &[f32], out: &mut [f32]) {
+        out[..self.channels].copy_from_slice(&sample[..self.channels]);
+        out[self.channels..].iter_mut().for_each(|x| *x = 0.0);
+    }
+
+    /// The exact nearest landmark of padded `q` and its squared distance (ties: lower index),
+    /// by a brute-force scan in blocks of eight landmarks.
+    pub fn nearest(&self, q: &[f32]) -> (u32, f32) {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU supports AVX2, checked just above.
+                return unsafe { self.nearest_avx2(q) };
+            }
+        }
+        self.nearest_generic(q)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn nearest_avx2(&self, q: &[f32]) -> (u32, f32) {
+        // The same code as the generic path, compiled for 256-bit lanes; the arithmetic (no
+        // fused multiply-add) and therefore every result are identical.
+        self.nearest_generic(q)
+    }
+
+    #[inline(always)]
+    fn nearest_generic(&self, q: &[f32]) -> (u32, f32) {
+        let mut best = (f32::INFINITY, u32::MAX);
+        for (b, block) in self.blocks.chunks_exact(self.stride).enumerate() {
+            let d = block_distances(block, q);
+            // Lanes in index order with a strict comparison keep the lower index on ties.
+            for (lane, &dl) in d.iter().enumerate() {
+                if dl < best.0 {
+                    best = (dl, (b * LANES + lane) as u32);
+                }
+            }
+        }
+        if best.1 == u32::MAX {
+            // Only when every distance is NaN or +∞ (a non-finite query): any answer is as
+            // good as another, take the first.
+            best = (f32::INFINITY, 0);
+        }
+        (best.1, best.0)
+    }
+
+    /// The `k` nearest landmarks of padded `q` other than `exclude`, nearest first (ties:
+    /// lower index), by the same scan.
+    pub fn k_nearest(&self, q: &[f32], k: usize, exclude: Option<u32>) -> Vec<u32> {
+        let mut top: Vec<(f32, u32)> = Vec::with_capacity(k + 1);
+        if k == 0 {
+            return Vec::new();
+        }
+        for (b, block) in self.blocks.chunks_exact(self.stride).enumerate() {
+            let d = block_distances(block, q);
+            for (lane, &dl) in d.iter().enumerate() {
+                let id = (b * LANES + lane) as u32;
+                if id as usize >= self.len() || Some(id) == exclude {
+                    continue;
+                }
+                if top.len() == k && !((dl, id) < *top.last().expect("k > 0")) {
+                    continue;
+                }
+                let at = top.partition_point(|e| *e < (dl, id));
+                top.insert(at, (dl, id));
+                top.truncate(k);
+            }
+        }
+        top.into_iter().map(|e| e.1).collect()
+    }
+}
+
+/// The eight voxels around a ray sample and their trilinear weights: what a backend may use
+/// besides the interpolated attributes.
+///
+/// Corner `c` (bit 0 = +x, bit 1 = +y, bit 2 = +z) is voxel `corners[c]`; weights are ≥ 0
+/// and sum to 1. At the volume's faces (and for a one-voxel-thick axis) corners repeat.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct CellContext {
+    /// Voxel index of each corner.
+    pub corners: [u32; 8],
+    /// Trilinear weight of each corner.
+    pub weights: [f32; 8],
+}
+
+/// A nearest-landmark search for the full-data renderer.
+///
+/// `sample` is the interpolated attribute vector padded with zeros to
+/// [`padded_len`]`(D)`; `ctx` names the voxels it was interpolated from. A backend that can
+/// answer from `ctx` alone says so through [`Self::needs_sample`], and the renderer then skips
+/// the interpolation and passes an unspecified `sample`.
+pub trait NearestLandmark: Send + Sync {
+    /// Short name for reports (`exact`, `hnsw`, `cell`).
+    fn name(&self) -> &'static str;
+
+    /// Number of landmarks; every answer is below it.
+    fn landmark_count(&self) -> usize;
+
+    /// Attributes per voxel the backend was built for.
+    fn channels(&self) -> usize;
+
+    /// Voxels of the volume the backend's per-voxel maps index, when it has any (the renderer
+    /// refuses a volume of another size).
+    fn voxel_count(&self) -> Option<usize> {
+        None
+    }
+
+    /// Whether [`Self::nearest`] reads `sample` for this cell.
+    fn needs_sample(&self, ctx: &CellContext) -> bool {
+        let _ = ctx;
+        true
+    }
+
+    /// The landmark of one sample.
+    fn nearest(&self, sample: &[f32], ctx: &CellContext) -> u32;
+
+    /// The landmarks of a batch: `samples` holds `ctxs.len()` padded samples back to back.
+    /// One dynamic call per batch instead of per sample; backends override it to compile their
+    /// inner loop once for the batch.
+    fn nearest_batch(&self, samples: &[f32], ctxs: &[CellContext], out: &mut [u32]) {
+        let stride = padded_len(self.channels());
+        for ((s, ctx), o) in samples.chunks_exact(stride).zip(ctxs).zip(out.iter_mut()) {
+            *o = self.nearest(s, ctx);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn block_scan_agrees_with_single_distances_to_the_bit() {
+        let d = 13;
+        let n = 37;
+        let attrs: Vec<f32> = (0..n * d)
+            .map(|i| ((i * 7919 % 1000) as f32 / 997.0).sin())
+            .collect();
+        let ids: Vec<u32> = (0..n as u32).step_by(2).collect();
+        let set = LandmarkSet::new(&attrs, d, &ids).unwrap();
+        assert_eq!(set.stride(), 16);
+        let mut q = vec![0.0; set.stride()];
+        for v in 0..n {
+            set.pad_into(&attrs[v * d..(v + 1) * d], &mut q);
+            let (l, dist) = set.nearest(&q);
+            let brute = (0..set.len())
+                .map(|l| (sq_dist(set.row(l), &q), l as u32))
+                .fold((f32::INFINITY, 0), |a, b| if b < a { b } else { a });
+            assert_eq!((dist.to_bits(), l), (brute.0.to_bits(), brute.1));
+            let knn = set.k_nearest(&q, 3, Some(l));
+            assert_eq!(knn.len(), 3);
+            assert!(!knn.contains(&l));
+        }
+        assert!(LandmarkSet::new(&attrs, d, &[]).is_err());
+        assert!(LandmarkSet::new(&attrs, d, &[n as u32]).is_err());
+    }
+}

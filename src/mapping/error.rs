@@ -1,0 +1,47 @@
+//! Why a level map or NN backend could not be built.
+
+/// Errors of the mapping layer.
+#[derive(Debug, thiserror::Error)]
+pub enum MappingError {
+    /// A level needs at least one landmark.
+    #[error("the level has no landmarks")]
+    NoLandmarks,
+    /// Two inputs that must agree in length do not.
+    #[error("{what}: expected {expected}, found {found}")]
+    LengthMismatch {
+        /// What was being matched.
+        what: &'static str,
+        /// Expected length.
+        expected: usize,
+        /// Length given.
+        found: usize,
+    },
+    /// An index points past the end of what it indexes.
+    #[error("{what}: index {index} out of range (length {len})")]
+    IndexOutOfRange {
+        /// What was being indexed.
+        what: &'static str,
+        /// The index.
+        index: usize,
+        /// The length of the indexed list.
+        len: usize,
+    },
+    /// The chosen level does not exist.
+    #[error("level {level} does not exist (the hierarchy has levels 1..={levels})")]
+    NoSuchLevel {
+        /// The level asked for.
+        level: usize,
+        /// Levels the hierarchy has.
+        levels: usize,
+    },
+    /// A backend parameter is out of its range.
+    #[error("{name} = {value} is out of range ({allowed})")]
+    BadParameter {
+        /// The parameter.
+        name: &'static str,
+        /// Its value.
+        value: usize,
+        /// What is allowed.
+        allowed: &'static str,
+    },
+}

@@ -1,0 +1,326 @@
+//! The per-level maps (METHOD.md section 4): nearest landmark of every voxel, the landmark
+//! kNN graph, the max-influence landmark of every voxel and the 2D positions derived from it.
+
+use super::{CellBackend, CellParams, ExactBackend, LandmarkSet, MappingError};
+use crate::dr::hsne::LandmarkLevel;
+use crate::dr::influence::{influence_map, InfluenceMap};
+use crate::volume::Volume;
+use rayon::prelude::*;
+use std::time::Instant;
+
+/// Neighbours per landmark in the landmark graph: enough for the cell backend's descent to
+/// reach ≥ 99 % agreement with the exact search on the phantom, small enough for a GPU buffer.
+pub const DEFAULT_GRAPH_K: usize = 12;
+
+/// The exact nearest landmark (Euclidean in attribute space, ties to the lower index) of every
+/// voxel of the N × `channels` block `attributes`, by parallel brute force.
+pub fn nearest_landmark_map(attributes: &[f32], landmarks: &LandmarkSet) -> Vec<u32> {
+    let d = landmarks.channels();
+    attributes
+        .par_chunks_exact(d)
+        .map_init(
+            || vec![0.0f32; landmarks.stride()],
+            |q, x| {
+                landmarks.pad_into(x, q);
+                landmarks.nearest(q).0
+            },
+        )
+        .collect()
+}
+
+/// Exact k-nearest-neighbour lists between landmarks (self excluded, nearest first).
+#[derive(Debug, Clone, PartialEq)]
+pub struct LandmarkGraph {
+    k: usize,
+    rows: usize,
+    /// L × k, row `l` lists landmark `l`'s neighbours.
+    neighbours: Vec<u32>,
+}
+
+impl LandmarkGraph {
+    /// The exact graph with `k` neighbours per landmark (fewer when the level has ≤ k
+    /// landmarks), by parallel brute force.
+    pub fn exact(landmarks: &LandmarkSet, k: usize) -> Self {
+        let k = k.min(landmarks.len() - 1);
+        let neighbours = (0..landmarks.len())
+            .into_par_iter()
+            .flat_map_iter(|l| landmarks.k_nearest(landmarks.row(l), k, Some(l as u32)))
+            .collect();
+        Self {
+            k,
+            rows: landmarks.len(),
+            neighbours,
+        }
+    }
+
+    /// Neighbours per landmark.
+    pub fn k(&self) -> usize {
+        self.k
+    }
+
+    /// Number of landmarks.
+    pub fn len(&self) -> usize {
+        self.rows
+    }
+
+    /// True when the graph has no rows.
+    pub fn is_empty(&self) -> bool {
+        self.rows == 0
+    }
+
+    /// Landmark `l`'s neighbours, nearest first.
+    #[inline(always)]
+    pub fn neighbours(&self, l: usize) -> &[u32] {
+        &self.neighbours[l * self.k..(l + 1) * self.k]
+    }
+
+    /// All lists back to back (L × k), as a GPU buffer wants them.
+    pub fn as_slice(&self) -> &[u32] {
+        &self.neighbours
+    }
+}
+
+/// The max-influence landmark of every voxel; voxels whose influence row is empty fall back
+/// to their nearest landmark `nearest[v]`.
+pub fn max_influence_map(
+    influence: &InfluenceMap,
+    nearest: &[u32],
+) -> Result<Vec<u32>, MappingError> {
+    if influence.rows.nrows() != nearest.len() {
+        return Err(MappingError::LengthMismatch {
+            what: "influence rows vs voxels",
+            expected: nearest.len(),
+            found: influence.rows.nrows(),
+        });
+    }
+    Ok(influence
+        .max_influence()
+        .into_iter()
+        .zip(nearest)
+        .map(|(m, &n)| m.unwrap_or(n))
+        .collect())
+}
+
+/// How a voxel gets its 2D position for the 2D-position renderer.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PositionRule {
+    /// The embedding position of its max-influence landmark (the thesis's renderer).
+    #[default]
+    MaxInfluence,
+    /// Σ influence × position over its influence row (the thesis's discussed alternative).
+    WeightedAverage,
+}
+
+fn check_embedding(embedding: &[[f32; 2]], landmarks: usize) -> Result<(), MappingError> {
+    if embedding.len() != landmarks {
+        return Err(MappingError::LengthMismatch {
+            what: "embedding positions vs landmarks",
+            expected: landmarks,
+            found: embedding.len(),
+        });
+    }
+    Ok(())
+}
+
+/// Each voxel at the embedding position of its landmark `landmark_of[v]`.
+pub fn voxel_positions(
+    landmark_of: &[u32],
+    embedding: &[[f32; 2]],
+) -> Result<Vec<[f32; 2]>, MappingError> {
+    landmark_of
+        .par_iter()
+        .map(|&l| {
+            embedding
+                .get(l as usize)
+                .copied()
+                .ok_or(MappingError::IndexOutOfRange {
+                    what: "voxel's landmark in the embedding",
+                    index: l as usize,
+                    len: embedding.len(),
+                })
+        })
+        .collect()
+}
+
+/// Each voxel at Σ influence × position over its (normalised) influence row; voxels with an
+/// empty row sit at their nearest landmark's position.
+pub fn weighted_positions(
+    influence: &InfluenceMap,
+    nearest: &[u32],
+    embedding: &[[f32; 2]],
+) -> Result<Vec<[f32; 2]>, MappingError> {
+    check_embedding(embedding, influence.rows.ncols)?;
+    if influence.rows.nrows() != nearest.len() {
+        return Err(MappingError::LengthMismatch {
+            what: "influence rows vs voxels",
+            expected: nearest.len(),
+            found: influence.rows.nrows(),
+        });
+    }
+    let fallback = voxel_positions(nearest, embedding)?;
+    Ok((0..nearest.len())
+        .into_par_iter()
+        .map(|v| {
+            let (cols, vals) = influence.rows.row(v);
+            let sum: f64 = vals.iter().map(|&w| w as f64).sum();
+            if sum <= 0.0 {
+                return fallback[v];
+            }
+            let mut p = [0.0f64; 2];
+            for (&l, &w) in cols.iter().zip(vals) {
+                let e = embedding[l as usize];
+                p[0] += w as f64 * e[0] as f64;
+                p[1] += w as f64 * e[1] as f64;
+            }
+            // Rows are normalised already; dividing again only absorbs rounding.
+            [(p[0] / sum) as f32, (p[1] / sum) as f32]
+        })
+        .collect())
+}
+
+/// `ceil(voxels / step)` voxel indices 0, step, 2·step, …: a synthetic landmark set for timing
+/// NN queries without building a hierarchy. Not an HSNE level: its landmarks are spread
+/// evenly over the grid, not over the data's structure.
+pub fn every_nth_voxel(voxels: usize, step: usize) -> Vec<u32> {
+    (0..voxels).step_by(step.max(1)).map(|v| v as u32).collect()
+}
+
+/// Seconds spent building each map.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct MapSeconds {
+    /// Landmark rows and the per-voxel nearest landmark.
+    pub nearest: f64,
+    /// The landmark kNN graph.
+    pub graph: f64,
+    /// The influence chain and the max-influence landmark.
+    pub influence: f64,
+}
+
+/// Everything the renderers need from one level besides its embedding and TF.
+#[derive(Debug, Clone)]
+pub struct LevelMaps {
+    /// The level's landmark rows.
+    pub landmarks: LandmarkSet,
+    /// Nearest landmark (attribute space) of every voxel.
+    pub nearest: Vec<u32>,
+    /// Landmark kNN graph of the cell backend.
+    pub graph: LandmarkGraph,
+    /// Max-influence landmark of every voxel (nearest landmark where the chain is empty, and
+    /// everywhere when the maps were built without influence).
+    pub max_influence: Vec<u32>,
+    /// Voxels whose max-influence landmark fell back to the nearest one.
+    pub fallback_voxels: usize,
+    /// Build time of each part.
+    pub seconds: MapSeconds,
+}
+
+impl LevelMaps {
+    /// The maps of level `level` (1-based, as in [`influence_map`]) of `levels`, with
+    /// influence threshold `threshold` and `graph_k` graph neighbours.
+    pub fn for_level(
+        volume: &Volume,
+        levels: &[LandmarkLevel],
+        level: usize,
+        threshold: f32,
+        graph_k: usize,
+    ) -> Result<Self, MappingError> {
+        if level == 0 || level > levels.len() {
+            return Err(MappingError::NoSuchLevel {
+                level,
+                levels: levels.len(),
+            });
+        }
+        if levels[0].influence.nrows() != volume.voxel_count() {
+            return Err(MappingError::LengthMismatch {
+                what: "hierarchy voxels vs volume voxels",
+                expected: volume.voxel_count(),
+                found: levels[0].influence.nrows(),
+            });
+        }
+        let clock = Instant::now();
+        let influence = influence_map(levels, level, threshold);
+        let seconds = clock.elapsed().as_secs_f64();
+        let mut maps = Self::build(
+            volume,
+            &levels[level - 1].original_voxel,
+            Some(&influence),
+            graph_k,
+        )?;
+        maps.seconds.influence += seconds;
+        Ok(maps)
+    }
+
+    /// The maps of the landmarks whose voxels are `original_voxel`; without `influence` the
+    /// max-influence map is the nearest-landmark map.
+    pub fn build(
+        volume: &Volume,
+        original_voxel: &[u32],
+        influence: Option<&InfluenceMap>,
+        graph_k: usize,
+    ) -> Result<Self, MappingError> {
+        let mut seconds = MapSeconds::default();
+        let clock = Instant::now();
+        let landmarks = LandmarkSet::from_volume(volume, original_voxel)?;
+        let nearest = nearest_landmark_map(volume.attributes_slice(), &landmarks);
+        seconds.nearest = clock.elapsed().as_secs_f64();
+        let clock = Instant::now();
+        let graph = LandmarkGraph::exact(&landmarks, graph_k);
+        seconds.graph = clock.elapsed().as_secs_f64();
+        let clock = Instant::now();
+        let (max_influence, fallback_voxels) = match influence {
+            Some(inf) => {
+                if inf.rows.ncols != landmarks.len() {
+                    return Err(MappingError::LengthMismatch {
+                        what: "influence columns vs landmarks",
+                        expected: landmarks.len(),
+                        found: inf.rows.ncols,
+                    });
+                }
+                let m = max_influence_map(inf, &nearest)?;
+                let fallback = (0..m.len())
+                    .filter(|&v| inf.rows.row_ptr[v] == inf.rows.row_ptr[v + 1])
+                    .count();
+                (m, fallback)
+            }
+            None => (nearest.clone(), 0),
+        };
+        seconds.influence = clock.elapsed().as_secs_f64();
+        Ok(Self {
+            landmarks,
+            nearest,
+            graph,
+            max_influence,
+            fallback_voxels,
+            seconds,
+        })
+    }
+
+    /// Per-voxel 2D positions under `rule`. [`PositionRule::WeightedAverage`] needs the
+    /// influence map the maps were built from; without it the max-influence rule is used.
+    pub fn positions(
+        &self,
+        embedding: &[[f32; 2]],
+        rule: PositionRule,
+        influence: Option<&InfluenceMap>,
+    ) -> Result<Vec<[f32; 2]>, MappingError> {
+        check_embedding(embedding, self.landmarks.len())?;
+        match (rule, influence) {
+            (PositionRule::WeightedAverage, Some(inf)) => {
+                weighted_positions(inf, &self.nearest, embedding)
+            }
+            _ => voxel_positions(&self.max_influence, embedding),
+        }
+    }
+
+    /// The exact backend over this level.
+    pub fn exact(&self) -> ExactBackend<'_> {
+        ExactBackend::new(&self.landmarks)
+    }
+
+    /// The cell backend over this level (fails only if the public fields were edited into
+    /// disagreement).
+    pub fn cell(&self, params: CellParams) -> Result<CellBackend<'_>, MappingError> {
+        CellBackend::new(&self.landmarks, &self.nearest, &self.graph, params)
+    }
+}

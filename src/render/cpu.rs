@@ -1,0 +1,763 @@
+//! The CPU reference ray caster, both modes (METHOD.md section 6).
+//!
+//! Geometry: the renderer marches in *voxel coordinates*, where voxel `i`'s centre sits at `i`
+//! and the volume's box spans `[-0.5, dims - 0.5]`; a world point `w` (box `[0, dims·spacing]`)
+//! is `w / spacing - 0.5` there, so anisotropic spacing stretches the box as it should. A ray's
+//! parameter is arc length in voxel coordinates, and the step Δs is measured in it: a step of
+//! 0.5 advances half a voxel along any axis-aligned ray. Samples lie at segment midpoints,
+//! `t_enter + (k + ½)·Δs` for every such `t < t_exit`, so an axis-aligned ray through X voxels
+//! at Δs = 0.5 takes exactly 2X samples (and a step longer than twice the path takes none).
+//! A camera inside the box starts its rays at the eye.
+//!
+//! Reconstruction is trilinear between voxel centres with clamp-to-edge (samples in the
+//! outer half voxel take the face's values), over all D attributes (full mode) or over the
+//! per-voxel 2D positions (position mode). Classification comes after interpolation: full mode
+//! takes the RGBA of the sample's landmark, position mode looks the TF raster up (nearest by
+//! default, bilinear on request, both on premultiplied texels). Compositing is front to back,
+//! `C' += (1 − α')·αᵢ·cᵢ`, `α' += (1 − α')·αᵢ`, with `αᵢ = 1 − (1 − α_tf)^(Δs / 1 voxel)`
+//! applied once per landmark (or texel) before the frame rather than per sample. Rays stop
+//! once `α' ≥ early_termination` unless it is 1.0 or more; the background shows through
+//! `(1 − α')`.
+//!
+//! Work is split into 16×16-pixel tiles run by rayon; every pixel is computed alone, so the
+//! image does not depend on the thread count. Each ray is processed in chunks of samples
+//! (8, 16, … up to 64 while early termination can stop it, 64 otherwise), stage by stage,
+//! which is how the stage timings are taken: one clock read per stage and chunk (≈ 1 ns per
+//! sample), summed over all threads, so the stage seconds add up to CPU time, not wall time.
+
+use super::camera::Camera;
+use super::RenderError;
+use crate::mapping::{padded_len, CellContext, NearestLandmark};
+use crate::tf::{RasterFilter, Rgba, TfRaster};
+use crate::volume::Volume;
+use glam::Vec3;
+use image::RgbImage;
+use rayon::prelude::*;
+use std::time::Instant;
+
+/// The default step, in voxels (the thesis setting).
+pub const DEFAULT_STEP: f32 = 0.5;
+/// Rays stop once their accumulated opacity reaches this.
+pub const DEFAULT_EARLY_TERMINATION: f32 = 0.99;
+/// Largest image side.
+pub const MAX_IMAGE_SIDE: u32 = 16384;
+
+const TILE: u32 = 16;
+const FIRST_CHUNK: usize = 8;
+const MAX_CHUNK: usize = 64;
+
+/// Frame settings besides camera and mode.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct RenderSettings {
+    /// Image width in pixels.
+    pub width: u32,
+    /// Image height in pixels.
+    pub height: u32,
+    /// Step between samples in voxels, > 0.
+    pub step: f32,
+    /// Accumulated opacity at which a ray stops, in (0, 1]; 1.0 never stops a ray early.
+    pub early_termination: f32,
+    /// RGB behind the volume.
+    pub background: [f32; 3],
+    /// Keep the landmark (full mode) or voxel (nearest-voxel mode) of every composited sample,
+    /// for [`super::metrics::sample_agreement`].
+    pub record_samples: bool,
+}
+
+impl Default for RenderSettings {
+    fn default() -> Self {
+        Self {
+            width: 512,
+            height: 512,
+            step: DEFAULT_STEP,
+            early_termination: DEFAULT_EARLY_TERMINATION,
+            background: [0.0; 3],
+            record_samples: false,
+        }
+    }
+}
+
+/// What colours a sample.
+#[derive(Clone, Copy)]
+pub enum Mode<'a> {
+    /// Full-data mode: interpolate all attributes, find the sample's landmark with `backend`,
+    /// take `colours[landmark]` (one RGBA per landmark).
+    Full {
+        /// The nearest-landmark search.
+        backend: &'a dyn NearestLandmark,
+        /// One RGBA per landmark.
+        colours: &'a [Rgba],
+    },
+    /// 2D-position mode: interpolate the per-voxel embedding positions and look `raster` up.
+    Position {
+        /// One embedding position per voxel.
+        positions: &'a [[f32; 2]],
+        /// The TF raster.
+        raster: &'a TfRaster,
+        /// Raster filter.
+        filter: RasterFilter,
+    },
+    /// Ground truth: each sample takes `colours[labels[v]]` of its nearest voxel `v` (no
+    /// interpolation), e.g. the phantom's labels under [`crate::tf::labels::LabelTf`].
+    NearestVoxel {
+        /// One class label per voxel.
+        labels: &'a [u32],
+        /// One RGBA per label; labels past the end are transparent.
+        colours: &'a [Rgba],
+    },
+}
+
+/// Counts and per-stage times of one frame.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct RenderStats {
+    /// Rays cast (pixels).
+    pub rays: u64,
+    /// Rays that met the volume's box.
+    pub rays_hit: u64,
+    /// Samples composited.
+    pub samples: u64,
+    /// Samples whose attributes were interpolated (full mode; the cell backend's
+    /// uniform-cell shortcut skips the rest).
+    pub interpolated: u64,
+    /// Rays stopped by early termination.
+    pub terminated_early: u64,
+    /// Pixel → ray, ray–box intersection (nanoseconds summed over threads).
+    pub ray_setup_ns: u64,
+    /// Sample positions, corner voxels and weights, trilinear reconstruction.
+    pub interpolation_ns: u64,
+    /// Nearest-landmark search (full), raster lookup (position) or nearest voxel (ground
+    /// truth), with the colour fetch.
+    pub classify_ns: u64,
+    /// Front-to-back compositing, termination test and sample recording.
+    pub compositing_ns: u64,
+    /// Wall-clock seconds of the frame.
+    pub wall_seconds: f64,
+    /// Rayon threads that rendered it.
+    pub threads: usize,
+}
+
+impl RenderStats {
+    fn add(&mut self, o: &RenderStats) {
+        self.rays += o.rays;
+        self.rays_hit += o.rays_hit;
+        self.samples += o.samples;
+        self.interpolated += o.interpolated;
+        self.terminated_early += o.terminated_early;
+        self.ray_setup_ns += o.ray_setup_ns;
+        self.interpolation_ns += o.interpolation_ns;
+        self.classify_ns += o.classify_ns;
+        self.compositing_ns += o.compositing_ns;
+    }
+
+    /// Nanoseconds per composited sample over all stages (CPU time).
+    pub fn ns_per_sample(&self) -> f64 {
+        let total =
+            self.ray_setup_ns + self.interpolation_ns + self.classify_ns + self.compositing_ns;
+        total as f64 / self.samples.max(1) as f64
+    }
+}
+
+/// The id of every composited sample, ray by ray.
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub struct SampleIds {
+    /// Pixel `p`'s ids are `ids[offsets[p]..offsets[p + 1]]` (row-major pixels).
+    pub offsets: Vec<usize>,
+    /// Landmark (full mode) or voxel (nearest-voxel mode) ids, front to back; empty in
+    /// position mode, which has no per-sample id.
+    pub ids: Vec<u32>,
+}
+
+impl SampleIds {
+    /// Number of pixels.
+    pub fn pixels(&self) -> usize {
+        self.offsets.len().saturating_sub(1)
+    }
+
+    /// Pixel `p`'s sample ids, front to back.
+    pub fn pixel(&self, p: usize) -> &[u32] {
+        &self.ids[self.offsets[p]..self.offsets[p + 1]]
+    }
+}
+
+/// A rendered frame.
+#[derive(Debug, Clone)]
+pub struct Frame {
+    /// 8-bit RGB, row 0 at the top.
+    pub image: RgbImage,
+    /// Counts and stage times.
+    pub stats: RenderStats,
+    /// Per-sample ids when [`RenderSettings::record_samples`] was set.
+    pub samples: Option<SampleIds>,
+}
+
+/// Straight RGBA → premultiplied RGBA with the opacity corrected for a step of `step` voxels;
+/// non-finite values count as 0 and everything is clamped to [0, 1].
+fn corrected(c: Rgba, step: f32) -> [f32; 4] {
+    let clean = |x: f32| {
+        if x.is_finite() {
+            x.clamp(0.0, 1.0)
+        } else {
+            0.0
+        }
+    };
+    let a = clean(c[3]);
+    let a = if step == 1.0 {
+        a
+    } else {
+        1.0 - (1.0 - a).powf(step)
+    };
+    [clean(c[0]) * a, clean(c[1]) * a, clean(c[2]) * a, a]
+}
+
+/// The voxel grid in voxel coordinates.
+#[derive(Debug, Clone, Copy)]
+struct Grid {
+    dims: [usize; 3],
+    strides: [usize; 3],
+}
+
+impl Grid {
+    /// Corner voxels and trilinear weights at voxel-coordinate point `p`, clamp-to-edge.
+    #[inline(always)]
+    fn context(&self, p: [f32; 3]) -> CellContext {
+        let mut base = 0usize;
+        let mut off = [0usize; 3];
+        let mut f = [0.0f32; 3];
+        for a in 0..3 {
+            let hi = self.dims[a] - 1;
+            if hi == 0 {
+                continue;
+            }
+            let x = p[a].clamp(0.0, hi as f32);
+            let i = (x as usize).min(hi - 1);
+            f[a] = x - i as f32;
+            base += i * self.strides[a];
+            off[a] = self.strides[a];
+        }
+        let wx = [1.0 - f[0], f[0]];
+        let wy = [1.0 - f[1], f[1]];
+        let wz = [1.0 - f[2], f[2]];
+        let mut ctx = CellContext::default();
+        for c in 0..8 {
+            let (bx, by, bz) = (c & 1, (c >> 1) & 1, (c >> 2) & 1);
+            ctx.corners[c] = (base + bx * off[0] + by * off[1] + bz * off[2]) as u32;
+            ctx.weights[c] = wx[bx] * wy[by] * wz[bz];
+        }
+        ctx
+    }
+
+    /// The voxel whose centre is nearest to `p` (per-axis rounding, which is nearest in any
+    /// axis-scaled metric, so anisotropic spacing changes nothing).
+    #[inline(always)]
+    fn nearest_voxel(&self, p: [f32; 3]) -> u32 {
+        let mut v = 0usize;
+        for a in 0..3 {
+            let hi = self.dims[a] - 1;
+            let i = ((p[a].clamp(0.0, hi as f32) + 0.5) as usize).min(hi);
+            v += i * self.strides[a];
+        }
+        v as u32
+    }
+
+    /// Entry and exit arc lengths of the ray `o + t·d` (unit `d`) through the box, from
+    /// t = 0 on; `None` when it misses.
+    #[inline]
+    fn intersect(&self, o: Vec3, d: Vec3) -> Option<(f32, f32)> {
+        let (mut t0, mut t1) = (0.0f32, f32::INFINITY);
+        for a in 0..3 {
+            let (lo, hi) = (-0.5f32, self.dims[a] as f32 - 0.5);
+            if d[a] == 0.0 {
+                if o[a] < lo || o[a] > hi {
+                    return None;
+                }
+                continue;
+            }
+            let inv = 1.0 / d[a];
+            let (mut ta, mut tb) = ((lo - o[a]) * inv, (hi - o[a]) * inv);
+            if ta > tb {
+                std::mem::swap(&mut ta, &mut tb);
+            }
+            t0 = t0.max(ta);
+            t1 = t1.min(tb);
+        }
+        (t0 < t1).then_some((t0, t1))
+    }
+}
+
+/// The mode with its colour tables corrected and premultiplied once per frame.
+enum Prepared<'a> {
+    Full {
+        data: FullData<'a>,
+        table: Vec<[f32; 4]>,
+    },
+    Position {
+        positions: &'a [[f32; 2]],
+        raster: &'a TfRaster,
+        texels: Vec<[f32; 4]>,
+        filter: RasterFilter,
+    },
+    NearestVoxel {
+        labels: &'a [u32],
+        table: Vec<[f32; 4]>,
+    },
+}
+
+fn mismatch(what: &'static str, expected: usize, found: usize) -> RenderError {
+    RenderError::Mismatch {
+        what,
+        expected,
+        found,
+    }
+}
+
+impl<'a> Prepared<'a> {
+    fn new(volume: &'a Volume, mode: &Mode<'a>, step: f32) -> Result<Self, RenderError> {
+        let n = volume.voxel_count();
+        let fix = |cs: &[Rgba]| cs.iter().map(|&c| corrected(c, step)).collect();
+        Ok(match *mode {
+            Mode::Full { backend, colours } => {
+                if backend.channels() != volume.channel_count() {
+                    return Err(mismatch(
+                        "backend channels vs volume channels",
+                        volume.channel_count(),
+                        backend.channels(),
+                    ));
+                }
+                if let Some(v) = backend.voxel_count() {
+                    if v != n {
+                        return Err(mismatch("backend voxel map vs volume voxels", n, v));
+                    }
+                }
+                if colours.len() != backend.landmark_count() {
+                    return Err(mismatch(
+                        "landmark colours vs landmarks",
+                        backend.landmark_count(),
+                        colours.len(),
+                    ));
+                }
+                Prepared::Full {
+                    data: FullData {
+                        backend,
+                        attrs: volume.attributes_slice(),
+                        channels: volume.channel_count(),
+                        stride: padded_len(volume.channel_count()),
+                    },
+                    table: fix(colours),
+                }
+            }
+            Mode::Position {
+                positions,
+                raster,
+                filter,
+            } => {
+                if positions.len() != n {
+                    return Err(mismatch("voxel positions vs voxels", n, positions.len()));
+                }
+                if raster.texels.len() != raster.width * raster.height || raster.texels.is_empty() {
+                    return Err(mismatch(
+                        "raster texels vs width × height",
+                        raster.width * raster.height,
+                        raster.texels.len(),
+                    ));
+                }
+                Prepared::Position {
+                    positions,
+                    raster,
+                    texels: fix(&raster.texels),
+                    filter,
+                }
+            }
+            Mode::NearestVoxel { labels, colours } => {
+                if labels.len() != n {
+                    return Err(mismatch("labels vs voxels", n, labels.len()));
+                }
+                // Labels past the palette are transparent: pad the table up to the largest.
+                let max = labels.iter().copied().max().unwrap_or(0) as usize;
+                let mut table: Vec<[f32; 4]> = fix(colours);
+                table.resize(table.len().max(max + 1), [0.0; 4]);
+                Prepared::NearestVoxel { labels, table }
+            }
+        })
+    }
+}
+
+/// Per-thread buffers of one chunk of samples.
+struct Scratch {
+    points: Vec<[f32; 3]>,
+    ctxs: Vec<CellContext>,
+    samples: Vec<f32>,
+    ids: Vec<u32>,
+    colours: Vec<[f32; 4]>,
+}
+
+impl Scratch {
+    fn new(stride: usize) -> Self {
+        Self {
+            points: vec![[0.0; 3]; MAX_CHUNK],
+            ctxs: vec![CellContext::default(); MAX_CHUNK],
+            // Padding lanes are never written, so they stay zero as the backends require.
+            samples: vec![0.0; MAX_CHUNK * stride.max(1)],
+            ids: vec![0; MAX_CHUNK],
+            colours: vec![[0.0; 4]; MAX_CHUNK],
+        }
+    }
+}
+
+/// Σ wᵢ · row(cornerᵢ) over the corners with non-zero weight, into `out[..channels]`. A
+/// weight of exactly 1 at a voxel centre reproduces that voxel's attributes bit for bit.
+#[inline(always)]
+fn interpolate(attrs: &[f32], channels: usize, ctx: &CellContext, out: &mut [f32]) {
+    let out = &mut out[..channels];
+    out.fill(0.0);
+    for (&c, &w) in ctx.corners.iter().zip(&ctx.weights) {
+        if w != 0.0 {
+            let at = c as usize * channels;
+            for (o, &a) in out.iter_mut().zip(&attrs[at..at + channels]) {
+                *o += w * a;
+            }
+        }
+    }
+}
+
+/// What full mode reads per sample.
+struct FullData<'a> {
+    backend: &'a dyn NearestLandmark,
+    attrs: &'a [f32],
+    channels: usize,
+    stride: usize,
+}
+
+impl FullData<'_> {
+    /// Interpolates the samples whose cell the backend needs; returns how many.
+    fn interpolate_chunk(&self, ctxs: &[CellContext], samples: &mut [f32]) -> u64 {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU supports AVX2, checked just above.
+                return unsafe { self.interpolate_chunk_avx2(ctxs, samples) };
+            }
+        }
+        self.interpolate_chunk_generic(ctxs, samples)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn interpolate_chunk_avx2(&self, ctxs: &[CellContext], samples: &mut [f32]) -> u64 {
+        // The generic loop compiled for 256-bit lanes; same arithmetic, same values.
+        self.interpolate_chunk_generic(ctxs, samples)
+    }
+
+    #[inline(always)]
+    fn interpolate_chunk_generic(&self, ctxs: &[CellContext], samples: &mut [f32]) -> u64 {
+        let mut count = 0;
+        for (ctx, out) in ctxs.iter().zip(samples.chunks_exact_mut(self.stride)) {
+            if self.backend.needs_sample(ctx) {
+                interpolate(self.attrs, self.channels, ctx, out);
+                count += 1;
+            }
+        }
+        count
+    }
+}
+
+/// Nanosecond lap timer: one clock read per stage boundary.
+struct Lap(Instant);
+
+impl Lap {
+    #[inline]
+    fn lap(&mut self, into: &mut u64) {
+        let now = Instant::now();
+        *into += now.duration_since(self.0).as_nanos() as u64;
+        self.0 = now;
+    }
+}
+
+/// Everything one ray needs, shared by all pixels of the frame.
+struct Marcher<'a> {
+    grid: Grid,
+    prepared: Prepared<'a>,
+    step: f32,
+    terminate: Option<f32>,
+    record: bool,
+}
+
+impl Marcher<'_> {
+    /// Marches one ray (voxel-coordinate origin `o`, unit direction `d`) and returns its
+    /// premultiplied RGBA; appends the ids of its samples to `ids` when recording.
+    fn march(
+        &self,
+        o: Vec3,
+        d: Vec3,
+        s: &mut Scratch,
+        stats: &mut RenderStats,
+        ids: &mut Vec<u32>,
+        lap: &mut Lap,
+    ) -> [f32; 4] {
+        let mut acc = [0.0f32; 4];
+        let Some((t0, t1)) = self.grid.intersect(o, d) else {
+            lap.lap(&mut stats.ray_setup_ns);
+            return acc;
+        };
+        stats.rays_hit += 1;
+        let n = (((t1 - t0) as f64 / self.step as f64) - 0.5)
+            .ceil()
+            .max(0.0) as u64;
+        lap.lap(&mut stats.ray_setup_ns);
+        let mut k = 0u64;
+        let mut chunk = if self.terminate.is_some() {
+            FIRST_CHUNK
+        } else {
+            MAX_CHUNK
+        };
+        while k < n {
+            let m = chunk.min((n - k) as usize);
+            for (i, p) in s.points[..m].iter_mut().enumerate() {
+                let t = t0 + ((k + i as u64) as f32 + 0.5) * self.step;
+                *p = (o + d * t).into();
+            }
+            self.classify(m, s, stats, lap);
+            let mut done = false;
+            for i in 0..m {
+                let c = s.colours[i];
+                let rest = 1.0 - acc[3];
+                acc[0] += rest * c[0];
+                acc[1] += rest * c[1];
+                acc[2] += rest * c[2];
+                acc[3] += rest * c[3];
+                stats.samples += 1;
+                if self.record {
+                    ids.push(s.ids[i]);
+                }
+                if self.terminate.is_some_and(|tau| acc[3] >= tau) {
+                    stats.terminated_early += 1;
+                    done = true;
+                    break;
+                }
+            }
+            lap.lap(&mut stats.compositing_ns);
+            if done {
+                break;
+            }
+            k += m as u64;
+            chunk = (chunk * 2).min(MAX_CHUNK);
+        }
+        acc
+    }
+
+    /// Interpolation and classification of the first `m` points of `s`: fills `s.colours`
+    /// (premultiplied, corrected) and `s.ids`.
+    #[inline]
+    fn classify(&self, m: usize, s: &mut Scratch, stats: &mut RenderStats, lap: &mut Lap) {
+        match &self.prepared {
+            Prepared::Full { data, table } => {
+                for (ctx, p) in s.ctxs[..m].iter_mut().zip(&s.points[..m]) {
+                    *ctx = self.grid.context(*p);
+                }
+                let samples = &mut s.samples[..m * data.stride];
+                stats.interpolated += data.interpolate_chunk(&s.ctxs[..m], samples);
+                lap.lap(&mut stats.interpolation_ns);
+                data.backend
+                    .nearest_batch(samples, &s.ctxs[..m], &mut s.ids[..m]);
+                for (c, &id) in s.colours[..m].iter_mut().zip(&s.ids[..m]) {
+                    *c = table[id as usize];
+                }
+                lap.lap(&mut stats.classify_ns);
+            }
+            Prepared::Position {
+                positions,
+                raster,
+                texels,
+                filter,
+            } => {
+                let mut uv = [[0.0f32; 2]; MAX_CHUNK];
+                for (q, p) in uv[..m].iter_mut().zip(&s.points[..m]) {
+                    let ctx = self.grid.context(*p);
+                    let mut e = [0.0f32; 2];
+                    for (&c, &w) in ctx.corners.iter().zip(&ctx.weights) {
+                        let pos = positions[c as usize];
+                        e[0] += w * pos[0];
+                        e[1] += w * pos[1];
+                    }
+                    *q = e;
+                }
+                lap.lap(&mut stats.interpolation_ns);
+                for (c, q) in s.colours[..m].iter_mut().zip(&uv[..m]) {
+                    *c = [0.0; 4];
+                    if let Some(taps) = raster.taps(*q, *filter) {
+                        for (t, w) in taps {
+                            let x = texels[t];
+                            for (o, v) in c.iter_mut().zip(x) {
+                                *o += w * v;
+                            }
+                        }
+                    }
+                }
+                lap.lap(&mut stats.classify_ns);
+            }
+            Prepared::NearestVoxel { labels, table } => {
+                lap.lap(&mut stats.interpolation_ns);
+                for ((c, id), p) in s.colours[..m]
+                    .iter_mut()
+                    .zip(&mut s.ids[..m])
+                    .zip(&s.points[..m])
+                {
+                    *id = self.grid.nearest_voxel(*p);
+                    *c = table[labels[*id as usize] as usize];
+                }
+                lap.lap(&mut stats.classify_ns);
+            }
+        }
+    }
+}
+
+struct TileOut {
+    x0: u32,
+    y0: u32,
+    w: u32,
+    pixels: Vec<[u8; 3]>,
+    counts: Vec<usize>,
+    ids: Vec<u32>,
+    stats: RenderStats,
+}
+
+fn check_settings(s: &RenderSettings) -> Result<(), RenderError> {
+    let bad = |why: String| Err(RenderError::BadSettings(why));
+    if s.width == 0 || s.height == 0 || s.width > MAX_IMAGE_SIDE || s.height > MAX_IMAGE_SIDE {
+        return bad(format!(
+            "image size {}×{} (each side must be 1..={MAX_IMAGE_SIDE})",
+            s.width, s.height
+        ));
+    }
+    if !(s.step.is_finite() && s.step > 0.0) {
+        return bad(format!("step {} (must be positive and finite)", s.step));
+    }
+    if !(s.early_termination > 0.0 && s.early_termination.is_finite()) {
+        return bad(format!(
+            "early termination {} (must be in (0, 1]; 1 disables it)",
+            s.early_termination
+        ));
+    }
+    if s.background.iter().any(|c| !c.is_finite()) {
+        return bad("background colour must be finite".into());
+    }
+    Ok(())
+}
+
+/// Renders one frame of `volume` seen by `camera`, coloured by `mode`.
+pub fn render(
+    volume: &Volume,
+    camera: &Camera,
+    mode: &Mode<'_>,
+    settings: &RenderSettings,
+) -> Result<Frame, RenderError> {
+    let clock = Instant::now();
+    check_settings(settings)?;
+    let rays = camera.rays(settings.width, settings.height)?;
+    let dims = volume.dims();
+    let spacing = Vec3::from(volume.spacing());
+    let stride = padded_len(volume.channel_count());
+    let marcher = Marcher {
+        grid: Grid {
+            dims,
+            strides: [1, dims[0], dims[0] * dims[1]],
+        },
+        prepared: Prepared::new(volume, mode, settings.step)?,
+        step: settings.step,
+        terminate: (settings.early_termination < 1.0).then_some(settings.early_termination),
+        record: settings.record_samples && !matches!(mode, Mode::Position { .. }),
+    };
+    let (w, h) = (settings.width, settings.height);
+    let tiles: Vec<(u32, u32)> = (0..h.div_ceil(TILE))
+        .flat_map(|ty| (0..w.div_ceil(TILE)).map(move |tx| (tx * TILE, ty * TILE)))
+        .collect();
+    let bg = settings.background;
+    let outs: Vec<TileOut> = tiles
+        .par_iter()
+        .map_init(
+            || Scratch::new(stride),
+            |scratch, &(x0, y0)| {
+                let (tw, th) = (TILE.min(w - x0), TILE.min(h - y0));
+                let mut out = TileOut {
+                    x0,
+                    y0,
+                    w: tw,
+                    pixels: Vec::with_capacity((tw * th) as usize),
+                    counts: Vec::new(),
+                    ids: Vec::new(),
+                    stats: RenderStats::default(),
+                };
+                let mut lap = Lap(Instant::now());
+                for y in y0..y0 + th {
+                    for x in x0..x0 + tw {
+                        let (o, dir) = rays.ray(x, y);
+                        // World → voxel coordinates; the direction is renormalised there so
+                        // that arc length is measured in voxels.
+                        let ov = o / spacing - Vec3::splat(0.5);
+                        let dv = (dir / spacing).normalize();
+                        let before = out.ids.len();
+                        let c =
+                            marcher.march(ov, dv, scratch, &mut out.stats, &mut out.ids, &mut lap);
+                        out.stats.rays += 1;
+                        if marcher.record {
+                            out.counts.push(out.ids.len() - before);
+                        }
+                        let rest = 1.0 - c[3];
+                        out.pixels.push(std::array::from_fn(|i| {
+                            ((c[i] + rest * bg[i]).clamp(0.0, 1.0) * 255.0).round() as u8
+                        }));
+                    }
+                }
+                out
+            },
+        )
+        .collect();
+    let mut image = RgbImage::new(w, h);
+    let mut stats = RenderStats::default();
+    for t in &outs {
+        stats.add(&t.stats);
+        for (i, px) in t.pixels.iter().enumerate() {
+            let (x, y) = (t.x0 + i as u32 % t.w, t.y0 + i as u32 / t.w);
+            image.put_pixel(x, y, image::Rgb(*px));
+        }
+    }
+    let samples = settings.record_samples.then(|| gather_ids(&outs, w, h));
+    stats.wall_seconds = clock.elapsed().as_secs_f64();
+    stats.threads = rayon::current_num_threads();
+    Ok(Frame {
+        image,
+        stats,
+        samples,
+    })
+}
+
+/// Reorders the tiles' sample ids into row-major pixel order.
+fn gather_ids(outs: &[TileOut], w: u32, h: u32) -> SampleIds {
+    let pixels = (w * h) as usize;
+    let mut counts = vec![0usize; pixels];
+    let mut starts = Vec::with_capacity(outs.len());
+    for t in outs {
+        let mut at = 0;
+        let mut tile_starts = Vec::with_capacity(t.counts.len());
+        for (i, &c) in t.counts.iter().enumerate() {
+            let (x, y) = (t.x0 + i as u32 % t.w, t.y0 + i as u32 / t.w);
+            counts[(y * w + x) as usize] = c;
+            tile_starts.push(at);
+            at += c;
+        }
+        starts.push(tile_starts);
+    }
+    let mut offsets = Vec::with_capacity(pixels + 1);
+    offsets.push(0);
+    for c in &counts {
+        offsets.push(offsets.last().copied().unwrap_or(0) + c);
+    }
+    let mut ids = vec![0u32; *offsets.last().unwrap_or(&0)];
+    for (t, tile_starts) in outs.iter().zip(&starts) {
+        for (i, (&c, &s)) in t.counts.iter().zip(tile_starts).enumerate() {
+            let (x, y) = (t.x0 + i as u32 % t.w, t.y0 + i as u32 / t.w);
+            let at = offsets[(y * w + x) as usize];
+            ids[at..at + c].copy_from_slice(&t.ids[s..s + c]);
+        }
+    }
+    SampleIds { offsets, ids }
+}

@@ -1,0 +1,112 @@
+//! The built-in "labels" TF for data with ground-truth classes (the phantom): one colour and
+//! opacity per class, applied to each landmark through the label of its own voxel.
+//!
+//! It exists per label rather than as widgets, so it yields per-landmark RGBA directly
+//! ([`LabelTf::landmark_colours`]); for the 2D-position renderer turn those into a raster with
+//! [`super::TfRaster::from_landmark_colours`] (each texel takes its nearest landmark's label
+//! colour within a radius). The same per-label colours, applied to every voxel
+//! ([`LabelTf::voxel_colours`]), drive the ground-truth render.
+
+use super::{Rgba, TfError, TRANSPARENT};
+
+/// Distinct colours for the first classes (the phantom's seven, in label order: background,
+/// tissue A, tissue B, shell, vessel, rare cells, tissue A variant); later classes get hues
+/// spaced by the golden angle.
+pub fn palette(classes: usize) -> Vec<[f32; 3]> {
+    const FIXED: [[f32; 3]; 7] = [
+        [0.5, 0.5, 0.5],
+        [0.90, 0.35, 0.25],
+        [0.25, 0.55, 0.90],
+        [0.95, 0.85, 0.20],
+        [0.80, 0.10, 0.60],
+        [0.10, 0.85, 0.30],
+        [1.00, 0.60, 0.10],
+    ];
+    (0..classes)
+        .map(|c| {
+            FIXED.get(c).copied().unwrap_or_else(|| {
+                let h = (c as f32 * 0.618_034).fract() * 6.0;
+                let x = 1.0 - (h % 2.0 - 1.0).abs();
+                match h as u32 {
+                    0 => [1.0, x, 0.0],
+                    1 => [x, 1.0, 0.0],
+                    2 => [0.0, 1.0, x],
+                    3 => [0.0, x, 1.0],
+                    4 => [x, 0.0, 1.0],
+                    _ => [1.0, 0.0, x],
+                }
+            })
+        })
+        .collect()
+}
+
+/// One RGBA per class label.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LabelTf {
+    /// Indexed by label; labels past the end are transparent.
+    pub colours: Vec<Rgba>,
+}
+
+impl LabelTf {
+    /// Opacity of every non-background phantom class in [`Self::phantom`]: low enough that the
+    /// body's interior shows through a few voxels of tissue at the default step.
+    pub const PHANTOM_OPACITY: f32 = 0.15;
+
+    /// `classes` classes coloured by [`palette`] with `opacity`, except the `transparent`
+    /// labels, which get opacity 0.
+    pub fn uniform(classes: usize, opacity: f32, transparent: &[u32]) -> Self {
+        let colours = palette(classes)
+            .into_iter()
+            .enumerate()
+            .map(|(c, rgb)| {
+                let a = if transparent.contains(&(c as u32)) {
+                    0.0
+                } else {
+                    opacity.clamp(0.0, 1.0)
+                };
+                [rgb[0], rgb[1], rgb[2], a]
+            })
+            .collect();
+        Self { colours }
+    }
+
+    /// The phantom's labels TF: every class in its palette colour at
+    /// [`Self::PHANTOM_OPACITY`], the background transparent.
+    pub fn phantom() -> Self {
+        use crate::volume::phantom::{BACKGROUND, CLASS_NAMES};
+        Self::uniform(CLASS_NAMES.len(), Self::PHANTOM_OPACITY, &[BACKGROUND])
+    }
+
+    /// The RGBA of `label`.
+    pub fn colour(&self, label: u32) -> Rgba {
+        self.colours
+            .get(label as usize)
+            .copied()
+            .unwrap_or(TRANSPARENT)
+    }
+
+    /// The RGBA of every landmark: the colour of the label of its own voxel.
+    pub fn landmark_colours(
+        &self,
+        voxel_labels: &[u32],
+        original_voxel: &[u32],
+    ) -> Result<Vec<Rgba>, TfError> {
+        original_voxel
+            .iter()
+            .map(|&v| {
+                voxel_labels.get(v as usize).map(|&l| self.colour(l)).ok_or(
+                    TfError::IndexOutOfRange {
+                        what: "landmark voxel",
+                        index: v as usize,
+                        len: voxel_labels.len(),
+                    },
+                )
+            })
+            .collect()
+    }
+
+    /// The RGBA of every voxel, by its label (the ground-truth render's colours).
+    pub fn voxel_colours(&self, voxel_labels: &[u32]) -> Vec<Rgba> {
+        voxel_labels.iter().map(|&l| self.colour(l)).collect()
+    }
+}
