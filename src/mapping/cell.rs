@@ -1,11 +1,21 @@
 //! The cell backend: candidates from the precomputed nearest landmarks of the eight voxels
-//! around the sample, refined by greedy descent on the landmark kNN graph.
+//! around the sample, refined by a search on the landmark kNN graph.
+//!
+//! Candidates: the nearest landmarks of the eight corner voxels, plus (both switchable) the
+//! nearest landmark of the cell's centre and the previous sample's landmark on the same ray.
+//! The search is best-first with a short candidate list ([`CellParams::beam`]); with a list
+//! of one it is the plain greedy descent "move to a closer neighbour until none is closer".
+//! Plain descent is not enough on noisy data: within a class, a sample (an average of noisy
+//! voxels) has many landmarks at nearly the same distance, and descent stops in a shallow
+//! local minimum (on the 24³ phantom's finest level 64 % agreement with the exact search at
+//! 12 neighbours, against 94 % with a list of 8 at 16 neighbours).
 //!
 //! It needs no search structure, only a per-voxel landmark id, the landmark rows and the
 //! landmark neighbour lists, which is why the GPU renderer can run it from three buffers. At a
 //! voxel centre its answer is exact: the sample then equals that voxel's attributes, whose
 //! exact nearest landmark is a candidate, and every comparison orders by (distance, index)
-//! exactly as the exact backend does.
+//! exactly as the exact backend does; extra candidates and a longer search only add
+//! candidates, so this holds for every setting.
 //!
 //! The uniform-cell shortcut: a Voronoi cell of the landmarks is convex, and a trilinear
 //! sample is a convex combination of the corners with non-zero weight, so when all those
@@ -21,12 +31,108 @@ use super::{sq_dist, CellContext, LandmarkGraph, LandmarkSet, MappingError, Near
 pub struct CellParams {
     /// Answer uniform cells without interpolating (see the module documentation).
     pub uniform_shortcut: bool,
+    /// Add the previous sample's landmark on the same ray to the candidates: consecutive
+    /// samples are a fraction of a voxel apart, so it is usually the answer or next to it.
+    pub ray_candidate: bool,
+    /// Entries of the search's candidate list, 1..=[`MAX_BEAM`]: 1 is plain greedy descent;
+    /// more escapes the shallow local minima of noisy data at a few more distances each.
+    pub beam: usize,
+}
+
+/// Largest [`CellParams::beam`].
+pub const MAX_BEAM: usize = 32;
+
+/// The search's candidate list: the `cap` best (distance, landmark) pairs seen, ascending,
+/// with a flag for those whose neighbours were already measured.
+struct Pool {
+    items: [(f32, u32, bool); MAX_BEAM],
+    len: usize,
+    cap: usize,
+}
+
+impl Pool {
+    #[inline(always)]
+    fn new(cap: usize) -> Self {
+        Self {
+            items: [(f32::INFINITY, u32::MAX, false); MAX_BEAM],
+            len: 0,
+            cap: cap.clamp(1, MAX_BEAM),
+        }
+    }
+
+    #[inline(always)]
+    fn offer(&mut self, d: f32, id: u32) {
+        let key = (d, id);
+        if self.len == self.cap && key >= (self.items[self.len - 1].0, self.items[self.len - 1].1) {
+            return;
+        }
+        let mut at = self.len.min(self.cap - 1);
+        while at > 0 && key < (self.items[at - 1].0, self.items[at - 1].1) {
+            self.items[at] = self.items[at - 1];
+            at -= 1;
+        }
+        self.items[at] = (d, id, false);
+        self.len = (self.len + 1).min(self.cap);
+    }
+
+    #[inline(always)]
+    fn next_unexpanded(&mut self) -> Option<u32> {
+        let item = self.items[..self.len].iter_mut().find(|e| !e.2)?;
+        item.2 = true;
+        Some(item.1)
+    }
+
+    #[inline(always)]
+    fn best(&self) -> u32 {
+        self.items[0].1
+    }
+}
+
+/// Landmarks already measured in one search: a small open-addressing set on the stack. When
+/// it is full every further landmark counts as seen, which only bounds the search's work.
+struct Visited {
+    slots: [u32; Self::SLOTS],
+    len: usize,
+}
+
+impl Visited {
+    const SLOTS: usize = 256;
+
+    #[inline(always)]
+    fn new() -> Self {
+        Self {
+            slots: [u32::MAX; Self::SLOTS],
+            len: 0,
+        }
+    }
+
+    /// True when `id` was not in the set (and now is).
+    #[inline(always)]
+    fn insert(&mut self, id: u32) -> bool {
+        if self.len >= Self::SLOTS * 3 / 4 {
+            return false;
+        }
+        let mut h = (id.wrapping_mul(2_654_435_761) >> 24) as usize;
+        loop {
+            match self.slots[h] {
+                s if s == id => return false,
+                u32::MAX => {
+                    self.slots[h] = id;
+                    self.len += 1;
+                    return true;
+                }
+                _ => h = (h + 1) % Self::SLOTS,
+            }
+        }
+    }
 }
 
 impl Default for CellParams {
     fn default() -> Self {
         Self {
             uniform_shortcut: true,
+            ray_candidate: true,
+            beam: 8,
         }
     }
 }
@@ -36,16 +142,20 @@ impl Default for CellParams {
 pub struct CellBackend<'a> {
     landmarks: &'a LandmarkSet,
     voxel_nearest: &'a [u32],
+    cell_nearest: Option<&'a [u32]>,
     graph: &'a LandmarkGraph,
     params: CellParams,
 }
 
 impl<'a> CellBackend<'a> {
-    /// The backend over `landmarks`, the per-voxel nearest landmark `voxel_nearest` and the
-    /// landmark graph `graph`, checking that they belong together.
+    /// The backend over `landmarks`, the per-voxel nearest landmark `voxel_nearest`, the
+    /// optional per-cell-centre nearest landmark `cell_nearest` (one more candidate per
+    /// sample, see [`super::cell_centre_map`]) and the landmark graph `graph`, checking that
+    /// they belong together.
     pub fn new(
         landmarks: &'a LandmarkSet,
         voxel_nearest: &'a [u32],
+        cell_nearest: Option<&'a [u32]>,
         graph: &'a LandmarkGraph,
         params: CellParams,
     ) -> Result<Self, MappingError> {
@@ -57,7 +167,17 @@ impl<'a> CellBackend<'a> {
                 found: graph.len(),
             });
         }
-        if let Some(&bad) = voxel_nearest.iter().find(|&&n| n as usize >= l) {
+        if let Some(cells) = cell_nearest {
+            if cells.len() != voxel_nearest.len() {
+                return Err(MappingError::LengthMismatch {
+                    what: "per-cell vs per-voxel nearest landmarks",
+                    expected: voxel_nearest.len(),
+                    found: cells.len(),
+                });
+            }
+        }
+        let mut all = voxel_nearest.iter().chain(cell_nearest.unwrap_or(&[]));
+        if let Some(&bad) = all.find(|&&n| n as usize >= l) {
             return Err(MappingError::IndexOutOfRange {
                 what: "per-voxel nearest landmark",
                 index: bad as usize,
@@ -67,6 +187,7 @@ impl<'a> CellBackend<'a> {
         Ok(Self {
             landmarks,
             voxel_nearest,
+            cell_nearest,
             graph,
             params,
         })
@@ -90,54 +211,67 @@ impl<'a> CellBackend<'a> {
     }
 
     #[inline(always)]
-    fn search(&self, sample: &[f32], ctx: &CellContext) -> u32 {
+    fn search(&self, sample: &[f32], ctx: &CellContext, previous: Option<u32>) -> u32 {
         if self.params.uniform_shortcut {
             if let Some(l) = self.uniform(ctx) {
                 return l;
             }
         }
-        let mut best = (f32::INFINITY, u32::MAX);
-        let mut seen = [u32::MAX; 8];
-        for (i, &c) in ctx.corners.iter().enumerate() {
-            let cand = self.voxel_nearest[c as usize];
+        let mut pool = Pool::new(self.params.beam);
+        let mut seen = Visited::new();
+        let starts = ctx
+            .corners
+            .iter()
+            .map(|&c| Some(self.voxel_nearest[c as usize]));
+        let extra = [
+            self.cell_nearest
+                .map(|cells| cells[ctx.corners[0] as usize]),
+            previous.filter(|&p| self.params.ray_candidate && (p as usize) < self.landmarks.len()),
+        ];
+        for cand in starts.chain(extra).flatten() {
             // Neighbouring corners usually share candidates: measure each once.
-            if seen[..i].contains(&cand) {
-                continue;
-            }
-            seen[i] = cand;
-            let d = (sq_dist(self.landmarks.row(cand as usize), sample), cand);
-            if d < best {
-                best = d;
+            if seen.insert(cand) {
+                pool.offer(sq_dist(self.landmarks.row(cand as usize), sample), cand);
             }
         }
-        // Steepest descent: move to the closest neighbour while one is closer; (distance,
-        // index) falls strictly at every move, so this ends.
-        loop {
-            let at = best.1;
+        // Best-first search with a candidate list of `beam` entries (greedy descent when
+        // `beam` is 1): expand the best unexpanded entry until all are expanded. Every
+        // comparison orders by (distance, index), and the list only ever improves, so it ends.
+        while let Some(at) = pool.next_unexpanded() {
             for &nb in self.graph.neighbours(at as usize) {
-                let d = (sq_dist(self.landmarks.row(nb as usize), sample), nb);
-                if d < best {
-                    best = d;
+                if seen.insert(nb) {
+                    pool.offer(sq_dist(self.landmarks.row(nb as usize), sample), nb);
                 }
             }
-            if best.1 == at {
-                return at;
-            }
         }
+        pool.best()
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
-    unsafe fn batch_avx2(&self, samples: &[f32], ctxs: &[CellContext], out: &mut [u32]) {
+    unsafe fn batch_avx2(
+        &self,
+        samples: &[f32],
+        ctxs: &[CellContext],
+        out: &mut [u32],
+        previous: Option<u32>,
+    ) {
         // The generic loop compiled for 256-bit lanes: identical arithmetic, so identical ids.
-        self.batch_generic(samples, ctxs, out)
+        self.batch_generic(samples, ctxs, out, previous)
     }
 
     #[inline(always)]
-    fn batch_generic(&self, samples: &[f32], ctxs: &[CellContext], out: &mut [u32]) {
+    fn batch_generic(
+        &self,
+        samples: &[f32],
+        ctxs: &[CellContext],
+        out: &mut [u32],
+        mut previous: Option<u32>,
+    ) {
         let stride = self.landmarks.stride();
         for ((s, ctx), o) in samples.chunks_exact(stride).zip(ctxs).zip(out.iter_mut()) {
-            *o = self.search(s, ctx);
+            *o = self.search(s, ctx, previous);
+            previous = Some(*o);
         }
     }
 }
@@ -164,18 +298,24 @@ impl NearestLandmark for CellBackend<'_> {
     }
 
     fn nearest(&self, sample: &[f32], ctx: &CellContext) -> u32 {
-        self.search(sample, ctx)
+        self.search(sample, ctx, None)
     }
 
-    fn nearest_batch(&self, samples: &[f32], ctxs: &[CellContext], out: &mut [u32]) {
+    fn nearest_batch(
+        &self,
+        samples: &[f32],
+        ctxs: &[CellContext],
+        out: &mut [u32],
+        previous: Option<u32>,
+    ) {
         #[cfg(target_arch = "x86_64")]
         {
             if std::arch::is_x86_feature_detected!("avx2") {
                 // SAFETY: the CPU supports AVX2, checked just above.
-                unsafe { self.batch_avx2(samples, ctxs, out) };
+                unsafe { self.batch_avx2(samples, ctxs, out, previous) };
                 return;
             }
         }
-        self.batch_generic(samples, ctxs, out)
+        self.batch_generic(samples, ctxs, out, previous)
     }
 }

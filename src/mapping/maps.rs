@@ -1,16 +1,19 @@
 //! The per-level maps (METHOD.md section 4): nearest landmark of every voxel, the landmark
 //! kNN graph, the max-influence landmark of every voxel and the 2D positions derived from it.
 
-use super::{CellBackend, CellParams, ExactBackend, LandmarkSet, MappingError};
+use super::{
+    interpolate, CellBackend, CellParams, ExactBackend, LandmarkSet, MappingError, VoxelGrid,
+};
 use crate::dr::hsne::LandmarkLevel;
 use crate::dr::influence::{influence_map, InfluenceMap};
 use crate::volume::Volume;
 use rayon::prelude::*;
 use std::time::Instant;
 
-/// Neighbours per landmark in the landmark graph: enough for the cell backend's descent to
-/// reach ≥ 99 % agreement with the exact search on the phantom, small enough for a GPU buffer.
-pub const DEFAULT_GRAPH_K: usize = 12;
+/// Neighbours per landmark in the landmark graph. On the noisy phantom 12 leaves the cell
+/// backend's search in local minima too often; 16 with a candidate list of 8 is the default
+/// trade (see the README's measurements), and still a small GPU buffer.
+pub const DEFAULT_GRAPH_K: usize = 16;
 
 /// The exact nearest landmark (Euclidean in attribute space, ties to the lower index) of every
 /// voxel of the N × `channels` block `attributes`, by parallel brute force.
@@ -22,6 +25,30 @@ pub fn nearest_landmark_map(attributes: &[f32], landmarks: &LandmarkSet) -> Vec<
             || vec![0.0f32; landmarks.stride()],
             |q, x| {
                 landmarks.pad_into(x, q);
+                landmarks.nearest(q).0
+            },
+        )
+        .collect()
+}
+
+/// The exact nearest landmark of the centre of every trilinear cell, indexed by the cell's
+/// first corner (its voxel of smallest x, y, z; [`super::CellContext::corners`]`[0]`). The
+/// centre's attributes are the average of the eight corners, computed exactly as the renderer
+/// interpolates. This is the cell backend's extra candidate: in noisy data the corners'
+/// nearest landmarks are scattered, while a sample, an average of corners, lies nearer the
+/// local mean, which the centre's nearest landmark stands for.
+pub fn cell_centre_map(volume: &Volume, landmarks: &LandmarkSet) -> Vec<u32> {
+    let grid = VoxelGrid::new(volume.dims());
+    let [x, y, _] = volume.dims();
+    let (attrs, d) = (volume.attributes_slice(), volume.channel_count());
+    (0..volume.voxel_count())
+        .into_par_iter()
+        .map_init(
+            || vec![0.0f32; landmarks.stride()],
+            |q, v| {
+                let p = [(v % x) as f32, ((v / x) % y) as f32, (v / (x * y)) as f32];
+                let ctx = grid.context(p.map(|c| c + 0.5));
+                interpolate(attrs, d, &ctx, q);
                 landmarks.nearest(q).0
             },
         )
@@ -189,7 +216,7 @@ pub fn every_nth_voxel(voxels: usize, step: usize) -> Vec<u32> {
 /// Seconds spent building each map.
 #[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct MapSeconds {
-    /// Landmark rows and the per-voxel nearest landmark.
+    /// Landmark rows, the per-voxel and the per-cell nearest landmark.
     pub nearest: f64,
     /// The landmark kNN graph.
     pub graph: f64,
@@ -204,6 +231,8 @@ pub struct LevelMaps {
     pub landmarks: LandmarkSet,
     /// Nearest landmark (attribute space) of every voxel.
     pub nearest: Vec<u32>,
+    /// Nearest landmark of every trilinear cell's centre ([`cell_centre_map`]).
+    pub cell_nearest: Vec<u32>,
     /// Landmark kNN graph of the cell backend.
     pub graph: LandmarkGraph,
     /// Max-influence landmark of every voxel (nearest landmark where the chain is empty, and
@@ -263,6 +292,7 @@ impl LevelMaps {
         let clock = Instant::now();
         let landmarks = LandmarkSet::from_volume(volume, original_voxel)?;
         let nearest = nearest_landmark_map(volume.attributes_slice(), &landmarks);
+        let cell_nearest = cell_centre_map(volume, &landmarks);
         seconds.nearest = clock.elapsed().as_secs_f64();
         let clock = Instant::now();
         let graph = LandmarkGraph::exact(&landmarks, graph_k);
@@ -289,6 +319,7 @@ impl LevelMaps {
         Ok(Self {
             landmarks,
             nearest,
+            cell_nearest,
             graph,
             max_influence,
             fallback_voxels,
@@ -321,6 +352,12 @@ impl LevelMaps {
     /// The cell backend over this level (fails only if the public fields were edited into
     /// disagreement).
     pub fn cell(&self, params: CellParams) -> Result<CellBackend<'_>, MappingError> {
-        CellBackend::new(&self.landmarks, &self.nearest, &self.graph, params)
+        CellBackend::new(
+            &self.landmarks,
+            &self.nearest,
+            Some(&self.cell_nearest),
+            &self.graph,
+            params,
+        )
     }
 }

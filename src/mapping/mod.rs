@@ -24,8 +24,8 @@ pub use error::MappingError;
 pub use exact::ExactBackend;
 pub use hnsw::{HnswBackend, HnswParams};
 pub use maps::{
-    every_nth_voxel, max_influence_map, nearest_landmark_map, voxel_positions, weighted_positions,
-    LandmarkGraph, LevelMaps, MapSeconds, PositionRule, DEFAULT_GRAPH_K,
+    cell_centre_map, every_nth_voxel, max_influence_map, nearest_landmark_map, voxel_positions,
+    weighted_positions, LandmarkGraph, LevelMaps, MapSeconds, PositionRule, DEFAULT_GRAPH_K,
 };
 
 use crate::volume::Volume;
@@ -104,7 +104,7 @@ impl LandmarkSet {
         if original_voxel.is_empty() {
             return Err(MappingError::NoLandmarks);
         }
-        if channels == 0 || attributes.len() % channels != 0 {
+        if channels == 0 || !attributes.len().is_multiple_of(channels) {
             return Err(MappingError::LengthMismatch {
                 what: "attribute block vs channel count",
                 expected: channels,
@@ -244,7 +244,7 @@ impl LandmarkSet {
                 if id as usize >= self.len() || Some(id) == exclude {
                     continue;
                 }
-                if top.len() == k && !((dl, id) < *top.last().expect("k > 0")) {
+                if top.len() == k && top.last().is_some_and(|&worst| (dl, id) >= worst) {
                     continue;
                 }
                 let at = top.partition_point(|e| *e < (dl, id));
@@ -267,6 +267,91 @@ pub struct CellContext {
     pub corners: [u32; 8],
     /// Trilinear weight of each corner.
     pub weights: [f32; 8],
+}
+
+/// The voxel grid in voxel coordinates (voxel `(x, y, z)`'s centre at `(x, y, z)`): the
+/// trilinear cells the renderer samples and the per-cell maps are built on, in one place so
+/// that both agree on corners and weights.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct VoxelGrid {
+    dims: [usize; 3],
+    strides: [usize; 3],
+}
+
+impl VoxelGrid {
+    /// The grid of a volume of `dims` voxels (each ≥ 1).
+    pub fn new(dims: [usize; 3]) -> Self {
+        let dims = dims.map(|d| d.max(1));
+        Self {
+            dims,
+            strides: [1, dims[0], dims[0] * dims[1]],
+        }
+    }
+
+    /// Grid size.
+    pub fn dims(&self) -> [usize; 3] {
+        self.dims
+    }
+
+    /// Corner voxels and trilinear weights at voxel-coordinate point `p`, clamp-to-edge: a
+    /// point outside the centres' range takes the face's values, and an axis one voxel thick
+    /// has both corners on its one voxel. At a voxel centre one weight is exactly 1.
+    #[inline(always)]
+    pub fn context(&self, p: [f32; 3]) -> CellContext {
+        let mut base = 0usize;
+        let mut off = [0usize; 3];
+        let mut f = [0.0f32; 3];
+        for a in 0..3 {
+            let hi = self.dims[a] - 1;
+            if hi == 0 {
+                continue;
+            }
+            let x = p[a].clamp(0.0, hi as f32);
+            let i = (x as usize).min(hi - 1);
+            f[a] = x - i as f32;
+            base += i * self.strides[a];
+            off[a] = self.strides[a];
+        }
+        let wx = [1.0 - f[0], f[0]];
+        let wy = [1.0 - f[1], f[1]];
+        let wz = [1.0 - f[2], f[2]];
+        let mut ctx = CellContext::default();
+        for c in 0..8 {
+            let (bx, by, bz) = (c & 1, (c >> 1) & 1, (c >> 2) & 1);
+            ctx.corners[c] = (base + bx * off[0] + by * off[1] + bz * off[2]) as u32;
+            ctx.weights[c] = wx[bx] * wy[by] * wz[bz];
+        }
+        ctx
+    }
+
+    /// The voxel whose centre is nearest to `p` (per-axis rounding, which is nearest in any
+    /// axis-scaled metric, so anisotropic spacing changes nothing).
+    #[inline(always)]
+    pub fn nearest_voxel(&self, p: [f32; 3]) -> u32 {
+        let mut v = 0usize;
+        for ((&x, &dim), &stride) in p.iter().zip(&self.dims).zip(&self.strides) {
+            let hi = dim - 1;
+            v += ((x.clamp(0.0, hi as f32) + 0.5) as usize).min(hi) * stride;
+        }
+        v as u32
+    }
+}
+
+/// Σ wᵢ · row(cornerᵢ) over the corners of `ctx` with non-zero weight, from the N × `channels`
+/// block `attrs` into `out[..channels]`. A weight of exactly 1 at a voxel centre reproduces
+/// that voxel's attributes bit for bit.
+#[inline(always)]
+pub fn interpolate(attrs: &[f32], channels: usize, ctx: &CellContext, out: &mut [f32]) {
+    let out = &mut out[..channels];
+    out.fill(0.0);
+    for (&c, &w) in ctx.corners.iter().zip(&ctx.weights) {
+        if w != 0.0 {
+            let at = c as usize * channels;
+            for (o, &a) in out.iter_mut().zip(&attrs[at..at + channels]) {
+                *o += w * a;
+            }
+        }
+    }
 }
 
 /// A nearest-landmark search for the full-data renderer.
@@ -300,10 +385,19 @@ pub trait NearestLandmark: Send + Sync {
     /// The landmark of one sample.
     fn nearest(&self, sample: &[f32], ctx: &CellContext) -> u32;
 
-    /// The landmarks of a batch: `samples` holds `ctxs.len()` padded samples back to back.
-    /// One dynamic call per batch instead of per sample; backends override it to compile their
+    /// The landmarks of a batch of consecutive samples along one ray: `samples` holds
+    /// `ctxs.len()` padded samples back to back, and `previous` is the landmark of the ray's
+    /// sample just before the batch, if any (a backend may use it as a starting point). One
+    /// dynamic call per batch instead of per sample; backends override it to compile their
     /// inner loop once for the batch.
-    fn nearest_batch(&self, samples: &[f32], ctxs: &[CellContext], out: &mut [u32]) {
+    fn nearest_batch(
+        &self,
+        samples: &[f32],
+        ctxs: &[CellContext],
+        out: &mut [u32],
+        previous: Option<u32>,
+    ) {
+        let _ = previous;
         let stride = padded_len(self.channels());
         for ((s, ctx), o) in samples.chunks_exact(stride).zip(ctxs).zip(out.iter_mut()) {
             *o = self.nearest(s, ctx);

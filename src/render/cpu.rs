@@ -27,7 +27,7 @@
 
 use super::camera::Camera;
 use super::RenderError;
-use crate::mapping::{padded_len, CellContext, NearestLandmark};
+use crate::mapping::{interpolate, padded_len, CellContext, NearestLandmark, VoxelGrid};
 use crate::tf::{RasterFilter, Rgba, TfRaster};
 use crate::volume::Volume;
 use glam::Vec3;
@@ -209,63 +209,20 @@ fn corrected(c: Rgba, step: f32) -> [f32; 4] {
     [clean(c[0]) * a, clean(c[1]) * a, clean(c[2]) * a, a]
 }
 
-/// The voxel grid in voxel coordinates.
+/// The voxel grid and the ray–box test.
 #[derive(Debug, Clone, Copy)]
 struct Grid {
-    dims: [usize; 3],
-    strides: [usize; 3],
+    cells: VoxelGrid,
 }
 
 impl Grid {
-    /// Corner voxels and trilinear weights at voxel-coordinate point `p`, clamp-to-edge.
-    #[inline(always)]
-    fn context(&self, p: [f32; 3]) -> CellContext {
-        let mut base = 0usize;
-        let mut off = [0usize; 3];
-        let mut f = [0.0f32; 3];
-        for a in 0..3 {
-            let hi = self.dims[a] - 1;
-            if hi == 0 {
-                continue;
-            }
-            let x = p[a].clamp(0.0, hi as f32);
-            let i = (x as usize).min(hi - 1);
-            f[a] = x - i as f32;
-            base += i * self.strides[a];
-            off[a] = self.strides[a];
-        }
-        let wx = [1.0 - f[0], f[0]];
-        let wy = [1.0 - f[1], f[1]];
-        let wz = [1.0 - f[2], f[2]];
-        let mut ctx = CellContext::default();
-        for c in 0..8 {
-            let (bx, by, bz) = (c & 1, (c >> 1) & 1, (c >> 2) & 1);
-            ctx.corners[c] = (base + bx * off[0] + by * off[1] + bz * off[2]) as u32;
-            ctx.weights[c] = wx[bx] * wy[by] * wz[bz];
-        }
-        ctx
-    }
-
-    /// The voxel whose centre is nearest to `p` (per-axis rounding, which is nearest in any
-    /// axis-scaled metric, so anisotropic spacing changes nothing).
-    #[inline(always)]
-    fn nearest_voxel(&self, p: [f32; 3]) -> u32 {
-        let mut v = 0usize;
-        for a in 0..3 {
-            let hi = self.dims[a] - 1;
-            let i = ((p[a].clamp(0.0, hi as f32) + 0.5) as usize).min(hi);
-            v += i * self.strides[a];
-        }
-        v as u32
-    }
-
     /// Entry and exit arc lengths of the ray `o + t·d` (unit `d`) through the box, from
     /// t = 0 on; `None` when it misses.
     #[inline]
     fn intersect(&self, o: Vec3, d: Vec3) -> Option<(f32, f32)> {
         let (mut t0, mut t1) = (0.0f32, f32::INFINITY);
         for a in 0..3 {
-            let (lo, hi) = (-0.5f32, self.dims[a] as f32 - 0.5);
+            let (lo, hi) = (-0.5f32, self.cells.dims()[a] as f32 - 0.5);
             if d[a] == 0.0 {
                 if o[a] < lo || o[a] > hi {
                     return None;
@@ -403,22 +360,6 @@ impl Scratch {
     }
 }
 
-/// Σ wᵢ · row(cornerᵢ) over the corners with non-zero weight, into `out[..channels]`. A
-/// weight of exactly 1 at a voxel centre reproduces that voxel's attributes bit for bit.
-#[inline(always)]
-fn interpolate(attrs: &[f32], channels: usize, ctx: &CellContext, out: &mut [f32]) {
-    let out = &mut out[..channels];
-    out.fill(0.0);
-    for (&c, &w) in ctx.corners.iter().zip(&ctx.weights) {
-        if w != 0.0 {
-            let at = c as usize * channels;
-            for (o, &a) in out.iter_mut().zip(&attrs[at..at + channels]) {
-                *o += w * a;
-            }
-        }
-    }
-}
-
 /// What full mode reads per sample.
 struct FullData<'a> {
     backend: &'a dyn NearestLandmark,
@@ -504,6 +445,7 @@ impl Marcher<'_> {
             .max(0.0) as u64;
         lap.lap(&mut stats.ray_setup_ns);
         let mut k = 0u64;
+        let mut previous = None;
         let mut chunk = if self.terminate.is_some() {
             FIRST_CHUNK
         } else {
@@ -515,7 +457,7 @@ impl Marcher<'_> {
                 let t = t0 + ((k + i as u64) as f32 + 0.5) * self.step;
                 *p = (o + d * t).into();
             }
-            self.classify(m, s, stats, lap);
+            self.classify(m, s, &mut previous, stats, lap);
             let mut done = false;
             for i in 0..m {
                 let c = s.colours[i];
@@ -547,17 +489,25 @@ impl Marcher<'_> {
     /// Interpolation and classification of the first `m` points of `s`: fills `s.colours`
     /// (premultiplied, corrected) and `s.ids`.
     #[inline]
-    fn classify(&self, m: usize, s: &mut Scratch, stats: &mut RenderStats, lap: &mut Lap) {
+    fn classify(
+        &self,
+        m: usize,
+        s: &mut Scratch,
+        previous: &mut Option<u32>,
+        stats: &mut RenderStats,
+        lap: &mut Lap,
+    ) {
         match &self.prepared {
             Prepared::Full { data, table } => {
                 for (ctx, p) in s.ctxs[..m].iter_mut().zip(&s.points[..m]) {
-                    *ctx = self.grid.context(*p);
+                    *ctx = self.grid.cells.context(*p);
                 }
                 let samples = &mut s.samples[..m * data.stride];
                 stats.interpolated += data.interpolate_chunk(&s.ctxs[..m], samples);
                 lap.lap(&mut stats.interpolation_ns);
                 data.backend
-                    .nearest_batch(samples, &s.ctxs[..m], &mut s.ids[..m]);
+                    .nearest_batch(samples, &s.ctxs[..m], &mut s.ids[..m], *previous);
+                *previous = Some(s.ids[m - 1]);
                 for (c, &id) in s.colours[..m].iter_mut().zip(&s.ids[..m]) {
                     *c = table[id as usize];
                 }
@@ -571,7 +521,7 @@ impl Marcher<'_> {
             } => {
                 let mut uv = [[0.0f32; 2]; MAX_CHUNK];
                 for (q, p) in uv[..m].iter_mut().zip(&s.points[..m]) {
-                    let ctx = self.grid.context(*p);
+                    let ctx = self.grid.cells.context(*p);
                     let mut e = [0.0f32; 2];
                     for (&c, &w) in ctx.corners.iter().zip(&ctx.weights) {
                         let pos = positions[c as usize];
@@ -601,7 +551,7 @@ impl Marcher<'_> {
                     .zip(&mut s.ids[..m])
                     .zip(&s.points[..m])
                 {
-                    *id = self.grid.nearest_voxel(*p);
+                    *id = self.grid.cells.nearest_voxel(*p);
                     *c = table[labels[*id as usize] as usize];
                 }
                 lap.lap(&mut stats.classify_ns);
@@ -658,8 +608,7 @@ pub fn render(
     let stride = padded_len(volume.channel_count());
     let marcher = Marcher {
         grid: Grid {
-            dims,
-            strides: [1, dims[0], dims[0] * dims[1]],
+            cells: VoxelGrid::new(dims),
         },
         prepared: Prepared::new(volume, mode, settings.step)?,
         step: settings.step,
