@@ -775,3 +775,51 @@ fn bad_input_is_refused_without_panicking() {
     )
     .is_err());
 }
+
+#[test]
+fn maps_of_a_real_hierarchy_level() {
+    use hsne_volume::dr::{build_hierarchy, NoProgress};
+    use hsne_volume::mapping::{MappingError, PositionRule};
+    let dims = [10, 10, 10];
+    let volume = generate(&PhantomParams {
+        dims,
+        channels: 6,
+        seed: 2,
+    })
+    .unwrap();
+    let (h, _) = build_hierarchy(
+        volume.attributes_slice(),
+        volume.channel_count(),
+        Some(dims),
+        &Default::default(),
+        &NoProgress,
+    )
+    .unwrap();
+    assert!(!h.levels.is_empty());
+    let top = h.levels.len();
+    for bad in [0, top + 1] {
+        assert!(matches!(
+            LevelMaps::for_level(&volume, &h.levels, bad, 0.05, 8),
+            Err(MappingError::NoSuchLevel { .. })
+        ));
+    }
+    let maps = LevelMaps::for_level(&volume, &h.levels, 1, 0.05, 8).unwrap();
+    let l = maps.landmarks.len();
+    assert_eq!(l, h.levels[0].len());
+    assert!(maps.max_influence.iter().all(|&m| (m as usize) < l));
+    let embedding: Vec<[f32; 2]> = (0..l).map(|i| [i as f32, (i * i % 7) as f32]).collect();
+    let bounds = Bounds::of_points(&embedding).unwrap();
+    let influence = hsne_volume::dr::influence::influence_map(&h.levels, 1, 0.05);
+    for rule in [PositionRule::MaxInfluence, PositionRule::WeightedAverage] {
+        let positions = maps.positions(&embedding, rule, Some(&influence)).unwrap();
+        assert_eq!(positions.len(), volume.voxel_count());
+        // Both rules stay inside the embedding's box (a weighted average is a convex
+        // combination of landmark positions).
+        assert!(positions
+            .iter()
+            .all(|p| bounds.contains(*p) || (p[0] - bounds.max[0]).abs() < 1e-3));
+    }
+    assert!(maps
+        .positions(&embedding[1..], PositionRule::MaxInfluence, None)
+        .is_err());
+}

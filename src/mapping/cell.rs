@@ -10,6 +10,13 @@
 //! local minimum (on the 24³ phantom's finest level 64 % agreement with the exact search at
 //! 12 neighbours, against 94 % with a list of 8 at 16 neighbours).
 //!
+//! Measured on the 64³ × 26 phantom with a synthetic level of 4,096 landmarks (every 64th
+//! voxel), 48² rays, 16 neighbours: sample agreement with the exact backend 72 / 81 / 89 /
+//! 95 % for lists of 1 / 2 / 4 / 8, at roughly 0.8 / 1.5 / 3 / 5 µs of search per sample on
+//! a loaded 2-core machine (hnsw_rs with ef = 16: 99.7 % at ≈ 85 µs). With 8 neighbours
+//! every figure is lower (60 / 67 / 76 / 85 %). The uniform-cell shortcut rarely fires on
+//! this noisy data (4 % of samples), but answers most samples of smooth or coarse data.
+//!
 //! It needs no search structure, only a per-voxel landmark id, the landmark rows and the
 //! landmark neighbour lists, which is why the GPU renderer can run it from three buffers. At a
 //! voxel centre its answer is exact: the sample then equals that voxel's attributes, whose

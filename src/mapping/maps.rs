@@ -12,7 +12,7 @@ use std::time::Instant;
 
 /// Neighbours per landmark in the landmark graph. On the noisy phantom 12 leaves the cell
 /// backend's search in local minima too often; 16 with a candidate list of 8 is the default
-/// trade (see the README's measurements), and still a small GPU buffer.
+/// trade (measurements in the cell backend's documentation), and still a small GPU buffer.
 pub const DEFAULT_GRAPH_K: usize = 16;
 
 /// The exact nearest landmark (Euclidean in attribute space, ties to the lower index) of every
