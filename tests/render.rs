@@ -487,8 +487,9 @@ fn backends_agree_on_the_phantom() {
         assert!(p > 30.0, "{params:?}: {p} dB");
         shares.push(agree.share());
     }
-    // The default reaches 95 %, a longer list more; plain greedy descent stalls in noise.
-    assert!(shares[0] >= 0.95, "{shares:?}");
+    // The default reaches 99 % (the target), a longer list more; plain greedy
+    // descent stalls in the phantom's noise.
+    assert!(shares[0] >= 0.99, "{shares:?}");
     assert!(
         shares[1] >= shares[0] && shares[0] > shares[2],
         "{shares:?}"

@@ -10,12 +10,23 @@
 //! local minimum (on the 24³ phantom's finest level 64 % agreement with the exact search at
 //! 12 neighbours, against 94 % with a list of 8 at 16 neighbours).
 //!
-//! Measured on the 64³ × 26 phantom with a synthetic level of 4,096 landmarks (every 64th
-//! voxel), 48² rays, 16 neighbours: sample agreement with the exact backend 72 / 81 / 89 /
-//! 95 % for lists of 1 / 2 / 4 / 8, at roughly 0.8 / 1.5 / 3 / 5 µs of search per sample on
-//! a loaded 2-core machine (hnsw_rs with ef = 16: 99.7 % at ≈ 85 µs). With 8 neighbours
-//! every figure is lower (60 / 67 / 76 / 85 %). The uniform-cell shortcut rarely fires on
-//! this noisy data (4 % of samples), but answers most samples of smooth or coarse data.
+//! The graph matters as much as the list: an exact kNN graph's lists crowd into one
+//! direction, so [`super::LevelMaps`] gives the backend a *diversified* graph
+//! ([`super::LandmarkGraph::diversified`], HNSW's neighbour-selection rule). Measured on the
+//! 64³ × 26 phantom with a synthetic level of 4,096 landmarks (every 64th voxel), 48² rays,
+//! lists of 1 / 4 / 8, on a loaded 2-core machine (search time per sample in µs):
+//!
+//! | graph | agreement with exact | search µs |
+//! |---|---|---|
+//! | exact kNN, k = 8 | 60 / 76 / 85 % | 0.6–0.9 / 2.0 / 4.0 |
+//! | exact kNN, k = 16 | 72 / 89 / 95 % | 0.9–1.1 / 3.0 / 6.0 |
+//! | diversified, k = 16 of 48 | 73 / 92 / 97 % | 0.8 / 2.7 / 4.8 |
+//! | diversified, k = 24 of 64 | 80 / 95 / 98.6 % | 1.3 / 3.6 / 6.7 |
+//! | diversified, k = 32 of 96 (default) | 85 / 97 / 99.1 % | 1.9 / 4.6 / 8.4 |
+//!
+//! hnsw_rs with ef = 16 reaches 99.7 % at ≈ 85 µs per sample on the same machine. The
+//! uniform-cell shortcut rarely fires on this noisy data (4 % of samples), but answers most
+//! samples of smooth or coarse data.
 //!
 //! It needs no search structure, only a per-voxel landmark id, the landmark rows and the
 //! landmark neighbour lists, which is why the GPU renderer can run it from three buffers. At a

@@ -2,7 +2,8 @@
 //! kNN graph, the max-influence landmark of every voxel and the 2D positions derived from it.
 
 use super::{
-    interpolate, CellBackend, CellParams, ExactBackend, LandmarkSet, MappingError, VoxelGrid,
+    interpolate, sq_dist, CellBackend, CellParams, ExactBackend, LandmarkSet, MappingError,
+    VoxelGrid,
 };
 use crate::dr::hsne::LandmarkLevel;
 use crate::dr::influence::{influence_map, InfluenceMap};
@@ -10,10 +11,14 @@ use crate::volume::Volume;
 use rayon::prelude::*;
 use std::time::Instant;
 
-/// Neighbours per landmark in the landmark graph. On the noisy phantom 12 leaves the cell
-/// backend's search in local minima too often; 16 with a candidate list of 8 is the default
-/// trade (measurements in the cell backend's documentation), and still a small GPU buffer.
+/// Neighbours per landmark in the exact landmark kNN graph ([`LevelMaps::graph`]).
 pub const DEFAULT_GRAPH_K: usize = 16;
+/// Neighbours per landmark in the cell backend's search graph
+/// ([`LevelMaps::search_graph`]): with a candidate list of 8 the smallest that reaches 99 %
+/// sample agreement on the 64³ phantom (measurements in the cell backend's documentation).
+pub const DEFAULT_SEARCH_K: usize = 32;
+/// Exact nearest neighbours the search graph's lists are chosen from.
+pub const DEFAULT_SEARCH_CANDIDATES: usize = 96;
 
 /// The exact nearest landmark (Euclidean in attribute space, ties to the lower index) of every
 /// voxel of the N × `channels` block `attributes`, by parallel brute force.
@@ -72,6 +77,46 @@ impl LandmarkGraph {
         let neighbours = (0..landmarks.len())
             .into_par_iter()
             .flat_map_iter(|l| landmarks.k_nearest(landmarks.row(l), k, Some(l as u32)))
+            .collect();
+        Self {
+            k,
+            rows: landmarks.len(),
+            neighbours,
+        }
+    }
+
+    /// A graph better suited to greedy search than the plain kNN graph: from each landmark's
+    /// `candidates` exact nearest neighbours keep, nearest first, those not closer to an
+    /// already kept neighbour than to the landmark itself (the relative-neighbourhood rule of
+    /// HNSW's and NSG's neighbour selection), so the lists point in diverse directions; fill
+    /// the rest of the `k` slots with the nearest ones the rule dropped.
+    pub fn diversified(landmarks: &LandmarkSet, k: usize, candidates: usize) -> Self {
+        let k = k.min(landmarks.len() - 1);
+        let candidates = candidates.max(k).min(landmarks.len() - 1);
+        let neighbours = (0..landmarks.len())
+            .into_par_iter()
+            .flat_map_iter(|l| {
+                let near = landmarks.k_nearest(landmarks.row(l), candidates, Some(l as u32));
+                let mut kept: Vec<u32> = Vec::with_capacity(k);
+                let mut dropped: Vec<u32> = Vec::new();
+                for &c in &near {
+                    if kept.len() == k {
+                        break;
+                    }
+                    let dc = sq_dist(landmarks.row(l), landmarks.row(c as usize));
+                    let blocked = kept.iter().any(|&s| {
+                        sq_dist(landmarks.row(s as usize), landmarks.row(c as usize)) < dc
+                    });
+                    if blocked {
+                        dropped.push(c);
+                    } else {
+                        kept.push(c);
+                    }
+                }
+                let fill = k - kept.len();
+                kept.extend(dropped.into_iter().take(fill));
+                kept
+            })
             .collect();
         Self {
             k,
@@ -218,7 +263,7 @@ pub fn every_nth_voxel(voxels: usize, step: usize) -> Vec<u32> {
 pub struct MapSeconds {
     /// Landmark rows, the per-voxel and the per-cell nearest landmark.
     pub nearest: f64,
-    /// The landmark kNN graph.
+    /// The landmark kNN graph and the search graph.
     pub graph: f64,
     /// The influence chain and the max-influence landmark.
     pub influence: f64,
@@ -233,8 +278,11 @@ pub struct LevelMaps {
     pub nearest: Vec<u32>,
     /// Nearest landmark of every trilinear cell's centre ([`cell_centre_map`]).
     pub cell_nearest: Vec<u32>,
-    /// Landmark kNN graph of the cell backend.
+    /// Exact landmark kNN graph (`graph_k` neighbours).
     pub graph: LandmarkGraph,
+    /// The cell backend's search graph: [`LandmarkGraph::diversified`] with
+    /// [`DEFAULT_SEARCH_K`] neighbours from [`DEFAULT_SEARCH_CANDIDATES`].
+    pub search_graph: LandmarkGraph,
     /// Max-influence landmark of every voxel (nearest landmark where the chain is empty, and
     /// everywhere when the maps were built without influence).
     pub max_influence: Vec<u32>,
@@ -296,6 +344,8 @@ impl LevelMaps {
         seconds.nearest = clock.elapsed().as_secs_f64();
         let clock = Instant::now();
         let graph = LandmarkGraph::exact(&landmarks, graph_k);
+        let search_graph =
+            LandmarkGraph::diversified(&landmarks, DEFAULT_SEARCH_K, DEFAULT_SEARCH_CANDIDATES);
         seconds.graph = clock.elapsed().as_secs_f64();
         let clock = Instant::now();
         let (max_influence, fallback_voxels) = match influence {
@@ -321,6 +371,7 @@ impl LevelMaps {
             nearest,
             cell_nearest,
             graph,
+            search_graph,
             max_influence,
             fallback_voxels,
             seconds,
@@ -356,7 +407,7 @@ impl LevelMaps {
             &self.landmarks,
             &self.nearest,
             Some(&self.cell_nearest),
-            &self.graph,
+            &self.search_graph,
             params,
         )
     }

@@ -26,6 +26,7 @@ pub use hnsw::{HnswBackend, HnswParams};
 pub use maps::{
     cell_centre_map, every_nth_voxel, max_influence_map, nearest_landmark_map, voxel_positions,
     weighted_positions, LandmarkGraph, LevelMaps, MapSeconds, PositionRule, DEFAULT_GRAPH_K,
+    DEFAULT_SEARCH_CANDIDATES, DEFAULT_SEARCH_K,
 };
 
 use crate::volume::Volume;
