@@ -106,9 +106,7 @@ fn frames(c: &mut Criterion) {
     let embedding: Vec<[f32; 2]> = (0..maps.landmarks.len())
         .map(|_| [rng.random_range(-50.0..50.0), rng.random_range(-50.0..50.0)])
         .collect();
-    let positions = maps
-        .positions(&embedding, Default::default(), None)
-        .unwrap();
+    let positions = maps.positions(&embedding, Default::default()).unwrap();
     let raster = TfRaster::from_tf(
         &TransferFunction::default(),
         Bounds::of_points(&embedding).unwrap(),

@@ -164,9 +164,7 @@ fn sharp_boundary_matches_hand_computed_colours_in_every_mode() {
         ),
     ]);
     let raster = TfRaster::from_tf(&tf, Bounds::of_points(&embedding).unwrap(), 64, 64).unwrap();
-    let positions = maps
-        .positions(&embedding, Default::default(), None)
-        .unwrap();
+    let positions = maps.positions(&embedding, Default::default()).unwrap();
     let mode = Mode::Position {
         positions: &positions,
         raster: &raster,
@@ -561,9 +559,7 @@ fn position_mode_differs_from_full_mode_where_classes_meet() {
     let bounds = Bounds::of_points(&embedding).unwrap();
     let raster =
         TfRaster::from_landmark_colours(&embedding, &colours, bounds, 512, 512, 6.0).unwrap();
-    let positions = maps
-        .positions(&embedding, Default::default(), None)
-        .unwrap();
+    let positions = maps.positions(&embedding, Default::default()).unwrap();
     let d = volume.dims();
     let camera = Camera::orbit(
         [d[0] as f32, d[1] as f32, d[2] as f32],
@@ -810,9 +806,8 @@ fn maps_of_a_real_hierarchy_level() {
     assert!(maps.max_influence.iter().all(|&m| (m as usize) < l));
     let embedding: Vec<[f32; 2]> = (0..l).map(|i| [i as f32, (i * i % 7) as f32]).collect();
     let bounds = Bounds::of_points(&embedding).unwrap();
-    let influence = hsne_volume::dr::influence::influence_map(&h.levels, 1, 0.05);
     for rule in [PositionRule::MaxInfluence, PositionRule::WeightedAverage] {
-        let positions = maps.positions(&embedding, rule, Some(&influence)).unwrap();
+        let positions = maps.positions(&embedding, rule).unwrap();
         assert_eq!(positions.len(), volume.voxel_count());
         // Both rules stay inside the embedding's box (a weighted average is a convex
         // combination of landmark positions).
@@ -821,6 +816,6 @@ fn maps_of_a_real_hierarchy_level() {
             .all(|p| bounds.contains(*p) || (p[0] - bounds.max[0]).abs() < 1e-3));
     }
     assert!(maps
-        .positions(&embedding[1..], PositionRule::MaxInfluence, None)
+        .positions(&embedding[1..], PositionRule::MaxInfluence)
         .is_err());
 }

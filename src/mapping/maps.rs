@@ -288,6 +288,8 @@ pub struct LevelMaps {
     pub max_influence: Vec<u32>,
     /// Voxels whose max-influence landmark fell back to the nearest one.
     pub fallback_voxels: usize,
+    /// The influence map the maps were built from, kept for the weighted-average positions.
+    pub influence: Option<InfluenceMap>,
     /// Build time of each part.
     pub seconds: MapSeconds,
 }
@@ -318,12 +320,8 @@ impl LevelMaps {
         let clock = Instant::now();
         let influence = influence_map(levels, level, threshold);
         let seconds = clock.elapsed().as_secs_f64();
-        let mut maps = Self::build(
-            volume,
-            &levels[level - 1].original_voxel,
-            Some(&influence),
-            graph_k,
-        )?;
+        let mut maps = Self::build(volume, &levels[level - 1].original_voxel, None, graph_k)?;
+        maps.attach_influence(influence)?;
         maps.seconds.influence += seconds;
         Ok(maps)
     }
@@ -333,7 +331,7 @@ impl LevelMaps {
     pub fn build(
         volume: &Volume,
         original_voxel: &[u32],
-        influence: Option<&InfluenceMap>,
+        influence: Option<InfluenceMap>,
         graph_k: usize,
     ) -> Result<Self, MappingError> {
         let mut seconds = MapSeconds::default();
@@ -347,47 +345,51 @@ impl LevelMaps {
         let search_graph =
             LandmarkGraph::diversified(&landmarks, DEFAULT_SEARCH_K, DEFAULT_SEARCH_CANDIDATES);
         seconds.graph = clock.elapsed().as_secs_f64();
-        let clock = Instant::now();
-        let (max_influence, fallback_voxels) = match influence {
-            Some(inf) => {
-                if inf.rows.ncols != landmarks.len() {
-                    return Err(MappingError::LengthMismatch {
-                        what: "influence columns vs landmarks",
-                        expected: landmarks.len(),
-                        found: inf.rows.ncols,
-                    });
-                }
-                let m = max_influence_map(inf, &nearest)?;
-                let fallback = (0..m.len())
-                    .filter(|&v| inf.rows.row_ptr[v] == inf.rows.row_ptr[v + 1])
-                    .count();
-                (m, fallback)
-            }
-            None => (nearest.clone(), 0),
-        };
-        seconds.influence = clock.elapsed().as_secs_f64();
-        Ok(Self {
+        let max_influence = nearest.clone();
+        let mut maps = Self {
             landmarks,
             nearest,
             cell_nearest,
             graph,
             search_graph,
             max_influence,
-            fallback_voxels,
+            fallback_voxels: 0,
+            influence: None,
             seconds,
-        })
+        };
+        if let Some(inf) = influence {
+            maps.attach_influence(inf)?;
+        }
+        Ok(maps)
+    }
+
+    /// Sets the max-influence map (and the kept influence map) from `influence`.
+    fn attach_influence(&mut self, influence: InfluenceMap) -> Result<(), MappingError> {
+        let clock = Instant::now();
+        if influence.rows.ncols != self.landmarks.len() {
+            return Err(MappingError::LengthMismatch {
+                what: "influence columns vs landmarks",
+                expected: self.landmarks.len(),
+                found: influence.rows.ncols,
+            });
+        }
+        self.max_influence = max_influence_map(&influence, &self.nearest)?;
+        let rows = &influence.rows.row_ptr;
+        self.fallback_voxels = rows.windows(2).filter(|w| w[0] == w[1]).count();
+        self.influence = Some(influence);
+        self.seconds.influence = clock.elapsed().as_secs_f64();
+        Ok(())
     }
 
     /// Per-voxel 2D positions under `rule`. [`PositionRule::WeightedAverage`] needs the
-    /// influence map the maps were built from; without it the max-influence rule is used.
+    /// influence map; maps built without one use the max-influence (= nearest) rule.
     pub fn positions(
         &self,
         embedding: &[[f32; 2]],
         rule: PositionRule,
-        influence: Option<&InfluenceMap>,
     ) -> Result<Vec<[f32; 2]>, MappingError> {
         check_embedding(embedding, self.landmarks.len())?;
-        match (rule, influence) {
+        match (rule, &self.influence) {
             (PositionRule::WeightedAverage, Some(inf)) => {
                 weighted_positions(inf, &self.nearest, embedding)
             }

@@ -53,6 +53,9 @@ fn reduce8(a: [f32; 8]) -> f32 {
 pub fn sq_dist(a: &[f32], b: &[f32]) -> f32 {
     let mut acc = [0.0f32; LANES];
     for (x, y) in a.chunks_exact(LANES).zip(b.chunks_exact(LANES)) {
+        // As arrays, so that the compiler sees whole 8-lane vectors without bounds checks.
+        let x: &[f32; LANES] = x.try_into().unwrap_or(&[0.0; LANES]);
+        let y: &[f32; LANES] = y.try_into().unwrap_or(&[0.0; LANES]);
         for j in 0..LANES {
             let d = x[j] - y[j];
             acc[j] += d * d;
@@ -61,25 +64,43 @@ pub fn sq_dist(a: &[f32], b: &[f32]) -> f32 {
     reduce8(acc)
 }
 
+/// `acc[lane] += (x[lane] − q)²` for all eight lanes.
+#[inline(always)]
+fn add_sq(acc: &mut [f32; LANES], x: &[f32; LANES], q: f32) {
+    for lane in 0..LANES {
+        let d = x[lane] - q;
+        acc[lane] += d * d;
+    }
+}
+
+/// `a + b` lane by lane.
+#[inline(always)]
+fn add8(a: [f32; LANES], b: [f32; LANES]) -> [f32; LANES] {
+    std::array::from_fn(|lane| a[lane] + b[lane])
+}
+
 /// The squared distances from padded `q` to the eight landmarks of one block (layout
-/// `block[channel][lane]`); lane by lane the same arithmetic as [`sq_dist`].
+/// `block[channel][lane]`); lane by lane the same arithmetic as [`sq_dist`]. The eight
+/// partial sums are separate variables so that they stay in vector registers.
 #[inline(always)]
 fn block_distances(block: &[[f32; LANES]], q: &[f32]) -> [f32; LANES] {
-    let mut acc = [[0.0f32; LANES]; LANES];
+    let z = [0.0f32; LANES];
+    let (mut a0, mut a1, mut a2, mut a3, mut a4, mut a5, mut a6, mut a7) = (z, z, z, z, z, z, z, z);
     for (xs, qs) in block.chunks_exact(LANES).zip(q.chunks_exact(LANES)) {
-        for j in 0..LANES {
-            let qj = qs[j];
-            for lane in 0..LANES {
-                let d = xs[j][lane] - qj;
-                acc[j][lane] += d * d;
-            }
-        }
+        add_sq(&mut a0, &xs[0], qs[0]);
+        add_sq(&mut a1, &xs[1], qs[1]);
+        add_sq(&mut a2, &xs[2], qs[2]);
+        add_sq(&mut a3, &xs[3], qs[3]);
+        add_sq(&mut a4, &xs[4], qs[4]);
+        add_sq(&mut a5, &xs[5], qs[5]);
+        add_sq(&mut a6, &xs[6], qs[6]);
+        add_sq(&mut a7, &xs[7], qs[7]);
     }
-    let mut out = [0.0f32; LANES];
-    for (lane, o) in out.iter_mut().enumerate() {
-        *o = reduce8(std::array::from_fn(|j| acc[j][lane]));
-    }
-    out
+    // `reduce8` lane by lane, as whole-vector adds.
+    add8(
+        add8(add8(a0, a4), add8(a1, a5)),
+        add8(add8(a2, a6), add8(a3, a7)),
+    )
 }
 
 /// The attribute rows of one level's landmarks.
