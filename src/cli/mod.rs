@@ -34,7 +34,7 @@ enum Command {
     Info(info::InfoArgs),
     /// Write the built-in phantom (attributes as 4D NIfTI, labels as 3D NIfTI) into a folder.
     Phantom(phantom::PhantomArgs),
-    /// Export the (normalised) attributes as a float32 N×D .npy, and labels as int32 .npy.
+    /// Export attributes, labels, and a level's embedding, landmarks and weights as .npy.
     Export(ExportArgs),
     /// Build the HSNE hierarchy (kNN graph, landmark levels, influence) and cache it.
     Preprocess(preprocess::PreprocessArgs),
@@ -53,6 +53,23 @@ struct ExportArgs {
     /// Write the ground-truth labels, N int32 (needs labelled data, e.g. the phantom).
     #[arg(long, value_name = "OUT.npy")]
     labels: Option<PathBuf>,
+    /// The level whose embedding, landmarks or weights are exported (0 = flat t-SNE of all
+    /// voxels). Built and cached like `preprocess` when missing.
+    #[arg(long, default_value_t = 1)]
+    level: usize,
+    /// Write the level's 2D embedding, L×2 float32, in landmark order.
+    #[arg(long, value_name = "OUT.npy")]
+    embedding: Option<PathBuf>,
+    /// Write each landmark's original voxel index, L int64.
+    #[arg(long, value_name = "OUT.npy")]
+    landmarks: Option<PathBuf>,
+    /// Write each landmark's weight (voxels it stands for), L float32.
+    #[arg(long, value_name = "OUT.npy")]
+    weights: Option<PathBuf>,
+    #[command(flatten)]
+    hierarchy: preprocess::HierarchyArgs,
+    #[command(flatten)]
+    tsne: preprocess::EmbeddingArgs,
 }
 
 /// Arguments of `view`.
@@ -89,8 +106,13 @@ pub fn run() -> Result<()> {
 
 fn export(args: &ExportArgs) -> Result<()> {
     use anyhow::Context;
-    if args.npy.is_none() && args.labels.is_none() {
-        anyhow::bail!("nothing to export: give --npy OUT.npy and/or --labels OUT.npy");
+    let wants_level =
+        args.embedding.is_some() || args.landmarks.is_some() || args.weights.is_some();
+    if args.npy.is_none() && args.labels.is_none() && !wants_level {
+        anyhow::bail!(
+            "nothing to export: give --npy, --labels, --embedding, --landmarks or --weights \
+             (each OUT.npy)"
+        );
     }
     let volume = args.data.load_normalised()?;
     let labels = match &args.labels {
@@ -114,6 +136,57 @@ fn export(args: &ExportArgs) -> Result<()> {
         crate::volume::npy::write(path, &[as_i32.len()], &as_i32)
             .with_context(|| format!("exporting labels to {}", path.display()))?;
         eprintln!("wrote {} ({} labels, int32)", path.display(), as_i32.len());
+    }
+    if wants_level {
+        export_level(args, &volume)?;
+    }
+    Ok(())
+}
+
+fn export_level(args: &ExportArgs, volume: &crate::volume::Volume) -> Result<()> {
+    use anyhow::Context;
+    let loaded = preprocess::load_or_build(volume, &args.hierarchy, args.data.seed)?;
+    let h = &loaded.hierarchy;
+    let view = crate::dr::embedding::LevelView::new(h, args.level).with_context(|| {
+        format!(
+            "--level {} does not exist: the hierarchy has levels 0 (flat t-SNE) to {}",
+            args.level,
+            h.levels.len()
+        )
+    })?;
+    let write = |path: &PathBuf, what: &str, result: Result<(), crate::volume::VolumeError>| {
+        result.with_context(|| format!("exporting {what} to {}", path.display()))?;
+        eprintln!("wrote {} (level {} {what})", path.display(), args.level);
+        anyhow::Ok(())
+    };
+    if let Some(path) = &args.embedding {
+        let seed = args.hierarchy.hsne_seed.unwrap_or(args.data.seed);
+        let e = preprocess::load_or_embed(volume, &loaded, args.level, &args.tsne.params(seed))?;
+        let flat: Vec<f32> = e.embedding.positions.iter().flatten().copied().collect();
+        let n = view.len();
+        write(
+            path,
+            "embedding, L×2 float32",
+            crate::volume::npy::write(path, &[n, 2], &flat),
+        )?;
+    }
+    if let Some(path) = &args.landmarks {
+        let ids: Vec<i64> = (0..view.len())
+            .map(|i| view.original_voxel(i) as i64)
+            .collect();
+        write(
+            path,
+            "landmark voxels, int64",
+            crate::volume::npy::write(path, &[ids.len()], &ids),
+        )?;
+    }
+    if let Some(path) = &args.weights {
+        let w = view.weights();
+        write(
+            path,
+            "landmark weights, float32",
+            crate::volume::npy::write(path, &[w.len()], &w),
+        )?;
     }
     Ok(())
 }

@@ -3,9 +3,11 @@
 use super::progress::Bars;
 use super::DataArgs;
 use crate::dr::cache::{self, CacheError};
+use crate::dr::embedding::{embed_level, knn_classifier_accuracy, LevelView};
 use crate::dr::hierarchy::BuildSeconds;
 use crate::dr::influence::{influence_map, DEFAULT_THRESHOLD};
 use crate::dr::knn::KnnBackend;
+use crate::dr::tsne::{Embedding, Repulsion, TsneParams};
 use crate::dr::{build_hierarchy, Hierarchy, HierarchyParams};
 use crate::volume::Volume;
 use anyhow::{Context, Result};
@@ -48,6 +50,52 @@ pub struct HierarchyArgs {
     pub rebuild: bool,
 }
 
+/// t-SNE options for embedding levels.
+#[derive(Debug, Clone, clap::Args)]
+pub struct EmbeddingArgs {
+    /// Iterations after early exaggeration.
+    #[arg(long, default_value_t = 750)]
+    pub tsne_iterations: usize,
+    /// Iterations of early exaggeration (factor 12).
+    #[arg(long, default_value_t = 250)]
+    pub exaggeration_iterations: usize,
+    /// Repulsion: auto (Barnes–Hut below 10,000 points, FFT interpolation above), bh or fft.
+    #[arg(long, value_enum, default_value_t = RepulsionArg::Auto)]
+    pub repulsion: RepulsionArg,
+    /// Learning rate (default: max(points / 12, 200)).
+    #[arg(long)]
+    pub learning_rate: Option<f64>,
+}
+
+/// `--repulsion` values.
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+pub enum RepulsionArg {
+    /// Barnes–Hut below 10,000 points, FFT interpolation from there on.
+    Auto,
+    /// Barnes–Hut quadtree (θ = 0.5).
+    Bh,
+    /// FFT-accelerated interpolation (FIt-SNE).
+    Fft,
+}
+
+impl EmbeddingArgs {
+    /// The core's parameters; `seed` seeds the fallback initialisation.
+    pub fn params(&self, seed: u64) -> TsneParams {
+        TsneParams {
+            iterations: self.tsne_iterations,
+            exaggeration_iterations: self.exaggeration_iterations,
+            learning_rate: self.learning_rate,
+            repulsion: match self.repulsion {
+                RepulsionArg::Auto => Repulsion::Auto,
+                RepulsionArg::Bh => Repulsion::BarnesHut,
+                RepulsionArg::Fft => Repulsion::Fft,
+            },
+            seed,
+            ..TsneParams::default()
+        }
+    }
+}
+
 /// `--knn-backend` values.
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
 pub enum KnnBackendArg {
@@ -88,6 +136,15 @@ pub struct PreprocessArgs {
     data: DataArgs,
     #[command(flatten)]
     hierarchy: HierarchyArgs,
+    #[command(flatten)]
+    embedding: EmbeddingArgs,
+    /// Build the hierarchy only; embed no level.
+    #[arg(long)]
+    no_embed: bool,
+    /// Also embed all voxels with flat t-SNE (perplexity 30), the thesis's baseline, stored
+    /// as level 0. Slow on large volumes.
+    #[arg(long)]
+    flat: bool,
     /// Worker threads (default: all cores). The result does not depend on it.
     #[arg(long)]
     threads: Option<usize>,
@@ -106,6 +163,12 @@ pub struct Loaded {
     pub built: Option<BuildSeconds>,
     /// Seconds spent loading or building.
     pub seconds: f64,
+    /// Its cache key.
+    pub key: u64,
+    /// The cache folder.
+    pub dir: PathBuf,
+    /// Whether cached results were to be ignored.
+    pub rebuild: bool,
 }
 
 /// Loads the cached hierarchy of `volume` or builds and caches it.
@@ -128,6 +191,9 @@ pub fn load_or_build(volume: &Volume, args: &HierarchyArgs, seed: u64) -> Result
                     path,
                     built: None,
                     seconds: clock.elapsed().as_secs_f64(),
+                    key,
+                    dir,
+                    rebuild: false,
                 })
             }
             Err(CacheError::Missing(_)) => {}
@@ -151,6 +217,64 @@ pub fn load_or_build(volume: &Volume, args: &HierarchyArgs, seed: u64) -> Result
         path,
         built: Some(seconds),
         seconds: clock.elapsed().as_secs_f64(),
+        key,
+        dir,
+        rebuild: args.rebuild,
+    })
+}
+
+/// An embedding and where it came from.
+pub struct LoadedEmbedding {
+    /// The embedding.
+    pub embedding: Embedding,
+    /// Cache file.
+    pub path: PathBuf,
+    /// Seconds spent embedding now; `None` when loaded from the cache.
+    pub built_seconds: Option<f64>,
+}
+
+/// Loads the cached embedding of `level` (0 = flat baseline) or computes and caches it.
+pub fn load_or_embed(
+    volume: &Volume,
+    loaded: &Loaded,
+    level: usize,
+    params: &TsneParams,
+) -> Result<LoadedEmbedding> {
+    let key = cache::embedding_key(loaded.key, level, params);
+    let path = cache::embedding_path_for(&loaded.dir, level, key);
+    if !loaded.rebuild {
+        match cache::load_embedding(&path, key) {
+            Ok(embedding) if embedding.positions.len() == loaded.hierarchy.points(level) => {
+                return Ok(LoadedEmbedding {
+                    embedding,
+                    path,
+                    built_seconds: None,
+                })
+            }
+            Ok(_) => eprintln!(
+                "warning: cached embedding {} has the wrong size; rebuilding it",
+                path.display()
+            ),
+            Err(CacheError::Missing(_)) => {}
+            Err(e) => eprintln!("warning: {e}; rebuilding it"),
+        }
+    }
+    let clock = Instant::now();
+    let embedding = embed_level(
+        &loaded.hierarchy,
+        volume.attributes_slice(),
+        level,
+        params,
+        &Bars::default(),
+    )
+    .with_context(|| format!("embedding level {level}"))?;
+    let seconds = clock.elapsed().as_secs_f64();
+    cache::save_embedding(&embedding, params, key, &path)
+        .context("saving the embedding to the cache")?;
+    Ok(LoadedEmbedding {
+        embedding,
+        path,
+        built_seconds: Some(seconds),
     })
 }
 
@@ -187,6 +311,40 @@ pub fn run(args: &PreprocessArgs) -> Result<()> {
     let volume = args.data.load_normalised()?;
     let loaded = load_or_build(&volume, &args.hierarchy, args.data.seed)?;
     let h = &loaded.hierarchy;
+    let tsne = args
+        .embedding
+        .params(args.hierarchy.hsne_seed.unwrap_or(args.data.seed));
+    let first = if args.flat { 0 } else { 1 };
+    let mut embeddings = Vec::new();
+    if !args.no_embed {
+        for level in first..=h.levels.len() {
+            embeddings.push((level, load_or_embed(&volume, &loaded, level, &tsne)?));
+        }
+    }
+    let embedding_json = |level: usize| {
+        embeddings.iter().find(|(l, _)| *l == level).map(|(_, e)| {
+            let accuracy = volume.labels().map(|labels| {
+                let view = LevelView::new(h, level).expect("embedded levels exist");
+                let own: Vec<u32> = (0..view.len())
+                    .map(|i| labels[view.original_voxel(i) as usize])
+                    .collect();
+                let flat: Vec<f32> = e.embedding.positions.iter().flatten().copied().collect();
+                serde_json::json!({
+                    "embedding": knn_classifier_accuracy(&flat, 2, &own, 10),
+                    "attributes": knn_classifier_accuracy(
+                        &view.attributes(volume.attributes_slice()), h.channels, &own, 10),
+                })
+            });
+            serde_json::json!({
+                "knn10_accuracy": accuracy,
+                "kl_divergence": e.embedding.kl_divergence,
+                "iterations": e.embedding.iterations,
+                "repulsion": e.embedding.repulsion,
+                "seconds": e.built_seconds,
+                "cached": e.built_seconds.is_none(),
+            })
+        })
+    };
     let mut levels = vec![serde_json::json!({
         "level": 0,
         "points": h.voxels,
@@ -196,6 +354,7 @@ pub fn run(args: &PreprocessArgs) -> Result<()> {
         "knn_recall": h.knn_report.recall,
         "knn_exact": h.knn_report.exact,
         "calibration_fallback_rows": h.calibration.uniform_fallback,
+        "flat_embedding": embedding_json(0),
     })];
     for (i, level) in h.levels.iter().enumerate() {
         let weight_sum: f64 = level.weights.iter().map(|&w| w as f64).sum();
@@ -208,6 +367,7 @@ pub fn run(args: &PreprocessArgs) -> Result<()> {
             "weight_sum": weight_sum,
             "unreached_share": level.unreached_share,
             "label_purity": purity,
+            "embedding": embedding_json(i + 1),
         }));
     }
     let summary = serde_json::json!({
@@ -239,6 +399,17 @@ pub fn run(args: &PreprocessArgs) -> Result<()> {
                 .collect::<Vec<_>>()
                 .join(", ")
         );
+        for (level, e) in &embeddings {
+            eprintln!(
+                "level {level} embedding: KL {:.4}, {} ({})",
+                e.embedding.kl_divergence,
+                match e.built_seconds {
+                    Some(s) => format!("built in {s:.1} s"),
+                    None => "loaded".to_string(),
+                },
+                e.path.display()
+            );
+        }
     }
     Ok(())
 }

@@ -1,19 +1,23 @@
 //! Saving and loading hierarchies: versioned, checksummed, keyed by the data and the
 //! parameters, so a second run loads in seconds and a stale or damaged file is never trusted.
 //!
-//! File layout (little-endian): magic `HSNEVOL\0`, format version (u32), key (u64), payload
-//! length (u64), CRC-32 of the payload (u32), then the payload: the parameters as JSON, the
-//! kNN graph, the calibration report and every level's arrays.
+//! File layout (little-endian): magic (8 bytes: `HSNEVOL\0` for a hierarchy, `HSNEEMB\0` for
+//! an embedding), format version (u32), key (u64), payload length (u64), CRC-32 of the payload
+//! (u32), then the payload. A hierarchy's payload is its parameters as JSON, the kNN graph, the
+//! calibration report and every level's arrays; an embedding's is its t-SNE parameters and
+//! result as JSON and the positions.
 
 use super::hierarchy::{Hierarchy, HierarchyParams};
 use super::hsne::{LandmarkLevel, StopReason};
 use super::knn::{KnnGraph, KnnReport};
 use super::markov::CalibrationReport;
 use super::sparse::Csr;
+use super::tsne::{Embedding, TsneParams};
 use std::io::{BufReader, BufWriter, Read, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 
-const MAGIC: &[u8; 8] = b"HSNEVOL\0";
+const HIERARCHY_MAGIC: &[u8; 8] = b"HSNEVOL\0";
+const EMBEDDING_MAGIC: &[u8; 8] = b"HSNEEMB\0";
 /// Bumped whenever the payload layout or the algorithm's output changes.
 pub const FORMAT_VERSION: u32 = 1;
 const HEADER_LEN: u64 = 8 + 4 + 8 + 8 + 4;
@@ -22,10 +26,10 @@ const HEADER_LEN: u64 = 8 + 4 + 8 + 8 + 4;
 #[derive(Debug, thiserror::Error)]
 pub enum CacheError {
     /// No file for this key yet.
-    #[error("no cached hierarchy at {0}")]
+    #[error("no cache file at {0}")]
     Missing(PathBuf),
     /// Written by another format version or for other data/parameters.
-    #[error("cached hierarchy {path} is stale ({why})")]
+    #[error("cache file {path} is stale ({why})")]
     Stale {
         /// The file.
         path: PathBuf,
@@ -33,7 +37,7 @@ pub enum CacheError {
         why: String,
     },
     /// Checksum mismatch, truncation or undecodable content.
-    #[error("cached hierarchy {path} is corrupt ({why})")]
+    #[error("cache file {path} is corrupt ({why})")]
     Corrupt {
         /// The file.
         path: PathBuf,
@@ -70,6 +74,26 @@ pub fn key(attributes: &[f32], dims: [usize; 3], channels: usize, params: &Hiera
 /// The file for `key` in `dir`.
 pub fn path_for(dir: &Path, key: u64) -> PathBuf {
     dir.join(format!("hierarchy-{key:016x}.hsne"))
+}
+
+/// The cache key of the embedding of `level` (0 = the flat baseline) of the hierarchy cached
+/// under `hierarchy_key`, made with `params`.
+pub fn embedding_key(hierarchy_key: u64, level: usize, params: &TsneParams) -> u64 {
+    let mut h = crc32fast::Hasher::new();
+    h.update(&hierarchy_key.to_le_bytes());
+    h.update(&(level as u64).to_le_bytes());
+    h.update(
+        serde_json::to_string(params)
+            .expect("params serialise")
+            .as_bytes(),
+    );
+    h.update(&FORMAT_VERSION.to_le_bytes());
+    (hierarchy_key & 0xffff_ffff_0000_0000) | h.finalize() as u64
+}
+
+/// The file of the embedding of `level` with `key` in `dir`.
+pub fn embedding_path_for(dir: &Path, level: usize, key: u64) -> PathBuf {
+    dir.join(format!("embedding-{key:016x}-level{level}.hsne"))
 }
 
 /// The default cache folder: `$HSNE_VOLUME_CACHE`, else `$XDG_CACHE_HOME/hsne-volume`, else
@@ -145,8 +169,16 @@ fn put_json<T: serde::Serialize>(w: &mut impl Write, v: &T) -> std::io::Result<(
     )
 }
 
-/// Saves `h` under `key`, atomically (temporary file, then rename).
-pub fn save(h: &Hierarchy, key: u64, path: &Path) -> Result<(), CacheError> {
+type PayloadWriter = CrcWriter<BufWriter<std::fs::File>>;
+type PayloadReader = CrcReader<BufReader<std::fs::File>>;
+
+/// Writes a checksummed file atomically (temporary file, then rename).
+fn write_file(
+    path: &Path,
+    magic: &[u8; 8],
+    key: u64,
+    payload: impl FnOnce(&mut PayloadWriter) -> std::io::Result<()>,
+) -> Result<(), CacheError> {
     let io = |source| CacheError::Io {
         path: path.to_path_buf(),
         source,
@@ -159,34 +191,16 @@ pub fn save(h: &Hierarchy, key: u64, path: &Path) -> Result<(), CacheError> {
         let mut file = std::fs::File::create(&tmp)?;
         file.write_all(&[0u8; HEADER_LEN as usize])?;
         let mut w = CrcWriter {
-            inner: BufWriter::new(&mut file),
+            inner: BufWriter::new(file),
             crc: crc32fast::Hasher::new(),
             len: 0,
         };
-        put_json(&mut w, &h.params)?;
-        put_u64(&mut w, h.voxels as u64)?;
-        put_u64(&mut w, h.channels as u64)?;
-        put_u64(&mut w, h.knn.n as u64)?;
-        put_u64(&mut w, h.knn.k as u64)?;
-        put_slice(&mut w, &h.knn.neighbours)?;
-        put_slice(&mut w, &h.knn.sq_distances)?;
-        put_json(&mut w, &h.knn_report)?;
-        put_json(&mut w, &h.calibration)?;
-        put_json(&mut w, &h.stopped)?;
-        put_u64(&mut w, h.levels.len() as u64)?;
-        for l in &h.levels {
-            put_slice(&mut w, &l.previous_index)?;
-            put_slice(&mut w, &l.original_voxel)?;
-            put_slice(&mut w, &l.weights)?;
-            put_csr(&mut w, &l.influence)?;
-            put_csr(&mut w, &l.transition)?;
-            w.write_all(&l.unreached_share.to_le_bytes())?;
-        }
+        payload(&mut w)?;
         w.flush()?;
         let (len, crc) = (w.len, w.crc.clone().finalize());
-        drop(w);
+        let mut file = w.inner.into_inner().map_err(|e| e.into_error())?;
         file.seek(SeekFrom::Start(0))?;
-        file.write_all(MAGIC)?;
+        file.write_all(magic)?;
         file.write_all(&FORMAT_VERSION.to_le_bytes())?;
         file.write_all(&key.to_le_bytes())?;
         file.write_all(&len.to_le_bytes())?;
@@ -198,6 +212,50 @@ pub fn save(h: &Hierarchy, key: u64, path: &Path) -> Result<(), CacheError> {
         return Err(io(e));
     }
     std::fs::rename(&tmp, path).map_err(io)
+}
+
+/// Saves `h` under `key`, atomically (temporary file, then rename).
+pub fn save(h: &Hierarchy, key: u64, path: &Path) -> Result<(), CacheError> {
+    write_file(path, HIERARCHY_MAGIC, key, |w| {
+        put_json(w, &h.params)?;
+        put_u64(w, h.voxels as u64)?;
+        put_u64(w, h.channels as u64)?;
+        put_u64(w, h.knn.n as u64)?;
+        put_u64(w, h.knn.k as u64)?;
+        put_slice(w, &h.knn.neighbours)?;
+        put_slice(w, &h.knn.sq_distances)?;
+        put_json(w, &h.knn_report)?;
+        put_json(w, &h.calibration)?;
+        put_json(w, &h.stopped)?;
+        put_u64(w, h.levels.len() as u64)?;
+        for l in &h.levels {
+            put_slice(w, &l.previous_index)?;
+            put_slice(w, &l.original_voxel)?;
+            put_slice(w, &l.weights)?;
+            put_csr(w, &l.influence)?;
+            put_csr(w, &l.transition)?;
+            w.write_all(&l.unreached_share.to_le_bytes())?;
+        }
+        Ok(())
+    })
+}
+
+/// Saves an embedding made with `params` under `key`.
+pub fn save_embedding(
+    e: &Embedding,
+    params: &TsneParams,
+    key: u64,
+    path: &Path,
+) -> Result<(), CacheError> {
+    write_file(path, EMBEDDING_MAGIC, key, |w| {
+        put_json(w, params)?;
+        put_json(
+            w,
+            &(e.kl_divergence, &e.kl_trace, e.repulsion, e.iterations),
+        )?;
+        let flat: Vec<f32> = e.positions.iter().flatten().copied().collect();
+        put_slice(w, &flat)
+    })
 }
 
 fn get_u64(r: &mut impl Read) -> std::io::Result<u64> {
@@ -249,9 +307,14 @@ fn get_json<T: serde::de::DeserializeOwned>(r: &mut impl Read, limit: u64) -> st
         .map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidData, e))
 }
 
-/// Loads the hierarchy cached at `path` if it was saved under `key`; verifies the checksum
+/// Opens a checksummed file, checks its header, parses the payload and verifies the checksum
 /// before returning anything.
-pub fn load(path: &Path, key: u64) -> Result<Hierarchy, CacheError> {
+fn read_file<T>(
+    path: &Path,
+    magic: &[u8; 8],
+    key: u64,
+    parse: impl FnOnce(&mut PayloadReader, u64) -> std::io::Result<T>,
+) -> Result<T, CacheError> {
     let corrupt = |why: String| CacheError::Corrupt {
         path: path.to_path_buf(),
         why,
@@ -273,8 +336,8 @@ pub fn load(path: &Path, key: u64) -> Result<Hierarchy, CacheError> {
     let mut header = [0u8; HEADER_LEN as usize];
     r.read_exact(&mut header)
         .map_err(|e| corrupt(format!("header: {e}")))?;
-    if &header[..8] != MAGIC {
-        return Err(corrupt("not a hierarchy cache file".into()));
+    if &header[..8] != magic {
+        return Err(corrupt("not a cache file of this kind".into()));
     }
     let version = u32::from_le_bytes(header[8..12].try_into().expect("4 bytes"));
     let stored_key = u64::from_le_bytes(header[12..20].try_into().expect("8 bytes"));
@@ -303,29 +366,42 @@ pub fn load(path: &Path, key: u64) -> Result<Hierarchy, CacheError> {
         crc: crc32fast::Hasher::new(),
         remaining: len,
     };
-    let parsed = (|| -> std::io::Result<Hierarchy> {
-        let params: HierarchyParams = get_json(&mut r, len)?;
-        let voxels = get_u64(&mut r)? as usize;
-        let channels = get_u64(&mut r)? as usize;
-        let n = get_u64(&mut r)? as usize;
-        let k = get_u64(&mut r)? as usize;
+    let parsed = parse(&mut r, len).map_err(|e| corrupt(e.to_string()))?;
+    if r.remaining != 0 {
+        return Err(corrupt(format!("{} unread payload bytes", r.remaining)));
+    }
+    if r.crc.finalize() != crc {
+        return Err(corrupt("checksum mismatch".into()));
+    }
+    Ok(parsed)
+}
+
+/// Loads the hierarchy cached at `path` if it was saved under `key`; verifies the checksum
+/// before returning anything.
+pub fn load(path: &Path, key: u64) -> Result<Hierarchy, CacheError> {
+    read_file(path, HIERARCHY_MAGIC, key, |r, len| {
+        let params: HierarchyParams = get_json(r, len)?;
+        let voxels = get_u64(r)? as usize;
+        let channels = get_u64(r)? as usize;
+        let n = get_u64(r)? as usize;
+        let k = get_u64(r)? as usize;
         let knn = KnnGraph {
             n,
             k,
-            neighbours: get_slice(&mut r, len)?,
-            sq_distances: get_slice(&mut r, len)?,
+            neighbours: get_slice(r, len)?,
+            sq_distances: get_slice(r, len)?,
         };
-        let knn_report: KnnReport = get_json(&mut r, len)?;
-        let calibration: CalibrationReport = get_json(&mut r, len)?;
-        let stopped: Option<StopReason> = get_json(&mut r, len)?;
-        let count = get_u64(&mut r)?;
+        let knn_report: KnnReport = get_json(r, len)?;
+        let calibration: CalibrationReport = get_json(r, len)?;
+        let stopped: Option<StopReason> = get_json(r, len)?;
+        let count = get_u64(r)?;
         let mut levels = Vec::new();
         for _ in 0..count.min(64) {
-            let previous_index = get_slice(&mut r, len)?;
-            let original_voxel = get_slice(&mut r, len)?;
-            let weights = get_slice(&mut r, len)?;
-            let influence = get_csr(&mut r, len)?;
-            let transition = get_csr(&mut r, len)?;
+            let previous_index = get_slice(r, len)?;
+            let original_voxel = get_slice(r, len)?;
+            let weights = get_slice(r, len)?;
+            let influence = get_csr(r, len)?;
+            let transition = get_csr(r, len)?;
             let mut b = [0u8; 8];
             r.read_exact(&mut b)?;
             levels.push(LandmarkLevel {
@@ -347,13 +423,27 @@ pub fn load(path: &Path, key: u64) -> Result<Hierarchy, CacheError> {
             levels,
             stopped,
         })
-    })()
-    .map_err(|e| corrupt(e.to_string()))?;
-    if r.remaining != 0 {
-        return Err(corrupt(format!("{} unread payload bytes", r.remaining)));
-    }
-    if r.crc.finalize() != crc {
-        return Err(corrupt("checksum mismatch".into()));
-    }
-    Ok(parsed)
+    })
+}
+
+/// Loads the embedding cached at `path` if it was saved under `key`.
+pub fn load_embedding(path: &Path, key: u64) -> Result<Embedding, CacheError> {
+    read_file(path, EMBEDDING_MAGIC, key, |r, len| {
+        let _params: TsneParams = get_json(r, len)?;
+        let (kl_divergence, kl_trace, repulsion, iterations) = get_json(r, len)?;
+        let flat: Vec<f32> = get_slice(r, len)?;
+        if flat.len() % 2 != 0 || flat.iter().any(|v| !v.is_finite()) {
+            return Err(std::io::Error::new(
+                std::io::ErrorKind::InvalidData,
+                "positions are not finite (x, y) pairs",
+            ));
+        }
+        Ok(Embedding {
+            positions: flat.chunks_exact(2).map(|c| [c[0], c[1]]).collect(),
+            kl_divergence,
+            kl_trace,
+            repulsion,
+            iterations,
+        })
+    })
 }

@@ -8,6 +8,7 @@
 
 pub mod cache;
 pub mod descent;
+pub mod embedding;
 pub mod hierarchy;
 pub mod hsne;
 pub mod influence;
@@ -15,6 +16,7 @@ pub mod knn;
 pub mod markov;
 pub mod progress;
 pub mod sparse;
+pub mod tsne;
 pub mod walk;
 
 pub use hierarchy::{build_hierarchy, Hierarchy, HierarchyParams};

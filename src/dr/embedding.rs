@@ -1,0 +1,133 @@
+//! Embeddings of a hierarchy's scales: each landmark level, and the flat t-SNE baseline over
+//! all voxels ("level 0"), so every later tool can treat them alike.
+
+use super::hierarchy::Hierarchy;
+use super::progress::Progress;
+use super::tsne::{self, Embedding, TsneError, TsneParams};
+
+/// Perplexity of the flat baseline (the thesis's comparison).
+pub const FLAT_PERPLEXITY: f64 = 30.0;
+
+/// The points of one scale as a level: level 0 is every voxel, level s ≥ 1 its landmarks.
+#[derive(Debug, Clone, Copy)]
+pub struct LevelView<'a> {
+    hierarchy: &'a Hierarchy,
+    level: usize,
+}
+
+impl<'a> LevelView<'a> {
+    /// Level `level` of `hierarchy` (0 = all voxels), if it exists.
+    pub fn new(hierarchy: &'a Hierarchy, level: usize) -> Option<Self> {
+        (level <= hierarchy.levels.len()).then_some(Self { hierarchy, level })
+    }
+
+    /// Points of the level.
+    pub fn len(&self) -> usize {
+        self.hierarchy.points(self.level)
+    }
+
+    /// True when the level has no points.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// The original voxel of point `i`.
+    pub fn original_voxel(&self, i: usize) -> u32 {
+        if self.level == 0 {
+            i as u32
+        } else {
+            self.hierarchy.levels[self.level - 1].original_voxel[i]
+        }
+    }
+
+    /// How many voxels each point stands for (1 for every voxel at level 0).
+    pub fn weights(&self) -> Vec<f32> {
+        if self.level == 0 {
+            vec![1.0; self.len()]
+        } else {
+            self.hierarchy.levels[self.level - 1].weights.clone()
+        }
+    }
+
+    /// The attributes of the level's points (their original voxels'), point-major.
+    pub fn attributes(&self, voxel_attributes: &[f32]) -> Vec<f32> {
+        let d = self.hierarchy.channels;
+        if self.level == 0 {
+            return voxel_attributes.to_vec();
+        }
+        (0..self.len())
+            .flat_map(|i| {
+                let v = self.original_voxel(i) as usize;
+                voxel_attributes[v * d..(v + 1) * d].iter().copied()
+            })
+            .collect()
+    }
+}
+
+/// Embeds `level` of `hierarchy` in 2D: P from the level's transition matrix (or, at level 0,
+/// from the kNN graph at perplexity 30), initialised by PCA of the points' attributes
+/// (`voxel_attributes` are the normalised attributes the hierarchy was built from).
+pub fn embed_level(
+    hierarchy: &Hierarchy,
+    voxel_attributes: &[f32],
+    level: usize,
+    params: &TsneParams,
+    progress: &dyn Progress,
+) -> Result<Embedding, TsneError> {
+    let view = LevelView::new(hierarchy, level).ok_or(TsneError::NoSuchLevel {
+        level,
+        levels: hierarchy.levels.len(),
+    })?;
+    progress.stage(&format!("level {level}: affinities"), 1);
+    let p = if level == 0 {
+        tsne::affinities_from_knn(&hierarchy.knn, FLAT_PERPLEXITY)
+    } else {
+        tsne::affinities_from_transition(&hierarchy.levels[level - 1].transition)
+    };
+    progress.finish();
+    let init = tsne::pca_initialisation(
+        &view.attributes(voxel_attributes),
+        hierarchy.channels,
+        params.seed,
+    );
+    tsne::embed(
+        &p,
+        &init,
+        params,
+        &format!("level {level}: t-SNE"),
+        progress,
+    )
+}
+
+/// Leave-one-out accuracy of a k-nearest-neighbour classifier (majority vote, ties to the
+/// smallest label) over `points` (n × `dims`, point-major) with the given `labels`: the
+/// measure of how well an embedding keeps classes apart. Neighbours are exact up to 20,000
+/// points and from NN-descent above (recall ≈ 0.99).
+pub fn knn_classifier_accuracy(points: &[f32], dims: usize, labels: &[u32], k: usize) -> f64 {
+    use super::knn::{self, KnnBackend, KnnParams};
+    let n = labels.len();
+    if n < 2 || dims == 0 {
+        return f64::NAN;
+    }
+    let params = KnnParams {
+        k,
+        backend: KnnBackend::Descent,
+        exact_up_to: 20_000,
+        recall_sample: 0,
+        ..KnnParams::default()
+    };
+    let (graph, _, _) = knn::build(points, dims, None, &params, &super::NoProgress);
+    let classes = labels.iter().copied().max().unwrap_or(0) as usize + 1;
+    let mut votes = vec![0u32; classes];
+    let correct = (0..n)
+        .filter(|&i| {
+            votes.iter_mut().for_each(|v| *v = 0);
+            for &j in graph.row(i).0 {
+                votes[labels[j as usize] as usize] += 1;
+            }
+            let best = (0..classes).max_by_key(|&c| (votes[c], std::cmp::Reverse(c)));
+            best == Some(labels[i] as usize)
+        })
+        .count();
+    correct as f64 / n as f64
+}

@@ -1,0 +1,488 @@
+//! t-SNE with given sparse affinities: the 2D embedding of a landmark level (P from the
+//! level's transition matrix) and the flat baseline over all voxels (P from the kNN graph at
+//! perplexity 30).
+//!
+//! The optimiser is openTSNE's: early exaggeration, momentum, per-parameter gains. Repulsion
+//! is Barnes–Hut for small embeddings and FFT-accelerated interpolation (FIt-SNE) for large
+//! ones. Every sum is taken in a fixed order, so an embedding is bit-identical for the same P
+//! and initialisation on any number of threads.
+
+mod bh;
+mod fft;
+mod pca;
+
+pub use pca::pca_initialisation;
+
+use super::knn::KnnGraph;
+use super::markov;
+use super::progress::Progress;
+use super::sparse::Csr;
+use rayon::prelude::*;
+
+/// How the repulsive forces are computed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Repulsion {
+    /// Barnes–Hut below [`FFT_FROM_POINTS`] points, FFT interpolation from there on
+    /// (openTSNE's rule).
+    Auto,
+    /// Barnes–Hut quadtree with opening angle θ.
+    BarnesHut,
+    /// FFT-accelerated interpolation on a regular grid (Linderman et al. 2019).
+    Fft,
+}
+
+/// `Repulsion::Auto` switches to FFT interpolation at this many points.
+pub const FFT_FROM_POINTS: usize = 10_000;
+
+/// Parameters of the optimisation (defaults: METHOD.md section 3, openTSNE's).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct TsneParams {
+    /// Iterations with exaggerated attraction.
+    pub exaggeration_iterations: usize,
+    /// The exaggeration factor.
+    pub exaggeration: f64,
+    /// Momentum during exaggeration.
+    pub exaggeration_momentum: f64,
+    /// Iterations after exaggeration.
+    pub iterations: usize,
+    /// Momentum after exaggeration.
+    pub momentum: f64,
+    /// Learning rate; `None` = max(N / 12, 200).
+    pub learning_rate: Option<f64>,
+    /// Repulsion method.
+    pub repulsion: Repulsion,
+    /// Barnes–Hut opening angle.
+    pub theta: f64,
+    /// FFT interpolation: nodes per interval and dimension.
+    pub interpolation_points: usize,
+    /// FFT interpolation: fewest intervals per dimension.
+    pub min_intervals: usize,
+    /// Smallest per-parameter gain.
+    pub min_gain: f64,
+    /// Seed of the random initialisation used when PCA cannot spread the points.
+    pub seed: u64,
+}
+
+impl Default for TsneParams {
+    fn default() -> Self {
+        Self {
+            exaggeration_iterations: 250,
+            exaggeration: 12.0,
+            exaggeration_momentum: 0.5,
+            iterations: 750,
+            momentum: 0.8,
+            learning_rate: None,
+            repulsion: Repulsion::Auto,
+            theta: 0.5,
+            interpolation_points: 3,
+            min_intervals: 50,
+            min_gain: 0.01,
+            seed: 1,
+        }
+    }
+}
+
+impl TsneParams {
+    /// The learning rate used for `n` points.
+    pub fn learning_rate_for(&self, n: usize) -> f64 {
+        self.learning_rate.unwrap_or((n as f64 / 12.0).max(200.0))
+    }
+
+    /// The repulsion method used for `n` points.
+    pub fn repulsion_for(&self, n: usize) -> Repulsion {
+        match self.repulsion {
+            Repulsion::Auto if n >= FFT_FROM_POINTS => Repulsion::Fft,
+            Repulsion::Auto => Repulsion::BarnesHut,
+            r => r,
+        }
+    }
+}
+
+/// Errors of the optimisation.
+#[derive(Debug, thiserror::Error)]
+pub enum TsneError {
+    /// P and the initialisation disagree in size.
+    #[error("the affinity matrix is {rows}×{cols} but the initialisation has {points} points")]
+    Shape {
+        /// Rows of P.
+        rows: usize,
+        /// Columns of P.
+        cols: usize,
+        /// Initial positions.
+        points: usize,
+    },
+    /// P has a negative or non-finite entry.
+    #[error("affinity ({row}, {col}) is {value}; affinities must be finite and non-negative")]
+    BadAffinity {
+        /// Row.
+        row: usize,
+        /// Column.
+        col: u32,
+        /// Value.
+        value: f32,
+    },
+    /// The hierarchy has no such level.
+    #[error("level {level} does not exist: the hierarchy has levels 0 (flat) to {levels}")]
+    NoSuchLevel {
+        /// Asked for.
+        level: usize,
+        /// Highest level.
+        levels: usize,
+    },
+    /// A position became NaN or infinite (never expected; reported rather than returned).
+    #[error("the embedding became non-finite at iteration {0}")]
+    NonFinite(usize),
+}
+
+/// A 2D embedding and how it was reached.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Embedding {
+    /// One position per point.
+    pub positions: Vec<[f32; 2]>,
+    /// KL(P‖Q) after the last iteration.
+    pub kl_divergence: f64,
+    /// KL divergence every [`KL_EVERY`] iterations (iteration, value), exaggeration excluded.
+    pub kl_trace: Vec<(usize, f64)>,
+    /// The repulsion method that was used.
+    pub repulsion: Repulsion,
+    /// Iterations run.
+    pub iterations: usize,
+}
+
+/// The KL divergence is evaluated (and shown) every this many iterations.
+pub const KL_EVERY: usize = 50;
+
+/// P = (T + Tᵀ) / (2L): a row-stochastic transition matrix symmetrised and normalised to sum 1
+/// (METHOD.md section 3). Rows that are empty in both T and Tᵀ stay empty.
+pub fn affinities_from_transition(t: &Csr) -> Csr {
+    let n = t.nrows();
+    let tt = t.transpose();
+    let total: f64 = (0..n).map(|r| t.row_sum(r)).sum::<f64>() * 2.0;
+    let scale = if total > 0.0 { 1.0 / total } else { 0.0 };
+    let rows: Vec<Vec<(u32, f32)>> = (0..n)
+        .into_par_iter()
+        .map(|r| {
+            let (c1, v1) = t.row(r);
+            let (c2, v2) = tt.row(r);
+            let mut out = Vec::with_capacity(c1.len() + c2.len());
+            // Both rows are sorted: merge, summing in f64 before the one rounding to f32.
+            let (mut i, mut j) = (0, 0);
+            while i < c1.len() || j < c2.len() {
+                let (c, v) = if j == c2.len() || (i < c1.len() && c1[i] < c2[j]) {
+                    i += 1;
+                    (c1[i - 1], v1[i - 1] as f64)
+                } else if i == c1.len() || c2[j] < c1[i] {
+                    j += 1;
+                    (c2[j - 1], v2[j - 1] as f64)
+                } else {
+                    i += 1;
+                    j += 1;
+                    (c1[i - 1], v1[i - 1] as f64 + v2[j - 1] as f64)
+                };
+                if c as usize != r {
+                    out.push((c, (v * scale) as f32));
+                }
+            }
+            out
+        })
+        .collect();
+    Csr::from_rows(rows, n)
+}
+
+/// The flat baseline's P over all voxels: Gaussian rows over the kNN graph calibrated to
+/// `perplexity` (the thesis compares with perplexity 30), symmetrised and normalised.
+pub fn affinities_from_knn(graph: &KnnGraph, perplexity: f64) -> Csr {
+    let (t, _) = markov::transition_matrix(graph, perplexity);
+    affinities_from_transition(&t)
+}
+
+fn check(p: &Csr, init: &[[f32; 2]]) -> Result<(), TsneError> {
+    if p.nrows() != init.len() || p.ncols != init.len() {
+        return Err(TsneError::Shape {
+            rows: p.nrows(),
+            cols: p.ncols,
+            points: init.len(),
+        });
+    }
+    for r in 0..p.nrows() {
+        let (cs, vs) = p.row(r);
+        if let Some((&c, &v)) = cs
+            .iter()
+            .zip(vs)
+            .find(|(_, v)| !(v.is_finite() && **v >= 0.0))
+        {
+            return Err(TsneError::BadAffinity {
+                row: r,
+                col: c,
+                value: v,
+            });
+        }
+    }
+    Ok(())
+}
+
+/// Repulsive forces Σⱼ qᵢⱼ²(yᵢ − yⱼ) per point and the normalisation Z = Σᵢ≠ⱼ qᵢⱼ (with
+/// qᵢⱼ = 1 / (1 + ‖yᵢ − yⱼ‖²)).
+pub(crate) struct RepulsiveForces {
+    pub forces: Vec<[f64; 2]>,
+    pub z: f64,
+}
+
+/// Σⱼ pᵢⱼ qᵢⱼ (yᵢ − yⱼ) per point; rows are independent, so the parallel result does not
+/// depend on the thread count.
+fn attractive_forces(p: &Csr, y: &[[f64; 2]], out: &mut [[f64; 2]]) {
+    out.par_iter_mut().enumerate().for_each(|(i, f)| {
+        let (cs, vs) = p.row(i);
+        let yi = y[i];
+        let mut acc = [0.0f64; 2];
+        for (&j, &pij) in cs.iter().zip(vs) {
+            let yj = y[j as usize];
+            let d = [yi[0] - yj[0], yi[1] - yj[1]];
+            let q = 1.0 / (1.0 + d[0] * d[0] + d[1] * d[1]);
+            let w = pij as f64 * q;
+            acc[0] += w * d[0];
+            acc[1] += w * d[1];
+        }
+        *f = acc;
+    });
+}
+
+/// KL(P‖Q) = Σ pᵢⱼ log(pᵢⱼ Z / q̃ᵢⱼ), over the stored entries of P (which sum to 1).
+fn kl_divergence(p: &Csr, y: &[[f64; 2]], z: f64) -> f64 {
+    let per_row: Vec<f64> = (0..p.nrows())
+        .into_par_iter()
+        .map(|i| {
+            let (cs, vs) = p.row(i);
+            let mut acc = 0.0;
+            for (&j, &pij) in cs.iter().zip(vs) {
+                if pij <= 0.0 {
+                    continue;
+                }
+                let yj = y[j as usize];
+                let d2 = (y[i][0] - yj[0]).powi(2) + (y[i][1] - yj[1]).powi(2);
+                let q = 1.0 / (1.0 + d2) / z;
+                acc += pij as f64 * ((pij as f64).ln() - q.max(f64::MIN_POSITIVE).ln());
+            }
+            acc
+        })
+        .collect();
+    per_row.iter().sum::<f64>().max(0.0)
+}
+
+fn repulsion(method: Repulsion, y: &[[f64; 2]], params: &TsneParams) -> RepulsiveForces {
+    match method {
+        Repulsion::Fft => fft::repulsive_forces(
+            y,
+            params.interpolation_points.max(1),
+            params.min_intervals.max(1),
+        ),
+        _ => bh::repulsive_forces(y, params.theta),
+    }
+}
+
+/// Optimises the embedding of P from `init` (see [`pca_initialisation`]); the progress bar,
+/// titled `name`, shows the iteration and, every [`KL_EVERY`] iterations, the KL divergence.
+pub fn embed(
+    p: &Csr,
+    init: &[[f32; 2]],
+    params: &TsneParams,
+    name: &str,
+    progress: &dyn Progress,
+) -> Result<Embedding, TsneError> {
+    check(p, init)?;
+    let n = init.len();
+    let method = params.repulsion_for(n);
+    let total = params.exaggeration_iterations + params.iterations;
+    let mut y: Vec<[f64; 2]> = init.iter().map(|p| [p[0] as f64, p[1] as f64]).collect();
+    let mut kl_trace = Vec::new();
+    let mut kl = 0.0;
+    if n >= 2 {
+        let lr = params.learning_rate_for(n);
+        let mut update = vec![[0.0f64; 2]; n];
+        let mut gains = vec![[1.0f64; 2]; n];
+        let mut attraction = vec![[0.0f64; 2]; n];
+        progress.stage(name, total as u64);
+        for it in 0..total {
+            let exaggerating = it < params.exaggeration_iterations;
+            let (exaggeration, momentum) = if exaggerating {
+                (params.exaggeration, params.exaggeration_momentum)
+            } else {
+                (1.0, params.momentum)
+            };
+            attractive_forces(p, &y, &mut attraction);
+            let rep = repulsion(method, &y, params);
+            let z = rep.z.max(f64::MIN_POSITIVE);
+            let last = it + 1 == total;
+            if !exaggerating && ((it + 1) % KL_EVERY == 0 || last) {
+                kl = kl_divergence(p, &y, z);
+                kl_trace.push((it + 1, kl));
+                progress.message(&format!("{name} · KL {kl:.4}"));
+            }
+            // The gradient of KL(P‖Q) is 4 × this; like bhtsne, FIt-SNE and openTSNE we fold
+            // the 4 into the learning rate, so their learning rates carry over unchanged.
+            update
+                .par_iter_mut()
+                .zip(gains.par_iter_mut())
+                .zip(y.par_iter_mut())
+                .zip(attraction.par_iter().zip(rep.forces.par_iter()))
+                .for_each(|(((u, g), yi), (a, r))| {
+                    for d in 0..2 {
+                        let grad = exaggeration * a[d] - r[d] / z;
+                        g[d] = if (grad > 0.0) != (u[d] > 0.0) {
+                            g[d] + 0.2
+                        } else {
+                            g[d] * 0.8
+                        }
+                        .max(params.min_gain);
+                        u[d] = momentum * u[d] - lr * g[d] * grad;
+                        yi[d] += u[d];
+                    }
+                });
+            // Re-centre in a fixed order so the result does not depend on the thread count.
+            let mean = y
+                .iter()
+                .fold([0.0f64; 2], |m, p| [m[0] + p[0], m[1] + p[1]]);
+            let mean = [mean[0] / n as f64, mean[1] / n as f64];
+            y.par_iter_mut().for_each(|p| {
+                p[0] -= mean[0];
+                p[1] -= mean[1];
+            });
+            if cfg!(debug_assertions) && y.iter().any(|p| !(p[0].is_finite() && p[1].is_finite())) {
+                return Err(TsneError::NonFinite(it + 1));
+            }
+            progress.advance(1);
+        }
+        progress.finish();
+    }
+    let positions: Vec<[f32; 2]> = y.iter().map(|p| [p[0] as f32, p[1] as f32]).collect();
+    if positions
+        .iter()
+        .any(|p| !(p[0].is_finite() && p[1].is_finite()))
+    {
+        return Err(TsneError::NonFinite(total));
+    }
+    Ok(Embedding {
+        positions,
+        kl_divergence: kl,
+        kl_trace,
+        repulsion: method,
+        iterations: if n >= 2 { total } else { 0 },
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn two_clusters(n: usize) -> (Csr, Vec<[f32; 2]>) {
+        // Two groups: every point is tied to the others of its group.
+        let half = n / 2;
+        let rows = (0..n)
+            .map(|i| {
+                let group = if i < half { 0..half } else { half..n };
+                group
+                    .filter(|&j| j != i)
+                    .map(|j| (j as u32, 1.0))
+                    .collect::<Vec<_>>()
+            })
+            .collect::<Vec<_>>();
+        let t = Csr::from_rows(rows, n);
+        let sums: Vec<f64> = (0..n).map(|r| t.row_sum(r)).collect();
+        let mut t = t;
+        for r in 0..n {
+            for v in &mut t.vals[t.row_ptr[r]..t.row_ptr[r + 1]] {
+                *v /= sums[r] as f32;
+            }
+        }
+        let init = (0..n)
+            .map(|i| {
+                let a = i as f32 * 2.399;
+                [1e-4 * a.cos(), 1e-4 * a.sin()]
+            })
+            .collect();
+        (affinities_from_transition(&t), init)
+    }
+
+    #[test]
+    fn affinities_are_symmetric_and_sum_to_one() {
+        let (p, _) = two_clusters(10);
+        let total: f64 = (0..10).map(|r| p.row_sum(r)).sum();
+        assert!((total - 1.0).abs() < 1e-6);
+        assert_eq!(p, p.transpose());
+    }
+
+    #[test]
+    fn separates_two_groups_with_both_repulsions() {
+        for repulsion in [Repulsion::BarnesHut, Repulsion::Fft] {
+            let (p, init) = two_clusters(60);
+            let params = TsneParams {
+                repulsion,
+                ..Default::default()
+            };
+            let e = embed(&p, &init, &params, "test", &super::super::NoProgress).unwrap();
+            let centre = |r: std::ops::Range<usize>| {
+                let c = r.clone().fold([0.0, 0.0], |m, i| {
+                    [m[0] + e.positions[i][0], m[1] + e.positions[i][1]]
+                });
+                [c[0] / r.len() as f32, c[1] / r.len() as f32]
+            };
+            let (a, b) = (centre(0..30), centre(30..60));
+            let gap = ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt();
+            let spread = (0..30)
+                .map(|i| {
+                    ((e.positions[i][0] - a[0]).powi(2) + (e.positions[i][1] - a[1]).powi(2)).sqrt()
+                })
+                .fold(0f32, f32::max);
+            assert!(
+                gap > 2.0 * spread,
+                "{repulsion:?}: gap {gap}, spread {spread}"
+            );
+            assert!(e.kl_divergence.is_finite() && e.kl_divergence >= 0.0);
+        }
+    }
+
+    #[test]
+    fn fft_and_barnes_hut_agree_on_forces() {
+        let y: Vec<[f64; 2]> = (0..500)
+            .map(|i| {
+                let a = i as f64 * 2.399;
+                let r = (i as f64).sqrt();
+                [r * a.cos(), r * a.sin() * 0.7]
+            })
+            .collect();
+        let exact = bh::repulsive_forces(&y, 0.0);
+        let approx = fft::repulsive_forces(&y, 3, 50);
+        let fine = fft::repulsive_forces(&y, 5, 100);
+        let tree = bh::repulsive_forces(&y, 0.5);
+        // openTSNE's defaults (3 nodes, ≥ 50 boxes) are accurate to about 1 %; finer grids
+        // converge to the exact sum.
+        let rel = |a: f64| (a - exact.z).abs() / exact.z;
+        assert!(rel(approx.z) < 1e-2, "{} {}", approx.z, exact.z);
+        assert!(rel(fine.z) < 1e-4, "{} {}", fine.z, exact.z);
+        assert!(
+            (tree.z - exact.z).abs() / exact.z < 1e-2,
+            "{} {}",
+            tree.z,
+            exact.z
+        );
+        let norm: f64 = exact.forces.iter().map(|f| f[0].abs() + f[1].abs()).sum();
+        let err = |f: &RepulsiveForces| {
+            f.forces
+                .iter()
+                .zip(&exact.forces)
+                .map(|(a, b)| (a[0] - b[0]).abs() + (a[1] - b[1]).abs())
+                .sum::<f64>()
+                / norm
+        };
+        eprintln!(
+            "fft error {} fine {} bh {}",
+            err(&approx),
+            err(&fine),
+            err(&tree)
+        );
+        assert!(err(&approx) < 5e-2, "fft error {}", err(&approx));
+        assert!(err(&fine) < 1e-3, "fine fft error {}", err(&fine));
+        assert!(err(&tree) < 5e-2, "bh error {}", err(&tree));
+    }
+}
