@@ -66,6 +66,11 @@ struct ExportArgs {
     /// Write each landmark's weight (voxels it stands for), L float32.
     #[arg(long, value_name = "OUT.npy")]
     weights: Option<PathBuf>,
+    /// Write the level's t-SNE input into this folder: P as CSR (p_indptr.npy int64,
+    /// p_indices.npy int32, p_data.npy float32) and the PCA initialisation (init.npy, L×2),
+    /// so that other t-SNE tools can be run on exactly the same problem.
+    #[arg(long, value_name = "DIR")]
+    affinities: Option<PathBuf>,
     #[command(flatten)]
     hierarchy: preprocess::HierarchyArgs,
     #[command(flatten)]
@@ -179,6 +184,48 @@ fn export_level(args: &ExportArgs, volume: &crate::volume::Volume) -> Result<()>
             "landmark voxels, int64",
             crate::volume::npy::write(path, &[ids.len()], &ids),
         )?;
+    }
+    if let Some(dir) = &args.affinities {
+        use crate::volume::npy::write;
+        let seed = args.hierarchy.hsne_seed.unwrap_or(args.data.seed);
+        let p = crate::dr::embedding::level_affinities(h, args.level)?;
+        let init = crate::dr::embedding::level_initialisation(
+            h,
+            volume.attributes_slice(),
+            args.level,
+            args.tsne.params(seed).seed,
+        )?;
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        let ptr: Vec<i64> = p.row_ptr.iter().map(|&x| x as i64).collect();
+        let cols: Vec<i32> = p.cols.iter().map(|&c| c as i32).collect();
+        let init: Vec<f32> = init.iter().flatten().copied().collect();
+        for (name, result) in [
+            (
+                "p_indptr.npy",
+                write(&dir.join("p_indptr.npy"), &[ptr.len()], &ptr),
+            ),
+            (
+                "p_indices.npy",
+                write(&dir.join("p_indices.npy"), &[cols.len()], &cols),
+            ),
+            (
+                "p_data.npy",
+                write(&dir.join("p_data.npy"), &[p.vals.len()], &p.vals),
+            ),
+            (
+                "init.npy",
+                write(&dir.join("init.npy"), &[view.len(), 2], &init),
+            ),
+        ] {
+            result.with_context(|| format!("writing {}", dir.join(name).display()))?;
+        }
+        eprintln!(
+            "wrote P ({} × {}, {} entries) and the initialisation to {}",
+            p.nrows(),
+            p.ncols,
+            p.nnz(),
+            dir.display()
+        );
     }
     if let Some(path) = &args.weights {
         let w = view.weights();

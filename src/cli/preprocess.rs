@@ -3,7 +3,7 @@
 use super::progress::Bars;
 use super::DataArgs;
 use crate::dr::cache::{self, CacheError};
-use crate::dr::embedding::{embed_level, knn_classifier_accuracy, LevelView};
+use crate::dr::embedding::{embed_level, knn_classifier_accuracy, EmbedSeconds, LevelView};
 use crate::dr::hierarchy::BuildSeconds;
 use crate::dr::influence::{influence_map, DEFAULT_THRESHOLD};
 use crate::dr::knn::KnnBackend;
@@ -230,7 +230,7 @@ pub struct LoadedEmbedding {
     /// Cache file.
     pub path: PathBuf,
     /// Seconds spent embedding now; `None` when loaded from the cache.
-    pub built_seconds: Option<f64>,
+    pub built_seconds: Option<EmbedSeconds>,
 }
 
 /// Loads the cached embedding of `level` (0 = flat baseline) or computes and caches it.
@@ -259,8 +259,7 @@ pub fn load_or_embed(
             Err(e) => eprintln!("warning: {e}; rebuilding it"),
         }
     }
-    let clock = Instant::now();
-    let embedding = embed_level(
+    let (embedding, seconds) = embed_level(
         &loaded.hierarchy,
         volume.attributes_slice(),
         level,
@@ -268,7 +267,6 @@ pub fn load_or_embed(
         &Bars::default(),
     )
     .with_context(|| format!("embedding level {level}"))?;
-    let seconds = clock.elapsed().as_secs_f64();
     cache::save_embedding(&embedding, params, key, &path)
         .context("saving the embedding to the cache")?;
     Ok(LoadedEmbedding {
@@ -404,7 +402,7 @@ pub fn run(args: &PreprocessArgs) -> Result<()> {
                 "level {level} embedding: KL {:.4}, {} ({})",
                 e.embedding.kl_divergence,
                 match e.built_seconds {
-                    Some(s) => format!("built in {s:.1} s"),
+                    Some(s) => format!("built in {:.1} s", s.affinities + s.optimisation),
                     None => "loaded".to_string(),
                 },
                 e.path.display()

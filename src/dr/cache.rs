@@ -432,7 +432,7 @@ pub fn load_embedding(path: &Path, key: u64) -> Result<Embedding, CacheError> {
         let _params: TsneParams = get_json(r, len)?;
         let (kl_divergence, kl_trace, repulsion, iterations) = get_json(r, len)?;
         let flat: Vec<f32> = get_slice(r, len)?;
-        if flat.len() % 2 != 0 || flat.iter().any(|v| !v.is_finite()) {
+        if !flat.len().is_multiple_of(2) || flat.iter().any(|v| !v.is_finite()) {
             return Err(std::io::Error::new(
                 std::io::ErrorKind::InvalidData,
                 "positions are not finite (x, y) pairs",

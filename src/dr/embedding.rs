@@ -3,7 +3,9 @@
 
 use super::hierarchy::Hierarchy;
 use super::progress::Progress;
+use super::sparse::Csr;
 use super::tsne::{self, Embedding, TsneError, TsneParams};
+use std::time::Instant;
 
 /// Perplexity of the flat baseline (the thesis's comparison).
 pub const FLAT_PERPLEXITY: f64 = 30.0;
@@ -64,39 +66,77 @@ impl<'a> LevelView<'a> {
     }
 }
 
-/// Embeds `level` of `hierarchy` in 2D: P from the level's transition matrix (or, at level 0,
-/// from the kNN graph at perplexity 30), initialised by PCA of the points' attributes
-/// (`voxel_attributes` are the normalised attributes the hierarchy was built from).
+/// P of `level`: the level's transition matrix symmetrised (METHOD.md section 3), or at level
+/// 0 the kNN graph's Gaussian rows at perplexity 30.
+pub fn level_affinities(hierarchy: &Hierarchy, level: usize) -> Result<Csr, TsneError> {
+    LevelView::new(hierarchy, level).ok_or(TsneError::NoSuchLevel {
+        level,
+        levels: hierarchy.levels.len(),
+    })?;
+    Ok(if level == 0 {
+        tsne::affinities_from_knn(&hierarchy.knn, FLAT_PERPLEXITY)
+    } else {
+        tsne::affinities_from_transition(&hierarchy.levels[level - 1].transition)
+    })
+}
+
+/// The PCA initialisation of `level` from the points' attributes (`voxel_attributes` are the
+/// normalised attributes the hierarchy was built from).
+pub fn level_initialisation(
+    hierarchy: &Hierarchy,
+    voxel_attributes: &[f32],
+    level: usize,
+    seed: u64,
+) -> Result<Vec<[f32; 2]>, TsneError> {
+    let view = LevelView::new(hierarchy, level).ok_or(TsneError::NoSuchLevel {
+        level,
+        levels: hierarchy.levels.len(),
+    })?;
+    Ok(tsne::pca_initialisation(
+        &view.attributes(voxel_attributes),
+        hierarchy.channels,
+        seed,
+    ))
+}
+
+/// Seconds of the two parts of embedding a level.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+pub struct EmbedSeconds {
+    /// P and the initialisation.
+    pub affinities: f64,
+    /// The gradient descent.
+    pub optimisation: f64,
+}
+
+/// Embeds `level` of `hierarchy` in 2D from [`level_affinities`] and [`level_initialisation`].
 pub fn embed_level(
     hierarchy: &Hierarchy,
     voxel_attributes: &[f32],
     level: usize,
     params: &TsneParams,
     progress: &dyn Progress,
-) -> Result<Embedding, TsneError> {
-    let view = LevelView::new(hierarchy, level).ok_or(TsneError::NoSuchLevel {
-        level,
-        levels: hierarchy.levels.len(),
-    })?;
+) -> Result<(Embedding, EmbedSeconds), TsneError> {
+    let clock = Instant::now();
     progress.stage(&format!("level {level}: affinities"), 1);
-    let p = if level == 0 {
-        tsne::affinities_from_knn(&hierarchy.knn, FLAT_PERPLEXITY)
-    } else {
-        tsne::affinities_from_transition(&hierarchy.levels[level - 1].transition)
-    };
+    let p = level_affinities(hierarchy, level)?;
+    let init = level_initialisation(hierarchy, voxel_attributes, level, params.seed)?;
     progress.finish();
-    let init = tsne::pca_initialisation(
-        &view.attributes(voxel_attributes),
-        hierarchy.channels,
-        params.seed,
-    );
-    tsne::embed(
+    let affinities = clock.elapsed().as_secs_f64();
+    let clock = Instant::now();
+    let e = tsne::embed(
         &p,
         &init,
         params,
         &format!("level {level}: t-SNE"),
         progress,
-    )
+    )?;
+    Ok((
+        e,
+        EmbedSeconds {
+            affinities,
+            optimisation: clock.elapsed().as_secs_f64(),
+        },
+    ))
 }
 
 /// Leave-one-out accuracy of a k-nearest-neighbour classifier (majority vote, ties to the

@@ -27,7 +27,7 @@ fn smooth_at_least(n: usize) -> usize {
     loop {
         let mut r = m;
         for f in [2, 3, 5] {
-            while r % f == 0 {
+            while r.is_multiple_of(f) {
                 r /= f;
             }
         }
@@ -100,7 +100,12 @@ pub(crate) fn repulsive_forces(y: &[[f64; 2]], p: usize, min_intervals: usize) -
         .par_iter()
         .map(|q| [q[0] - centre[0], q[1] - centre[1]])
         .collect();
-    let boxes = smooth_at_least(min_intervals.max((span.ceil() as usize).min(MAX_BOXES)));
+    // Boxes of at most one unit (openTSNE's rule), but no more than 2√N per dimension: a few
+    // points that have drifted far apart gain nothing from a huge grid.
+    let cap = MAX_BOXES
+        .min(((points as f64).sqrt() * 2.0) as usize)
+        .max(min_intervals);
+    let boxes = smooth_at_least((span.ceil() as usize).clamp(min_intervals, cap));
     let h = span / boxes as f64;
     let n = boxes * p;
     let m = 2 * n;

@@ -58,7 +58,7 @@ pub struct TsneParams {
     pub interpolation_points: usize,
     /// FFT interpolation: fewest intervals per dimension.
     pub min_intervals: usize,
-    /// Smallest per-parameter gain.
+    /// Added to a gain each time it shrinks (keeps gains away from 0).
     pub min_gain: f64,
     /// Seed of the random initialisation used when PCA cannot spread the points.
     pub seed: u64,
@@ -270,6 +270,10 @@ fn kl_divergence(p: &Csr, y: &[[f64; 2]], z: f64) -> f64 {
     per_row.iter().sum::<f64>().max(0.0)
 }
 
+fn sign(x: f64) -> i8 {
+    (x > 0.0) as i8 - (x < 0.0) as i8
+}
+
 fn repulsion(method: Repulsion, y: &[[f64; 2]], params: &TsneParams) -> RepulsiveForces {
     match method {
         Repulsion::Fft => fft::repulsive_forces(
@@ -329,12 +333,12 @@ pub fn embed(
                 .for_each(|(((u, g), yi), (a, r))| {
                     for d in 0..2 {
                         let grad = exaggeration * a[d] - r[d] / z;
-                        g[d] = if (grad > 0.0) != (u[d] > 0.0) {
+                        // openTSNE 1.0's rule, including sign(0) = 0 on the first step.
+                        g[d] = if sign(grad) != sign(u[d]) {
                             g[d] + 0.2
                         } else {
-                            g[d] * 0.8
-                        }
-                        .max(params.min_gain);
+                            g[d] * 0.8 + params.min_gain
+                        };
                         u[d] = momentum * u[d] - lr * g[d] * grad;
                         yi[d] += u[d];
                     }
@@ -387,14 +391,14 @@ mod tests {
                     .collect::<Vec<_>>()
             })
             .collect::<Vec<_>>();
+        let rows = rows
+            .into_iter()
+            .map(|r| {
+                let len = r.len() as f32;
+                r.into_iter().map(|(j, v)| (j, v / len)).collect()
+            })
+            .collect();
         let t = Csr::from_rows(rows, n);
-        let sums: Vec<f64> = (0..n).map(|r| t.row_sum(r)).collect();
-        let mut t = t;
-        for r in 0..n {
-            for v in &mut t.vals[t.row_ptr[r]..t.row_ptr[r + 1]] {
-                *v /= sums[r] as f32;
-            }
-        }
         let init = (0..n)
             .map(|i| {
                 let a = i as f32 * 2.399;

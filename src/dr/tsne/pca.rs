@@ -62,11 +62,7 @@ fn symmetric_eigen(mut a: Vec<f64>, n: usize) -> (Vec<f64>, Vec<f64>) {
 /// channel) is filled from a normal distribution seeded by `seed` instead, so that t-SNE can
 /// still move the points apart.
 pub fn pca_initialisation(attributes: &[f32], channels: usize, seed: u64) -> Vec<[f32; 2]> {
-    let n = if channels == 0 {
-        0
-    } else {
-        attributes.len() / channels
-    };
+    let n = attributes.len().checked_div(channels).unwrap_or(0);
     let d = channels;
     let mut out = vec![[0.0f64; 2]; n];
     if n > 0 {
