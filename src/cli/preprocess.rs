@@ -38,6 +38,16 @@ pub struct HierarchyArgs {
     /// HNSW search beam width when building the kNN graph.
     #[arg(long, default_value_t = 200)]
     pub ef_search: usize,
+    /// NN-descent: how many of a neighbour's own neighbours are looked at per round.
+    #[arg(long, default_value_t = 90)]
+    pub descent_sample: usize,
+    /// NN-descent: how many of a point's nearest neighbours (and reverse neighbours) are
+    /// expanded per round. Smaller is faster, with lower recall (reported).
+    #[arg(long, default_value_t = 15)]
+    pub descent_expand: usize,
+    /// NN-descent: most rounds.
+    #[arg(long, default_value_t = 12)]
+    pub descent_rounds: usize,
     /// Insert into HNSW from all threads: faster, but the graph (and so the hierarchy) then
     /// depends on thread timing.
     #[arg(long)]
@@ -125,6 +135,10 @@ impl HierarchyArgs {
         p.hsne.scales = self.levels + 1;
         p.hsne.seed = self.hsne_seed.unwrap_or(seed);
         p.knn.descent.seed = p.hsne.seed;
+        p.knn.descent.sample = self.descent_sample;
+        p.knn.descent.expand = self.descent_expand;
+        p.knn.descent.reverse = self.descent_expand;
+        p.knn.descent.max_rounds = self.descent_rounds;
         p
     }
 }
