@@ -57,6 +57,16 @@ pub struct CellParams {
     pub beam: usize,
 }
 
+impl Default for CellParams {
+    fn default() -> Self {
+        Self {
+            uniform_shortcut: true,
+            ray_candidate: true,
+            beam: 8,
+        }
+    }
+}
+
 /// Largest [`CellParams::beam`].
 pub const MAX_BEAM: usize = 32;
 
@@ -106,56 +116,68 @@ impl Pool {
     }
 }
 
-/// Landmarks already measured in one search: a small open-addressing set on the stack. When
-/// it is full every further landmark counts as seen, which only bounds the search's work.
-struct Visited {
-    slots: [u32; Self::SLOTS],
-    len: usize,
+/// Landmarks already measured in one search: one generation stamp per landmark, so that a
+/// check is one load and starting a search costs nothing (no set to clear).
+struct Visited<'m> {
+    marks: &'m mut [u32],
+    generation: u32,
 }
 
-impl Visited {
-    const SLOTS: usize = 256;
-
-    #[inline(always)]
-    fn new() -> Self {
-        Self {
-            slots: [u32::MAX; Self::SLOTS],
-            len: 0,
-        }
-    }
-
-    /// True when `id` was not in the set (and now is).
+impl Visited<'_> {
+    /// True when `id` was not yet measured in this search (and now counts as measured).
     #[inline(always)]
     fn insert(&mut self, id: u32) -> bool {
-        if self.len >= Self::SLOTS * 3 / 4 {
-            return false;
-        }
-        let mut h = (id.wrapping_mul(2_654_435_761) >> 24) as usize;
-        loop {
-            match self.slots[h] {
-                s if s == id => return false,
-                u32::MAX => {
-                    self.slots[h] = id;
-                    self.len += 1;
-                    return true;
-                }
-                _ => h = (h + 1) % Self::SLOTS,
-            }
+        let m = &mut self.marks[id as usize];
+        if *m == self.generation {
+            false
+        } else {
+            *m = self.generation;
+            true
         }
     }
 }
 
-impl Default for CellParams {
-    fn default() -> Self {
-        Self {
-            uniform_shortcut: true,
-            ray_candidate: true,
-            beam: 8,
+/// One thread's stamps and current generation, grown to the largest level seen.
+struct Stamps {
+    marks: Vec<u32>,
+    generation: u32,
+}
+
+impl Stamps {
+    /// An empty visited set for the next search.
+    #[inline(always)]
+    fn fresh(&mut self) -> Visited<'_> {
+        self.generation = self.generation.wrapping_add(1);
+        if self.generation == 0 {
+            // After 2³² searches the stamps wrap: clear them once.
+            self.marks.fill(0);
+            self.generation = 1;
+        }
+        Visited {
+            marks: &mut self.marks,
+            generation: self.generation,
         }
     }
 }
 
-/// Nearest landmark by corner candidates and greedy descent on the landmark kNN graph.
+thread_local! {
+    static STAMPS: std::cell::RefCell<Stamps> = const {
+        std::cell::RefCell::new(Stamps { marks: Vec::new(), generation: 0 })
+    };
+}
+
+/// Runs `f` on this thread's stamps, sized for `landmarks`.
+fn with_stamps<R>(landmarks: usize, f: impl FnOnce(&mut Stamps) -> R) -> R {
+    STAMPS.with(|cell| {
+        let mut stamps = cell.borrow_mut();
+        if stamps.marks.len() < landmarks {
+            stamps.marks.resize(landmarks, 0);
+        }
+        f(&mut stamps)
+    })
+}
+
+/// Nearest landmark by corner candidates and a short best-first search on a landmark graph.
 #[derive(Debug, Clone, Copy)]
 pub struct CellBackend<'a> {
     landmarks: &'a LandmarkSet,
@@ -229,14 +251,19 @@ impl<'a> CellBackend<'a> {
     }
 
     #[inline(always)]
-    fn search(&self, sample: &[f32], ctx: &CellContext, previous: Option<u32>) -> u32 {
+    fn search(
+        &self,
+        sample: &[f32],
+        ctx: &CellContext,
+        previous: Option<u32>,
+        seen: &mut Visited<'_>,
+    ) -> u32 {
         if self.params.uniform_shortcut {
             if let Some(l) = self.uniform(ctx) {
                 return l;
             }
         }
         let mut pool = Pool::new(self.params.beam);
-        let mut seen = Visited::new();
         let starts = ctx
             .corners
             .iter()
@@ -287,10 +314,12 @@ impl<'a> CellBackend<'a> {
         mut previous: Option<u32>,
     ) {
         let stride = self.landmarks.stride();
-        for ((s, ctx), o) in samples.chunks_exact(stride).zip(ctxs).zip(out.iter_mut()) {
-            *o = self.search(s, ctx, previous);
-            previous = Some(*o);
-        }
+        with_stamps(self.landmarks.len(), |stamps| {
+            for ((s, ctx), o) in samples.chunks_exact(stride).zip(ctxs).zip(out.iter_mut()) {
+                *o = self.search(s, ctx, previous, &mut stamps.fresh());
+                previous = Some(*o);
+            }
+        })
     }
 }
 
@@ -316,7 +345,9 @@ impl NearestLandmark for CellBackend<'_> {
     }
 
     fn nearest(&self, sample: &[f32], ctx: &CellContext) -> u32 {
-        self.search(sample, ctx, None)
+        with_stamps(self.landmarks.len(), |stamps| {
+            self.search(sample, ctx, None, &mut stamps.fresh())
+        })
     }
 
     fn nearest_batch(
