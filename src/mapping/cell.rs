@@ -24,7 +24,9 @@
 //! | diversified, k = 24 of 64 | 80 / 95 / 98.6 % | 1.3 / 3.6 / 6.7 |
 //! | diversified, k = 32 of 96 (default) | 85 / 97 / 99.1 % | 1.9 / 4.6 / 8.4 |
 //!
-//! hnsw_rs with ef = 16 reaches 99.7 % at ≈ 85 µs per sample on the same machine. The
+//! hnsw_rs with ef = 16 reaches 99.7 % at ≈ 85 µs per sample on the same machine. (The
+//! search times were taken with a capped hash set for "visited"; the per-thread stamps used
+//! now cut the default's time by roughly a third.) The
 //! uniform-cell shortcut rarely fires on this noisy data (4 % of samples), but answers most
 //! samples of smooth or coarse data.
 //!
