@@ -5,6 +5,7 @@ mod info;
 mod phantom;
 pub mod preprocess;
 mod progress;
+mod render;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
@@ -38,6 +39,8 @@ enum Command {
     Export(ExportArgs),
     /// Build the HSNE hierarchy (kNN graph, landmark levels, influence) and cache it.
     Preprocess(preprocess::PreprocessArgs),
+    /// Render one frame with the CPU reference renderer (full-data or 2D-position mode).
+    Render(render::RenderArgs),
     /// Open the viewer (the default when no subcommand is given).
     View(ViewArgs),
 }
@@ -104,6 +107,7 @@ pub fn run() -> Result<()> {
         Some(Command::Phantom(args)) => phantom::run(&args),
         Some(Command::Export(args)) => export(&args),
         Some(Command::Preprocess(args)) => preprocess::run(&args),
+        Some(Command::Render(args)) => render::run(&args),
         Some(Command::View(args)) => view(args),
         None => view(cli.view),
     }

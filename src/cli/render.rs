@@ -1,0 +1,419 @@
+//! `hsne-volume render`: one frame of the CPU reference renderer, with its timings and, on
+//! request, its agreement with the exact backend and with the ground truth.
+
+use super::preprocess::{load_or_build, load_or_embed, EmbeddingArgs, HierarchyArgs};
+use super::DataArgs;
+use crate::dr::influence::DEFAULT_THRESHOLD;
+use crate::mapping::{
+    CellParams, HnswBackend, HnswParams, LandmarkSet, LevelMaps, NearestLandmark, PositionRule,
+    DEFAULT_GRAPH_K,
+};
+use crate::render::metrics::{differing_pixel_share, ground_truth, psnr, sample_agreement};
+use crate::render::{render, Camera, Frame, Mode, RenderSettings};
+use crate::tf::labels::LabelTf;
+use crate::tf::preset::Preset;
+use crate::tf::{Bounds, RasterFilter, Rgba, TfRaster, TransferFunction};
+use crate::volume::Volume;
+use anyhow::{bail, Context, Result};
+use std::path::PathBuf;
+use std::time::Instant;
+
+/// `--mode` values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ModeArg {
+    /// Interpolate all attributes, find the sample's landmark, take its TF colour.
+    Full,
+    /// Interpolate the voxels' precomputed 2D positions, look the TF raster up.
+    Position,
+}
+
+/// `--nn` values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum NnArg {
+    /// Brute force over all landmarks (the accuracy reference).
+    Exact,
+    /// hnsw_rs over the landmarks (the thesis's method).
+    Hnsw,
+    /// The 8 corner voxels' nearest landmarks, then a search on the landmark graph.
+    Cell,
+}
+
+/// `--position-rule` values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum PositionRuleArg {
+    /// Each voxel at its max-influence landmark's position (the thesis's renderer).
+    MaxInfluence,
+    /// Each voxel at the influence-weighted average of its landmarks' positions.
+    Weighted,
+}
+
+/// Arguments of `render`.
+#[derive(Debug, clap::Args)]
+pub struct RenderArgs {
+    #[command(flatten)]
+    data: DataArgs,
+    #[command(flatten)]
+    hierarchy: HierarchyArgs,
+    #[command(flatten)]
+    tsne: EmbeddingArgs,
+    /// Level whose landmarks and embedding colour the volume (0 = flat t-SNE of all voxels:
+    /// position mode, or full mode with --nn hnsw).
+    #[arg(long, default_value_t = 1)]
+    level: usize,
+    /// Renderer mode.
+    #[arg(long, value_enum, default_value_t = ModeArg::Full)]
+    mode: ModeArg,
+    /// Nearest-landmark backend of full mode.
+    #[arg(long, value_enum, default_value_t = NnArg::Cell)]
+    nn: NnArg,
+    /// Transfer function: `labels` (one colour per ground-truth class of the landmarks' own
+    /// voxels; needs labelled data), `empty` (nothing visible: the thesis's timing setting), or
+    /// a JSON preset file painted on this level's embedding.
+    #[arg(long, default_value = "labels")]
+    tf: String,
+    /// Image size, WIDTHxHEIGHT.
+    #[arg(long, default_value = "512x512", value_parser = super::data::parse_size)]
+    size: (u32, u32),
+    /// Step between samples, in voxels.
+    #[arg(long, default_value_t = crate::render::cpu::DEFAULT_STEP)]
+    step: f32,
+    /// Accumulated opacity at which a ray stops; 1 never stops a ray early.
+    #[arg(long, default_value_t = crate::render::cpu::DEFAULT_EARLY_TERMINATION)]
+    early_termination: f32,
+    /// Camera on an orbit around the volume: AZIMUTH,ELEVATION in degrees.
+    #[arg(long, default_value = "35,25", value_parser = parse_pair)]
+    orbit: (f32, f32),
+    /// Camera position in world units (the box spans 0..dims·spacing); overrides --orbit.
+    #[arg(long, value_parser = parse_triple, requires = "target")]
+    eye: Option<[f32; 3]>,
+    /// Point the camera looks at (with --eye).
+    #[arg(long, value_parser = parse_triple)]
+    target: Option<[f32; 3]>,
+    /// Camera up direction (with --eye).
+    #[arg(long, value_parser = parse_triple, default_value = "0,0,1")]
+    up: [f32; 3],
+    /// Vertical field of view in degrees.
+    #[arg(long, default_value_t = 35.0)]
+    fov: f32,
+    /// Background colour R,G,B in 0..1.
+    #[arg(long, value_parser = parse_triple, default_value = "0,0,0")]
+    background: [f32; 3],
+    /// HNSW search beam of --nn hnsw.
+    #[arg(long, default_value_t = HnswParams::default().ef)]
+    ef: usize,
+    /// Cell backend: answer cells whose corners share one landmark without interpolating.
+    #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
+    cell_shortcut: bool,
+    /// 2D positions of the voxels in position mode.
+    #[arg(long, value_enum, default_value_t = PositionRuleArg::MaxInfluence)]
+    position_rule: PositionRuleArg,
+    /// TF raster resolution (square) of position mode.
+    #[arg(long, default_value_t = crate::tf::raster::DEFAULT_RESOLUTION)]
+    raster: usize,
+    /// Write the image here (PNG).
+    #[arg(long, value_name = "IMG.png")]
+    out: PathBuf,
+    /// Also render with the exact backend (full mode of the same level) and report sample
+    /// agreement, PSNR against it and, in position mode, the share of differing pixels.
+    #[arg(long)]
+    reference: bool,
+    /// Print a JSON summary on stdout.
+    #[arg(long)]
+    json: bool,
+}
+
+fn parse_pair(s: &str) -> Result<(f32, f32), String> {
+    let v: Vec<f32> = s
+        .split(',')
+        .map(|p| {
+            p.trim()
+                .parse::<f32>()
+                .map_err(|_| format!("{p:?} is not a number"))
+        })
+        .collect::<Result<_, _>>()?;
+    match v[..] {
+        [a, b] if a.is_finite() && b.is_finite() => Ok((a, b)),
+        _ => Err(format!("expected A,B (two numbers), got {s:?}")),
+    }
+}
+
+fn parse_triple(s: &str) -> Result<[f32; 3], String> {
+    let v: Vec<f32> = s
+        .split(',')
+        .map(|p| {
+            p.trim()
+                .parse::<f32>()
+                .map_err(|_| format!("{p:?} is not a number"))
+        })
+        .collect::<Result<_, _>>()?;
+    match v[..] {
+        [a, b, c] if v.iter().all(|x| x.is_finite()) => Ok([a, b, c]),
+        _ => Err(format!("expected X,Y,Z (three numbers), got {s:?}")),
+    }
+}
+
+/// What colours the level: one RGBA per landmark and the TF raster of position mode.
+struct Colouring {
+    landmark_colours: Vec<Rgba>,
+    raster: TfRaster,
+}
+
+fn colouring(
+    args: &RenderArgs,
+    volume: &Volume,
+    original_voxel: &[u32],
+    embedding: &[[f32; 2]],
+) -> Result<Colouring> {
+    let bounds = Bounds::of_points(embedding).context("the embedding has no extent")?;
+    let r = args.raster;
+    Ok(match args.tf.as_str() {
+        "labels" => {
+            let labels = volume.labels().context(
+                "--tf labels needs labelled data (the phantom, or --label-file); give --tf FILE",
+            )?;
+            let tf = LabelTf::phantom();
+            let landmark_colours = tf.landmark_colours(labels, original_voxel)?;
+            // Splat radius: about two mean landmark spacings of the raster.
+            let radius = (2.0 * (r * r) as f32 / embedding.len().max(1) as f32)
+                .sqrt()
+                .max(1.0);
+            let raster = TfRaster::from_landmark_colours(
+                embedding,
+                &landmark_colours,
+                bounds,
+                r,
+                r,
+                radius,
+            )?;
+            Colouring {
+                landmark_colours,
+                raster,
+            }
+        }
+        "empty" => Colouring {
+            landmark_colours: vec![[0.0; 4]; embedding.len()],
+            raster: TfRaster::from_tf(&TransferFunction::default(), bounds, r, r)?,
+        },
+        file => {
+            let tf = Preset::load(std::path::Path::new(file))?.transfer_function();
+            tf.validate()?;
+            Colouring {
+                landmark_colours: tf.landmark_colours(embedding),
+                raster: TfRaster::from_tf(&tf, bounds, r, r)?,
+            }
+        }
+    })
+}
+
+/// Runs `render`.
+pub fn run(args: &RenderArgs) -> Result<()> {
+    let clock = Instant::now();
+    let volume = args.data.load_normalised()?;
+    let seed = args.hierarchy.hsne_seed.unwrap_or(args.data.seed);
+    let loaded = load_or_build(&volume, &args.hierarchy, args.data.seed)?;
+    let h = &loaded.hierarchy;
+    if args.level > h.levels.len() {
+        bail!(
+            "--level {} does not exist: the hierarchy has levels 0 (flat t-SNE) to {}",
+            args.level,
+            h.levels.len()
+        );
+    }
+    let embedding = load_or_embed(&volume, &loaded, args.level, &args.tsne.params(seed))?;
+    let positions_2d = &embedding.embedding.positions;
+    let prepare_seconds = clock.elapsed().as_secs_f64();
+
+    let clock = Instant::now();
+    let all_voxels: Vec<u32>;
+    let original_voxel: &[u32] = if args.level == 0 {
+        all_voxels = (0..volume.voxel_count() as u32).collect();
+        &all_voxels
+    } else {
+        &h.levels[args.level - 1].original_voxel
+    };
+    // Level 0 has a landmark per voxel: no brute-force maps, only what hnsw and position
+    // mode need (each voxel sits at its own embedding position).
+    let maps = if args.level == 0 {
+        if args.mode == ModeArg::Full && args.nn != NnArg::Hnsw || args.reference {
+            bail!(
+                "level 0 (flat t-SNE, a landmark per voxel) renders with --mode position or \
+                 --mode full --nn hnsw, without --reference (exact search over every voxel is \
+                 out of reach)"
+            );
+        }
+        None
+    } else {
+        eprintln!("building the level {} maps…", args.level);
+        Some(LevelMaps::for_level(
+            &volume,
+            &h.levels,
+            args.level,
+            DEFAULT_THRESHOLD,
+            DEFAULT_GRAPH_K,
+        )?)
+    };
+    let flat_landmarks = match &maps {
+        None if args.mode == ModeArg::Full => {
+            Some(LandmarkSet::from_volume(&volume, original_voxel)?)
+        }
+        _ => None,
+    };
+    let colouring = colouring(args, &volume, original_voxel, positions_2d)?;
+    let voxel_positions = match (&maps, args.mode) {
+        (Some(m), ModeArg::Position) => Some(m.positions(
+            positions_2d,
+            match args.position_rule {
+                PositionRuleArg::MaxInfluence => PositionRule::MaxInfluence,
+                PositionRuleArg::Weighted => PositionRule::WeightedAverage,
+            },
+        )?),
+        (None, ModeArg::Position) => Some(positions_2d.clone()),
+        _ => None,
+    };
+    let landmarks = maps
+        .as_ref()
+        .map(|m| &m.landmarks)
+        .or(flat_landmarks.as_ref());
+    let hnsw = match (args.mode, args.nn, landmarks) {
+        (ModeArg::Full, NnArg::Hnsw, Some(set)) => Some(HnswBackend::build(
+            set,
+            HnswParams {
+                ef: args.ef,
+                ..HnswParams::default()
+            },
+        )?),
+        _ => None,
+    };
+    let cell = match (&maps, args.mode, args.nn) {
+        (Some(m), ModeArg::Full, NnArg::Cell) => Some(m.cell(CellParams {
+            uniform_shortcut: args.cell_shortcut,
+            ..CellParams::default()
+        })?),
+        _ => None,
+    };
+    let exact = maps.as_ref().map(|m| m.exact());
+    let maps_seconds = clock.elapsed().as_secs_f64();
+
+    let world: [f32; 3] = std::array::from_fn(|i| volume.dims()[i] as f32 * volume.spacing()[i]);
+    let camera = match (args.eye, args.target) {
+        (Some(eye), Some(target)) => Camera::perspective(eye, target, args.up, args.fov),
+        _ => Camera::orbit(world, args.orbit.0, args.orbit.1, args.fov, 0.9),
+    };
+    let settings = RenderSettings {
+        width: args.size.0,
+        height: args.size.1,
+        step: args.step,
+        early_termination: args.early_termination,
+        background: args.background,
+        record_samples: args.reference,
+    };
+    let full = |backend: &dyn NearestLandmark| -> Result<Frame> {
+        Ok(render(
+            &volume,
+            &camera,
+            &Mode::Full {
+                backend,
+                colours: &colouring.landmark_colours,
+            },
+            &settings,
+        )?)
+    };
+    let frame = match args.mode {
+        ModeArg::Position => render(
+            &volume,
+            &camera,
+            &Mode::Position {
+                positions: voxel_positions.as_deref().expect("built for position mode"),
+                raster: &colouring.raster,
+                filter: RasterFilter::Nearest,
+            },
+            &settings,
+        )?,
+        ModeArg::Full => match args.nn {
+            NnArg::Exact => full(exact.as_ref().expect("maps exist above level 0"))?,
+            NnArg::Hnsw => full(hnsw.as_ref().expect("built for hnsw"))?,
+            NnArg::Cell => full(cell.as_ref().expect("built for cell"))?,
+        },
+    };
+    crate::render::metrics::save_png(&frame.image, &args.out)?;
+
+    let mut reference = serde_json::Value::Null;
+    if args.reference {
+        let exact_frame = full(exact.as_ref().expect("maps exist above level 0"))?;
+        let agreement = match (&frame.samples, &exact_frame.samples) {
+            (Some(a), Some(b)) if args.mode == ModeArg::Full => {
+                Some(sample_agreement(b, a)?.share())
+            }
+            _ => None,
+        };
+        reference = serde_json::json!({
+            "sample_agreement": agreement,
+            "psnr_vs_exact_db": psnr(&exact_frame.image, &frame.image)?,
+            "differing_pixel_share": differing_pixel_share(&exact_frame.image, &frame.image, 0)?,
+            "exact_frame_seconds": exact_frame.stats.wall_seconds,
+        });
+    }
+    let truth = match volume.labels() {
+        Some(_) if args.tf == "labels" => {
+            let gt = ground_truth(&volume, &camera, &LabelTf::phantom(), &settings)?;
+            Some(psnr(&gt.image, &frame.image)?)
+        }
+        _ => None,
+    };
+    let st = &frame.stats;
+    let cpu = |ns: u64| ns as f64 * 1e-9;
+    let summary = serde_json::json!({
+        "level": args.level,
+        "landmarks": positions_2d.len(),
+        "mode": args.mode,
+        "nn": (args.mode == ModeArg::Full).then_some(args.nn),
+        "tf": args.tf,
+        "size": [args.size.0, args.size.1],
+        "step": args.step,
+        "early_termination": args.early_termination,
+        "threads": st.threads,
+        "seconds": {
+            "frame": st.wall_seconds,
+            "load_hierarchy_and_embedding": prepare_seconds,
+            "level_maps_and_index": maps_seconds,
+            "cpu_ray_setup": cpu(st.ray_setup_ns),
+            "cpu_interpolation": cpu(st.interpolation_ns),
+            "cpu_nn": cpu(st.classify_ns),
+            "cpu_compositing": cpu(st.compositing_ns),
+        },
+        "samples": st.samples,
+        "interpolated_samples": st.interpolated,
+        "rays": st.rays,
+        "rays_hit": st.rays_hit,
+        "rays_terminated_early": st.terminated_early,
+        "ns_per_sample_cpu": st.ns_per_sample(),
+        "sample_agreement": reference.get("sample_agreement"),
+        "psnr_vs_exact_db": reference.get("psnr_vs_exact_db"),
+        "differing_pixel_share_vs_exact": reference.get("differing_pixel_share"),
+        "exact_frame_seconds": reference.get("exact_frame_seconds"),
+        "psnr_vs_ground_truth_db": truth,
+        "out": args.out,
+    });
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    } else {
+        eprintln!(
+            "wrote {} ({}×{}, level {}, {:?}{}): frame {:.3} s, {} samples",
+            args.out.display(),
+            args.size.0,
+            args.size.1,
+            args.level,
+            args.mode,
+            if args.mode == ModeArg::Full {
+                format!(" {:?}", args.nn)
+            } else {
+                String::new()
+            },
+            st.wall_seconds,
+            st.samples
+        );
+    }
+    Ok(())
+}
