@@ -20,7 +20,7 @@ common=(phantom --dims "$N,$N,$N" --cache "$CACHE" --size "$SIZE" --tf "$TF" --j
 [ "$TF" = empty ] && common+=(--early-termination 1)
 "$BIN" preprocess phantom --dims "$N,$N,$N" --cache "$CACHE" --flat --json > "$OUT/preprocess.json"
 for level in 1 2 3; do
-  for nn in exact cell hnsw; do
+  for nn in exact cell cell-list hnsw; do
     ref=(); [ "$nn" != exact ] && ref=(--reference)
     "$BIN" render "${common[@]}" --level $level --mode full --nn $nn "${ref[@]}" \
         --out "$OUT/l$level-full-$nn.png" > "$OUT/l$level-full-$nn.json"

@@ -5,8 +5,8 @@ use super::preprocess::{load_or_build, load_or_embed, EmbeddingArgs, HierarchyAr
 use super::DataArgs;
 use crate::dr::influence::DEFAULT_THRESHOLD;
 use crate::mapping::{
-    CellParams, HnswBackend, HnswParams, LandmarkSet, LevelMaps, NearestLandmark, PositionRule,
-    DEFAULT_GRAPH_K,
+    CellListBackend, CellLists, CellParams, HnswBackend, HnswParams, LandmarkSet, LevelMaps,
+    NearestLandmark, PositionRule, DEFAULT_GRAPH_K,
 };
 use crate::render::metrics::{differing_pixel_share, ground_truth, psnr, sample_agreement};
 use crate::render::{render, Camera, Frame, Mode, RenderSettings};
@@ -38,6 +38,9 @@ pub enum NnArg {
     Hnsw,
     /// The 8 corner voxels' nearest landmarks, then a search on the landmark graph.
     Cell,
+    /// A precomputed candidate list per cell (nearest landmarks of a 3×3×3 lattice over the
+    /// cell); a sample measures only its cell's list. Costs a per-level build.
+    CellList,
 }
 
 /// `--position-rule` values.
@@ -287,10 +290,27 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         _ => None,
     };
     let cell = match (&maps, args.mode, args.nn) {
-        (Some(m), ModeArg::Full, NnArg::Cell) => Some(m.cell(CellParams {
+        (Some(m), ModeArg::Full, NnArg::Cell | NnArg::CellList) => Some(m.cell(CellParams {
             uniform_shortcut: args.cell_shortcut,
             ..CellParams::default()
         })?),
+        _ => None,
+    };
+    let cell_lists = match (&maps, &cell, args.nn) {
+        (Some(m), Some(search), NnArg::CellList) => {
+            eprintln!("building the per-cell candidate lists…");
+            Some(CellLists::build(
+                volume.attributes_slice(),
+                volume.channel_count(),
+                volume.dims(),
+                &m.nearest,
+                search,
+            )?)
+        }
+        _ => None,
+    };
+    let cell_list = match (&maps, &cell_lists) {
+        (Some(m), Some(lists)) => Some(CellListBackend::new(&m.landmarks, lists)?),
         _ => None,
     };
     let exact = maps.as_ref().map(|m| m.exact());
@@ -335,6 +355,7 @@ pub fn run(args: &RenderArgs) -> Result<()> {
             NnArg::Exact => full(exact.as_ref().expect("maps exist above level 0"))?,
             NnArg::Hnsw => full(hnsw.as_ref().expect("built for hnsw"))?,
             NnArg::Cell => full(cell.as_ref().expect("built for cell"))?,
+            NnArg::CellList => full(cell_list.as_ref().expect("built for cell-list"))?,
         },
     };
     crate::render::metrics::save_png(&frame.image, &args.out)?;
@@ -389,6 +410,7 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         "rays_hit": st.rays_hit,
         "rays_terminated_early": st.terminated_early,
         "ns_per_sample_cpu": st.ns_per_sample(),
+        "cell_list_mean_len": cell_lists.as_ref().map(CellLists::mean_len),
         "sample_agreement": reference.get("sample_agreement"),
         "psnr_vs_exact_db": reference.get("psnr_vs_exact_db"),
         "differing_pixel_share_vs_exact": reference.get("differing_pixel_share"),

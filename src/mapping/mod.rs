@@ -14,12 +14,14 @@
 //! can be compared bit for bit.
 
 mod cell;
+mod cell_list;
 mod error;
 mod exact;
 mod hnsw;
 mod maps;
 
 pub use cell::{CellBackend, CellParams};
+pub use cell_list::{CellListBackend, CellLists};
 pub use error::MappingError;
 pub use exact::ExactBackend;
 pub use hnsw::{HnswBackend, HnswParams};
