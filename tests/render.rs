@@ -819,3 +819,38 @@ fn maps_of_a_real_hierarchy_level() {
         .positions(&embedding[1..], PositionRule::MaxInfluence)
         .is_err());
 }
+
+#[test]
+fn cell_list_is_exact_at_voxel_centres_and_close_elsewhere() {
+    use hsne_volume::mapping::{interpolate, CellListBackend, CellLists, VoxelGrid};
+    let (volume, maps) = phantom_level();
+    let d = volume.channel_count();
+    let search = maps.cell(CellParams::default()).unwrap();
+    let lists = CellLists::build(
+        volume.attributes_slice(),
+        d,
+        volume.dims(),
+        &maps.nearest,
+        &search,
+    )
+    .unwrap();
+    assert!(lists.mean_len() >= 1.0);
+    let backend = CellListBackend::new(&maps.landmarks, &lists).unwrap();
+    let exact = maps.exact();
+    let grid = VoxelGrid::new(volume.dims());
+    let [gx, gy, _] = volume.dims();
+    let mut q = vec![0.0; maps.landmarks.stride()];
+    let (mut same, mut total) = (0, 0);
+    for v in 0..volume.voxel_count() {
+        let c = [v % gx, (v / gx) % gy, v / (gx * gy)].map(|i| i as f32);
+        let ctx = grid.context(c);
+        interpolate(volume.attributes_slice(), d, &ctx, &mut q);
+        assert_eq!(backend.nearest(&q, &ctx), maps.nearest[v], "voxel {v}");
+        // Between voxel centres the list is an approximation: measure, don't demand.
+        let ctx = grid.context([c[0] + 0.37, c[1] + 0.61, c[2] + 0.5]);
+        interpolate(volume.attributes_slice(), d, &ctx, &mut q);
+        same += (backend.nearest(&q, &ctx) == exact.nearest(&q, &ctx)) as usize;
+        total += 1;
+    }
+    assert!(same * 3 > total, "agreement off voxel centres {same}/{total}");
+}
