@@ -7,8 +7,17 @@
 //! processed independently, and every candidate list is sorted by (distance, index), so the
 //! result depends only on the data and the seed. Volumes are spatially coherent, so the start
 //! graph takes each voxel's grid neighbours as candidates along with random ones.
+//!
+//! Large inputs (at least [`DescentParams::tree_from`] points) first go through
+//! random-projection trees ([`super::rptree`]): the data is permuted into the first tree's
+//! leaf order, the start graph is the exact kNN within the leaves of every tree (plus the grid
+//! neighbours), and the rounds run on the permuted copy, where neighbours of neighbours mostly
+//! lie close in memory. Without this a round over millions of points waits on DRAM for every
+//! candidate. The rows are mapped back to the original indices at the end and re-sorted by
+//! (distance, index), so the result is canonical.
 
 use super::progress::Progress;
+use super::rptree::{self, Leaves};
 use super::walk::WalkRng;
 use rayon::prelude::*;
 
@@ -25,8 +34,30 @@ pub struct DescentParams {
     pub expand: usize,
     /// Reverse neighbours kept per point.
     pub reverse: usize,
-    /// Seed of the random start candidates.
+    /// Seed of the random start candidates (and of the trees' directions).
     pub seed: u64,
+    /// Random-projection trees for the start graph of large inputs (0: never use trees).
+    #[serde(default = "default_trees")]
+    pub trees: usize,
+    /// Most points per tree leaf (at least 2·(k + 1) is used, so leaves hold k + 1).
+    #[serde(default = "default_leaf_size")]
+    pub leaf_size: usize,
+    /// Inputs with at least this many points use the trees; smaller ones keep the grid and
+    /// random start in the original order, where everything already sits in cache.
+    #[serde(default = "default_tree_from")]
+    pub tree_from: usize,
+}
+
+fn default_trees() -> usize {
+    2
+}
+
+fn default_leaf_size() -> usize {
+    1024
+}
+
+fn default_tree_from() -> usize {
+    200_000
 }
 
 impl Default for DescentParams {
@@ -41,6 +72,9 @@ impl Default for DescentParams {
             expand: 15,
             reverse: 15,
             seed: 1,
+            trees: default_trees(),
+            leaf_size: default_leaf_size(),
+            tree_from: default_tree_from(),
         }
     }
 }
@@ -49,18 +83,23 @@ impl Default for DescentParams {
 /// same bits everywhere).
 #[inline]
 pub fn sq_dist(a: &[f32], b: &[f32]) -> f32 {
+    // Fixed-size chunks let the compiler drop the bounds checks and keep the eight lanes in
+    // vector registers; this is most of the descent's time.
     let mut acc = [0f32; 8];
-    let chunks = a.len() / 8;
-    for c in 0..chunks {
+    let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
+    let (ra, rb) = (ca.remainder(), cb.remainder());
+    for (x, y) in ca.zip(cb) {
+        let x: &[f32; 8] = x.try_into().unwrap();
+        let y: &[f32; 8] = y.try_into().unwrap();
         for l in 0..8 {
-            let x = a[c * 8 + l] - b[c * 8 + l];
-            acc[l] += x * x;
+            let t = x[l] - y[l];
+            acc[l] += t * t;
         }
     }
     let mut tail = 0f32;
-    for i in chunks * 8..a.len() {
-        let x = a[i] - b[i];
-        tail += x * x;
+    for (x, y) in ra.iter().zip(rb) {
+        let t = x - y;
+        tail += t * t;
     }
     ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7])) + tail
 }
@@ -71,6 +110,7 @@ fn cmp(a: &(f32, u32), b: &(f32, u32)) -> std::cmp::Ordering {
 
 /// Builds the graph: `n × k` (squared distance, index) rows, nearest first, self excluded.
 /// `grid` (X, Y, Z with N = X·Y·Z) adds each voxel's grid neighbours to the start candidates.
+/// Returns the neighbours, the squared distances and the rounds run.
 pub fn build(
     data: &[f32],
     d: usize,
@@ -80,13 +120,29 @@ pub fn build(
     progress: &dyn Progress,
 ) -> (Vec<u32>, Vec<f32>, usize) {
     let n = data.len() / d;
-    let point = |i: usize| &data[i * d..(i + 1) * d];
     let grid = grid.filter(|g| g[0] * g[1] * g[2] == n);
+    let leaf_size = params.leaf_size.max(2 * (k + 1));
+    if params.trees == 0 || n < params.tree_from || n < 2 * leaf_size {
+        let (nbr, dist) = grid_start(data, d, k, grid, params, progress);
+        return rounds(data, d, k, nbr, dist, params, progress);
+    }
+    tree_build(data, d, k, grid, leaf_size, params, progress)
+}
 
+/// The start graph of small inputs: grid neighbours and random points.
+fn grid_start(
+    data: &[f32],
+    d: usize,
+    k: usize,
+    grid: Option<[usize; 3]>,
+    params: &DescentParams,
+    progress: &dyn Progress,
+) -> (Vec<u32>, Vec<f32>) {
+    let n = data.len() / d;
+    let point = |i: usize| &data[i * d..(i + 1) * d];
     progress.stage("kNN graph: start candidates", n as u64);
     let mut nbr = vec![0u32; n * k];
     let mut dist = vec![0f32; n * k];
-    let mut fresh = vec![true; n * k];
     nbr.par_chunks_mut(k)
         .zip(dist.par_chunks_mut(k))
         .enumerate()
@@ -141,6 +197,166 @@ pub fn build(
         });
     progress.finish();
 
+    (nbr, dist)
+}
+
+/// The tree path: order, start from the leaves (and grid), descend, map back.
+fn tree_build(
+    data: &[f32],
+    d: usize,
+    k: usize,
+    grid: Option<[usize; 3]>,
+    leaf_size: usize,
+    params: &DescentParams,
+    progress: &dyn Progress,
+) -> (Vec<u32>, Vec<f32>, usize) {
+    let n = data.len() / d;
+    progress.stage("kNN graph: tree order", 1);
+    let first = rptree::leaves(data, d, leaf_size, params.seed, 0);
+    // perm[new] = old; inv[old] = new.
+    let perm = first.order;
+    let mut inv = vec![0u32; n];
+    for (new, &old) in perm.iter().enumerate() {
+        inv[old as usize] = new as u32;
+    }
+    let mut pdata = vec![0f32; n * d];
+    pdata
+        .par_chunks_mut(d)
+        .zip(perm.par_iter())
+        .for_each(|(dst, &o)| dst.copy_from_slice(&data[o as usize * d..(o as usize + 1) * d]));
+    progress.finish();
+
+    // The first tree's leaves are contiguous in the permuted order.
+    progress.stage("kNN graph: exact kNN in tree leaves", params.trees as u64);
+    let own = Leaves {
+        order: (0..n as u32).collect(),
+        bounds: first.bounds,
+    };
+    let mut nbr = vec![0u32; n * k];
+    let mut dist = vec![0f32; n * k];
+    rptree::leaf_knn(&pdata, d, k, &own, &mut nbr, &mut dist);
+    drop(own);
+    progress.advance(1);
+    for tree in 1..params.trees {
+        let leaves = rptree::leaves(&pdata, d, leaf_size, params.seed, tree as u64);
+        let mut pos = vec![0u32; n];
+        for (r, &p) in leaves.order.iter().enumerate() {
+            pos[p as usize] = r as u32;
+        }
+        let mut tn = vec![0u32; n * k];
+        let mut td = vec![0f32; n * k];
+        rptree::leaf_knn(&pdata, d, k, &leaves, &mut tn, &mut td);
+        drop(leaves);
+        merge_rows(k, &mut nbr, &mut dist, |p, cand| {
+            let r = pos[p] as usize * k;
+            cand.extend(
+                td[r..r + k]
+                    .iter()
+                    .copied()
+                    .zip(tn[r..r + k].iter().copied()),
+            );
+        });
+        progress.advance(1);
+    }
+    progress.finish();
+
+    if let Some([gx, gy, gz]) = grid {
+        progress.stage("kNN graph: grid neighbours", 1);
+        let point = |i: usize| &pdata[i * d..(i + 1) * d];
+        merge_rows(k, &mut nbr, &mut dist, |p, cand| {
+            let o = perm[p] as usize;
+            let (x, y, z) = (o % gx, (o / gx) % gy, o / (gx * gy));
+            for qz in z.saturating_sub(2)..(z + 3).min(gz) {
+                for qy in y.saturating_sub(2)..(y + 3).min(gy) {
+                    for qx in x.saturating_sub(2)..(x + 3).min(gx) {
+                        let q = inv[qx + gx * (qy + gy * qz)] as usize;
+                        if q != p {
+                            cand.push((sq_dist(point(p), point(q)), q as u32));
+                        }
+                    }
+                }
+            }
+            cand.sort_unstable_by(cmp);
+        });
+        progress.finish();
+    }
+    drop(inv);
+
+    let (pnbr, pdist, rounds) = rounds(&pdata, d, k, nbr, dist, params, progress);
+    drop(pdata);
+    // Back to the original indices: row o is the permuted row inv(o), relabelled; ties in
+    // distance are re-sorted by the original index.
+    progress.stage("kNN graph: original order", 1);
+    let mut inv = vec![0u32; n];
+    for (new, &old) in perm.iter().enumerate() {
+        inv[old as usize] = new as u32;
+    }
+    let mut out_nbr = vec![0u32; n * k];
+    let mut out_dist = vec![0f32; n * k];
+    out_nbr
+        .par_chunks_mut(k)
+        .zip(out_dist.par_chunks_mut(k))
+        .enumerate()
+        .for_each_init(Vec::new, |row: &mut Vec<(f32, u32)>, (o, (nb, ds))| {
+            let r = inv[o] as usize * k;
+            row.clear();
+            row.extend(
+                pdist[r..r + k]
+                    .iter()
+                    .zip(&pnbr[r..r + k])
+                    .map(|(&dd, &q)| (dd, perm[q as usize])),
+            );
+            row.sort_unstable_by(cmp);
+            for (s, e) in row.iter().enumerate() {
+                (ds[s], nb[s]) = *e;
+            }
+        });
+    progress.finish();
+    (out_nbr, out_dist, rounds)
+}
+
+/// (squared distance, index) entries of one row.
+type Entries = Vec<(f32, u32)>;
+
+/// Merges into every sorted row the candidates `fill(p, cand)` pushes, sorted by
+/// (distance, index); rows keep their k nearest distinct entries.
+fn merge_rows(
+    k: usize,
+    nbr: &mut [u32],
+    dist: &mut [f32],
+    fill: impl Fn(usize, &mut Vec<(f32, u32)>) + Sync,
+) {
+    nbr.par_chunks_mut(k)
+        .zip(dist.par_chunks_mut(k))
+        .enumerate()
+        .for_each_init(
+            || (Vec::new(), Vec::new(), Vec::new()),
+            |(row, cand, out): &mut (Entries, Entries, Entries), (p, (nb, ds))| {
+                row.clear();
+                row.extend(ds.iter().copied().zip(nb.iter().copied()));
+                cand.clear();
+                fill(p, cand);
+                rptree::merge_row(row, cand, k, out);
+                for (s, e) in out.iter().enumerate() {
+                    (ds[s], nb[s]) = *e;
+                }
+            },
+        );
+}
+
+/// Descent rounds from a start graph (rows sorted by (distance, index)).
+fn rounds(
+    data: &[f32],
+    d: usize,
+    k: usize,
+    mut nbr: Vec<u32>,
+    mut dist: Vec<f32>,
+    params: &DescentParams,
+    progress: &dyn Progress,
+) -> (Vec<u32>, Vec<f32>, usize) {
+    let n = data.len() / d;
+    let point = |i: usize| &data[i * d..(i + 1) * d];
+    let mut fresh = vec![true; n * k];
     // Rounds read one graph and write the other; the two swap.
     let mut next_nbr = vec![0u32; n * k];
     let mut next_dist = vec![0f32; n * k];
@@ -244,4 +460,44 @@ pub fn build(
         }
     }
     (nbr, dist, rounds)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The summation order of the original loop: graphs and caches built before the
+    /// chunked rewrite keep their bits.
+    fn reference(a: &[f32], b: &[f32]) -> f32 {
+        let mut acc = [0f32; 8];
+        let chunks = a.len() / 8;
+        for c in 0..chunks {
+            for l in 0..8 {
+                let x = a[c * 8 + l] - b[c * 8 + l];
+                acc[l] += x * x;
+            }
+        }
+        let mut tail = 0f32;
+        for i in chunks * 8..a.len() {
+            let x = a[i] - b[i];
+            tail += x * x;
+        }
+        ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7])) + tail
+    }
+
+    #[test]
+    fn sq_dist_keeps_the_bits_of_the_plain_loop() {
+        let mut rng = WalkRng::new(3, 7, 0, 0, 0);
+        for d in [1usize, 3, 8, 13, 26, 40] {
+            for _ in 0..50 {
+                let a: Vec<f32> = (0..d).map(|_| rng.next_f64() as f32 * 3.0 - 1.0).collect();
+                let b: Vec<f32> = (0..d).map(|_| rng.next_f64() as f32 * 1e3).collect();
+                assert_eq!(
+                    sq_dist(&a, &b).to_bits(),
+                    reference(&a, &b).to_bits(),
+                    "d = {d}"
+                );
+            }
+        }
+    }
 }

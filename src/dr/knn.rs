@@ -410,6 +410,42 @@ mod tests {
     }
 
     #[test]
+    fn tree_descent_graph_has_high_recall_is_canonical_and_reproducible_across_threads() {
+        let (n, d, k) = (6000, 5, 20);
+        // Random points: the periodic test points are mostly duplicates, too easy here.
+        let mut rng = crate::dr::walk::WalkRng::new(5, 11, 0, 0, 0);
+        let data: Vec<f32> = (0..n * d).map(|_| rng.next_f64() as f32).collect();
+        let mut params = KnnParams {
+            k,
+            exact_up_to: 0,
+            recall_sample: 300,
+            ..Default::default()
+        };
+        // Force the tree path (it is automatic only for large inputs) with several leaves.
+        params.descent.tree_from = 0;
+        params.descent.leaf_size = 256;
+        let run =
+            |threads, params: &KnnParams| build_on(threads, &data, d, Some([20, 30, 10]), params);
+        let (g1, r1, _) = run(1, &params);
+        let (g2, r2, _) = run(2, &params);
+        assert_eq!(g1, g2);
+        assert_eq!(r1, r2);
+        assert!(!r1.exact && r1.recall > 0.97, "recall {}", r1.recall);
+        for i in 0..n {
+            let (nb, dist) = g1.row(i);
+            assert!(!nb.contains(&(i as u32)));
+            let x = point(&data, d, i);
+            for s in 0..k {
+                // Distances are those of the original order, rows sorted by (distance, index).
+                assert_eq!(dist[s], sq_dist(x, point(&data, d, nb[s] as usize)));
+                if s > 0 {
+                    assert!((dist[s - 1], nb[s - 1]) < (dist[s], nb[s]));
+                }
+            }
+        }
+    }
+
+    #[test]
     fn k_at_least_n_and_tiny_inputs() {
         for n in [1usize, 2, 10] {
             let data = grid_points(n, 2);

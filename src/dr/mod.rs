@@ -15,6 +15,7 @@ pub mod influence;
 pub mod knn;
 pub mod markov;
 pub mod progress;
+pub mod rptree;
 pub mod sparse;
 pub mod tsne;
 pub mod walk;
