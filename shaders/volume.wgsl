@@ -1,21 +1,284 @@
-// Volume ray marching for hsne-volume. The mesh is the volume's box drawn with its back
-// faces; each fragment casts the ray from the camera through it, clips it to the box and
-// marches it. First version: maximum intensity projection of one channel.
+// Volume ray marching for hsne-volume, the GPU twin of src/render/cpu.rs (read its module
+// documentation for the geometry; every step below mirrors it so that the two images agree).
+//
+// The mesh is the volume's box, spanning world 0..dims·spacing, drawn with its back faces; each
+// fragment casts the ray from the eye through it. Rays are marched in voxel coordinates
+// (voxel i's centre at i, box [-0.5, dims - 0.5]) with step Δs, samples at segment midpoints,
+// clamp-to-edge trilinear reconstruction, post-classification and front-to-back compositing
+// with early termination. Shader defs pick the renderer:
+//   MODE_FULL      all D attributes interpolated, the sample's landmark found by the cell
+//                  search (corner candidates + best-first search on the landmark graph), that
+//                  landmark's RGBA;
+//   MODE_POSITION  the voxels' 2D embedding positions interpolated, the TF raster looked up
+//                  (nearest texel, transparent outside);
+//   neither        maximum intensity of one channel (the preview).
+// CHANNELS (D) and BEAM (the search's list length) size the per-invocation arrays.
+// All data lives in f32/u32 storage buffers and is interpolated by hand, not by texture
+// filtering: hardware filtering weights have 8 bits of sub-texel precision on lavapipe (and
+// Rgba16Float holds 11-bit mantissas), which would move samples across Voronoi boundaries and
+// break the cell search's exactness at voxel centres.
 
 #import bevy_pbr::forward_io::VertexOutput
 #import bevy_pbr::mesh_view_bindings::view
 
 struct VolumeParams {
-    box_min: vec4<f32>,
-    box_max: vec4<f32>,
-    // x: step (world units), y: maximum steps, z: display gain
+    // x, y, z: voxels per axis; w: channels D
+    dims: vec4<u32>,
+    // xyz: voxel size in world units; w: step Δs in voxels
+    spacing: vec4<f32>,
+    // x: early termination (≥ 1 never stops a ray), y: display gain of the channel preview
     march: vec4<f32>,
+    // rgb: background in display values (what the CPU renderer composites over)
+    background: vec4<f32>,
+    // x: landmarks L, y: graph neighbours k, z: flags (1 uniform shortcut, 2 previous sample's
+    // landmark, 4 cell-centre landmark), w: most list expansions per search
+    search: vec4<u32>,
+    // TF raster bounds: min x, min y, max x, max y
+    raster_bounds: vec4<f32>,
+    // TF raster texels: width, height
+    raster_size: vec4<u32>,
 }
 
 @group(#{MATERIAL_BIND_GROUP}) @binding(0) var<uniform> params: VolumeParams;
-@group(#{MATERIAL_BIND_GROUP}) @binding(1) var channel_texture: texture_3d<f32>;
-@group(#{MATERIAL_BIND_GROUP}) @binding(2) var channel_sampler: sampler;
 
+#ifdef MODE_POSITION
+// Per-voxel 2D positions (voxel i = x + X·(y + Y·z)).
+@group(#{MATERIAL_BIND_GROUP}) @binding(1) var<storage, read> voxel_data: array<vec2<f32>>;
+// The TF raster, opacity step-corrected and premultiplied, row-major from the smallest y.
+@group(#{MATERIAL_BIND_GROUP}) @binding(3) var<storage, read> colour_table: array<vec4<f32>>;
+#else
+// Full mode: N × D attributes, voxel-major; preview: one channel scaled to [0, 1].
+@group(#{MATERIAL_BIND_GROUP}) @binding(1) var<storage, read> voxel_data: array<f32>;
+#endif
+
+#ifdef MODE_FULL
+// Per voxel: (nearest landmark, nearest landmark of the cell whose lowest corner it is).
+@group(#{MATERIAL_BIND_GROUP}) @binding(2) var<storage, read> voxel_ids: array<vec2<u32>>;
+// Per landmark: RGBA, opacity step-corrected and premultiplied.
+@group(#{MATERIAL_BIND_GROUP}) @binding(3) var<storage, read> colour_table: array<vec4<f32>>;
+// L × D landmark attribute rows.
+@group(#{MATERIAL_BIND_GROUP}) @binding(4) var<storage, read> landmark_rows: array<f32>;
+// L × k neighbour lists of the search graph.
+@group(#{MATERIAL_BIND_GROUP}) @binding(5) var<storage, read> landmark_graph: array<u32>;
+#endif
+
+const NO_ID: u32 = 0xffffffffu;
+
+// The eight voxels around a sample and their trilinear weights (VoxelGrid::context):
+// corner c has bit 0 = +x, bit 1 = +y, bit 2 = +z.
+struct Cell {
+    corners: array<u32, 8>,
+    weights: array<f32, 8>,
+}
+
+// Lower corner index and fraction along one axis, clamp-to-edge; an axis one voxel thick has
+// both corners on its one voxel.
+fn axis_cell(x: f32, n: u32) -> vec2<f32> {
+    if n <= 1u {
+        return vec2<f32>(0.0, 0.0);
+    }
+    let hi = n - 1u;
+    let c = clamp(x, 0.0, f32(hi));
+    let i = min(u32(c), hi - 1u);
+    return vec2<f32>(f32(i), c - f32(i));
+}
+
+fn cell_at(p: vec3<f32>) -> Cell {
+    let dims = params.dims.xyz;
+    let ax = axis_cell(p.x, dims.x);
+    let ay = axis_cell(p.y, dims.y);
+    let az = axis_cell(p.z, dims.z);
+    let strides = vec3<u32>(1u, dims.x, dims.x * dims.y);
+    let off = select(vec3<u32>(0u), strides, dims > vec3<u32>(1u));
+    let base = u32(ax.x) * strides.x + u32(ay.x) * strides.y + u32(az.x) * strides.z;
+    let wx = array<f32, 2>(1.0 - ax.y, ax.y);
+    let wy = array<f32, 2>(1.0 - ay.y, ay.y);
+    let wz = array<f32, 2>(1.0 - az.y, az.y);
+    var cell: Cell;
+    for (var c = 0u; c < 8u; c++) {
+        let bx = c & 1u;
+        let by = (c >> 1u) & 1u;
+        let bz = (c >> 2u) & 1u;
+        cell.corners[c] = base + bx * off.x + by * off.y + bz * off.z;
+        cell.weights[c] = wx[bx] * wy[by] * wz[bz];
+    }
+    return cell;
+}
+
+// sRGB display value → linear, so that the sRGB render target stores the display value the
+// CPU renderer writes.
+fn srgb_to_linear(c: vec3<f32>) -> vec3<f32> {
+    let lo = c / 12.92;
+    let hi = pow((c + 0.055) / 1.055, vec3<f32>(2.4));
+    return select(hi, lo, c <= vec3<f32>(0.04045));
+}
+
+#ifdef MODE_FULL
+// The interpolated sample, and the search's candidate list (ascending by (distance, id)).
+var<private> sample_attrs: array<f32, #{CHANNELS}>;
+var<private> pool_d: array<f32, #{BEAM}>;
+var<private> pool_id: array<u32, #{BEAM}>;
+var<private> pool_done: array<bool, #{BEAM}>;
+var<private> pool_len: u32;
+// The current sample's cell, shared by the search functions.
+var<private> cur: Cell;
+
+fn add_corner(w: f32, corner: u32) {
+    if w != 0.0 {
+        let d = params.dims.w;
+        let at = corner * d;
+        for (var ch = 0u; ch < d; ch++) {
+            sample_attrs[ch] += w * voxel_data[at + ch];
+        }
+    }
+}
+
+fn interpolate_sample() {
+    let d = params.dims.w;
+    for (var ch = 0u; ch < d; ch++) {
+        sample_attrs[ch] = 0.0;
+    }
+    // Corners in order, each with a constant index.
+    add_corner(cur.weights[0], cur.corners[0]);
+    add_corner(cur.weights[1], cur.corners[1]);
+    add_corner(cur.weights[2], cur.corners[2]);
+    add_corner(cur.weights[3], cur.corners[3]);
+    add_corner(cur.weights[4], cur.corners[4]);
+    add_corner(cur.weights[5], cur.corners[5]);
+    add_corner(cur.weights[6], cur.corners[6]);
+    add_corner(cur.weights[7], cur.corners[7]);
+}
+
+// Squared distance to landmark l with the CPU's arithmetic (sq_dist): channel c accumulates
+// into partial sum c mod 8, the sums combined in a fixed tree.
+fn landmark_distance(l: u32) -> f32 {
+    let d = params.dims.w;
+    var acc = array<f32, 8>(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+    let at = l * d;
+    for (var ch = 0u; ch < d; ch++) {
+        let x = landmark_rows[at + ch] - sample_attrs[ch];
+        acc[ch & 7u] += x * x;
+    }
+    return ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]));
+}
+
+fn before(da: f32, ia: u32, db: f32, ib: u32) -> bool {
+    return da < db || (da == db && ia < ib);
+}
+
+fn in_pool(id: u32) -> bool {
+    for (var j = 0u; j < pool_len; j++) {
+        if pool_id[j] == id {
+            return true;
+        }
+    }
+    return false;
+}
+
+// Measures `id` and offers it to the list (Pool::offer). The CPU skips landmarks measured
+// earlier in the search; here only those still in the list are skipped. The result is the
+// same: a landmark that left the list, or was refused, was no better than the list's last
+// entry, which only improves, so it is refused again.
+fn offer(id: u32) {
+    if in_pool(id) {
+        return;
+    }
+    let d = landmark_distance(id);
+    let cap = u32(#{BEAM});
+    if pool_len == cap && !before(d, id, pool_d[cap - 1u], pool_id[cap - 1u]) {
+        return;
+    }
+    var at = min(pool_len, cap - 1u);
+    while at > 0u && before(d, id, pool_d[at - 1u], pool_id[at - 1u]) {
+        pool_d[at] = pool_d[at - 1u];
+        pool_id[at] = pool_id[at - 1u];
+        pool_done[at] = pool_done[at - 1u];
+        at -= 1u;
+    }
+    pool_d[at] = d;
+    pool_id[at] = id;
+    pool_done[at] = false;
+    pool_len = min(pool_len + 1u, cap);
+}
+
+// The one nearest landmark shared by every corner of non-zero weight, or NO_ID.
+fn uniform_landmark() -> u32 {
+    var id = NO_ID;
+    for (var c = 0u; c < 8u; c++) {
+        if cur.weights[c] > 0.0 {
+            let n = voxel_ids[cur.corners[c]].x;
+            if id == NO_ID {
+                id = n;
+            } else if id != n {
+                return NO_ID;
+            }
+        }
+    }
+    return id;
+}
+
+// CellBackend::search: candidates, then best-first search on the landmark graph.
+fn cell_search(previous: u32) -> u32 {
+    let flags = params.search.z;
+    if (flags & 1u) != 0u {
+        let u = uniform_landmark();
+        if u != NO_ID {
+            return u;
+        }
+    }
+    interpolate_sample();
+    pool_len = 0u;
+    for (var c = 0u; c < 8u; c++) {
+        offer(voxel_ids[cur.corners[c]].x);
+    }
+    if (flags & 4u) != 0u {
+        offer(voxel_ids[cur.corners[0]].y);
+    }
+    if (flags & 2u) != 0u && previous < params.search.x {
+        offer(previous);
+    }
+    let k = params.search.y;
+    // Expand the best unexpanded entry until all are expanded; a fixed cap bounds the loop
+    // (the CPU search has none; the cap is far above what a search takes).
+    for (var expansion = 0u; expansion < params.search.w; expansion++) {
+        var at = NO_ID;
+        for (var j = 0u; j < pool_len; j++) {
+            if !pool_done[j] {
+                at = j;
+                break;
+            }
+        }
+        if at == NO_ID {
+            break;
+        }
+        pool_done[at] = true;
+        let first = pool_id[at] * k;
+        for (var n = 0u; n < k; n++) {
+            offer(landmark_graph[first + n]);
+        }
+    }
+    return pool_id[0];
+}
+#endif
+
+#ifdef MODE_POSITION
+// Nearest-texel raster lookup (TfRaster::taps with RasterFilter::Nearest).
+fn raster_colour(e: vec2<f32>) -> vec4<f32> {
+    let lo = params.raster_bounds.xy;
+    let hi = params.raster_bounds.zw;
+    if e.x < lo.x || e.x > hi.x || e.y < lo.y || e.y > hi.y {
+        return vec4<f32>(0.0);
+    }
+    let size = params.raster_size.xy;
+    let uv = (e - lo) / (hi - lo) * vec2<f32>(size);
+    let i = min(u32(uv.x), size.x - 1u);
+    let j = min(u32(uv.y), size.y - 1u);
+    return colour_table[j * size.x + i];
+}
+#endif
+
+#ifndef MODE_FULL
+#ifndef MODE_POSITION
 // A perceptually ordered ramp from dark violet through orange to pale yellow.
 fn ramp(v: f32) -> vec3<f32> {
     let c0 = vec3<f32>(0.05, 0.02, 0.20);
@@ -29,31 +292,89 @@ fn ramp(v: f32) -> vec3<f32> {
     }
     return mix(c2, c3, (v - 0.66) / 0.34);
 }
+#endif
+#endif
 
 @fragment
 fn fragment(in: VertexOutput) -> @location(0) vec4<f32> {
+    let bg = params.background.rgb;
+    // World → voxel coordinates; the direction is renormalised there so that arc length is
+    // measured in voxels.
+    let spacing = params.spacing.xyz;
     let eye = view.world_position;
-    let dir = normalize(in.world_position.xyz - eye);
-    let lo = params.box_min.xyz;
-    let hi = params.box_max.xyz;
-    // Slab test; division by a zero component gives ±inf, which the min/max handle.
-    let inv = 1.0 / dir;
-    let t0 = (lo - eye) * inv;
-    let t1 = (hi - eye) * inv;
-    let tnear = max(max(min(t0.x, t1.x), min(t0.y, t1.y)), max(min(t0.z, t1.z), 0.0));
-    let tfar = min(min(max(t0.x, t1.x), max(t0.y, t1.y)), max(t0.z, t1.z));
-    if tfar <= tnear {
-        discard;
+    let o = eye / spacing - vec3<f32>(0.5);
+    let d = normalize(normalize(in.world_position.xyz - eye) / spacing);
+    // Ray–box test in voxel coordinates (Grid::intersect), from t = 0 on.
+    var t0 = 0.0;
+    var t1 = 3.0e38;
+    for (var a = 0u; a < 3u; a++) {
+        let lo = -0.5;
+        let hi = f32(params.dims[a]) - 0.5;
+        if d[a] == 0.0 {
+            if o[a] < lo || o[a] > hi {
+                t1 = -1.0;
+            }
+            continue;
+        }
+        let inv = 1.0 / d[a];
+        let ta = (lo - o[a]) * inv;
+        let tb = (hi - o[a]) * inv;
+        t0 = max(t0, min(ta, tb));
+        t1 = min(t1, max(ta, tb));
     }
-    let step = params.march.x;
-    let steps = min(u32(ceil((tfar - tnear) / step)), u32(params.march.y));
-    var peak = 0.0;
-    for (var i = 0u; i < steps; i++) {
-        let p = eye + dir * (tnear + (f32(i) + 0.5) * step);
-        let uvw = (p - lo) / (hi - lo);
-        peak = max(peak, textureSampleLevel(channel_texture, channel_sampler, uvw, 0.0).r);
+    var acc = vec4<f32>(0.0);
+    if t0 < t1 {
+        let ds = params.spacing.w;
+        let n = u32(max(ceil((t1 - t0) / ds - 0.5), 0.0));
+        let tau = params.march.x;
+#ifdef MODE_FULL
+        var previous = NO_ID;
+#endif
+#ifndef MODE_FULL
+#ifndef MODE_POSITION
+        var peak = 0.0;
+#endif
+#endif
+        for (var k = 0u; k < n; k++) {
+            let t = t0 + (f32(k) + 0.5) * ds;
+            let cell = cell_at(o + d * t);
+#ifdef MODE_FULL
+            cur = cell;
+            let id = cell_search(previous);
+            previous = id;
+            let c = colour_table[id];
+#else
+#ifdef MODE_POSITION
+            var e = vec2<f32>(0.0);
+            for (var j = 0u; j < 8u; j++) {
+                e += cell.weights[j] * voxel_data[cell.corners[j]];
+            }
+            let c = raster_colour(e);
+#else
+            var v = 0.0;
+            for (var j = 0u; j < 8u; j++) {
+                v += cell.weights[j] * voxel_data[cell.corners[j]];
+            }
+            peak = max(peak, v);
+            let c = vec4<f32>(0.0);
+#endif
+#endif
+            let rest = 1.0 - acc.a;
+            acc += rest * c;
+            if tau < 1.0 && acc.a >= tau {
+                break;
+            }
+        }
+#ifndef MODE_FULL
+#ifndef MODE_POSITION
+        let v = clamp(peak * params.march.y, 0.0, 1.0);
+        let alpha = smoothstep(0.02, 0.35, v);
+        acc = vec4<f32>(ramp(v) * alpha, alpha);
+#endif
+#endif
     }
-    let v = clamp(peak * params.march.z, 0.0, 1.0);
-    let alpha = smoothstep(0.02, 0.35, v);
-    return vec4<f32>(ramp(v) * alpha, alpha);
+    // Composite over the background in display values, as the CPU renderer does, and write
+    // an opaque pixel.
+    let display = clamp(acc.rgb + (1.0 - acc.a) * bg, vec3<f32>(0.0), vec3<f32>(1.0));
+    return vec4<f32>(srgb_to_linear(display), 1.0);
 }

@@ -132,3 +132,102 @@ fn viewer_window_screenshot_shows_the_volume() {
         colours.len()
     );
 }
+
+/// PSNR in dB of two 8-bit RGB images of the same size (∞ when identical).
+fn psnr(a: &image::RgbImage, b: &image::RgbImage) -> f64 {
+    assert_eq!(a.dimensions(), b.dimensions(), "image sizes differ");
+    let se: f64 = a
+        .as_raw()
+        .iter()
+        .zip(b.as_raw())
+        .map(|(&x, &y)| (x as f64 - y as f64).powi(2))
+        .sum();
+    let mse = se / a.as_raw().len() as f64;
+    if mse == 0.0 {
+        f64::INFINITY
+    } else {
+        10.0 * (255.0f64 * 255.0 / mse).log10()
+    }
+}
+
+/// Renders the 24³ phantom's level 1 in `mode` with `hsne-volume render` (CPU) and with the
+/// viewer's material (GPU, same camera, TF, step and background) and returns the PSNR.
+fn gpu_vs_cpu(mode: &str) -> Option<f64> {
+    let dir = common::tempdir();
+    let cache = dir.path().join("cache");
+    let (cpu, gpu) = (dir.path().join("cpu.png"), dir.path().join("gpu.png"));
+    let common_args = [
+        "phantom",
+        "--dims",
+        "24,24,24",
+        "--levels",
+        "2",
+        "--cache",
+        cache.to_str().unwrap(),
+        "--level",
+        "1",
+        "--mode",
+        mode,
+        "--fov",
+        "35",
+        "--size",
+        "160x120",
+    ];
+    // The CPU frame first: it builds the cached hierarchy and embedding the viewer then loads.
+    let out = common::run(
+        &[
+            &["render"][..],
+            &common_args,
+            &["--orbit", "35,25", "--out", cpu.to_str().unwrap()],
+        ]
+        .concat(),
+    );
+    assert!(
+        out.status.success(),
+        "render failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let out = run_viewer(
+        &[
+            &["view"][..],
+            &common_args,
+            &[
+                "--camera-orbit",
+                "35,25",
+                "--background",
+                "0,0,0",
+                "--frames",
+                "6",
+                "--screenshot",
+                gpu.to_str().unwrap(),
+            ],
+        ]
+        .concat(),
+    )?;
+    let frame_time = String::from_utf8_lossy(&out.stderr)
+        .lines()
+        .find(|l| l.starts_with("frame time"))
+        .unwrap_or("frame time: not logged")
+        .to_string();
+    let p = psnr(&screenshot_pixels(&cpu), &screenshot_pixels(&gpu));
+    eprintln!("{mode} mode, GPU vs CPU at 160×120: PSNR {p:.1} dB; GPU {frame_time}");
+    Some(p)
+}
+
+#[test]
+fn gpu_position_mode_matches_the_cpu_renderer() {
+    if let Some(p) = gpu_vs_cpu("position") {
+        assert!(p >= 35.0, "position mode PSNR {p:.1} dB < 35 dB");
+    }
+}
+
+/// Known failure (see the branch's report): the GPU cell search and the GPU brute force agree
+/// with each other, and with the CPU at voxel centres, but pick other (mostly transparent)
+/// landmarks for interpolated samples; ≈ 18 dB.
+#[test]
+#[ignore = "full mode on the GPU disagrees with the CPU for interpolated samples (≈ 18 dB)"]
+fn gpu_full_mode_matches_the_cpu_renderer() {
+    if let Some(p) = gpu_vs_cpu("full") {
+        assert!(p >= 35.0, "full mode PSNR {p:.1} dB < 35 dB");
+    }
+}

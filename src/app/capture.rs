@@ -1,4 +1,7 @@
 //! Screenshot at a given frame, then exit: how tests and scripts see what the viewer draws.
+//!
+//! It also logs the mean frame time from frame 4 to the screenshot frame (the first frames
+//! compile pipelines and upload data), which is how the GPU renderer is timed on lavapipe.
 
 use bevy::prelude::*;
 use bevy::render::view::screenshot::{Screenshot, ScreenshotCaptured};
@@ -28,10 +31,32 @@ impl Plugin for CapturePlugin {
     }
 }
 
-fn request_screenshot(mut commands: Commands, request: Res<CaptureRequest>, mut frame: Local<u32>) {
+/// Frames skipped before frame times count.
+const WARM_UP_FRAMES: u32 = 3;
+
+fn request_screenshot(
+    mut commands: Commands,
+    request: Res<CaptureRequest>,
+    time: Res<Time<Real>>,
+    mut frame: Local<u32>,
+    mut timed: Local<(u32, f64)>,
+) {
     *frame += 1;
+    if *frame > WARM_UP_FRAMES + 1 {
+        // The delta of this frame's start from the previous one's: one whole frame.
+        timed.0 += 1;
+        timed.1 += time.delta_secs_f64();
+    }
     if *frame != request.frame {
         return;
+    }
+    if timed.0 > 0 {
+        // On stderr, not the log, so that scripts can grep it whatever the log filter.
+        eprintln!(
+            "frame time: {:.2} ms mean over {} frames",
+            1e3 * timed.1 / timed.0 as f64,
+            timed.0
+        );
     }
     let path = request.path.clone();
     commands.spawn(Screenshot::primary_window()).observe(

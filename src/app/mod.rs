@@ -1,13 +1,17 @@
 //! The Bevy viewer: a thin set of plugins over the core, one per concern.
 //!
-//! - [`volume::VolumePlugin`] owns the loaded volume and the channel on display;
+//! - [`volume::VolumePlugin`] owns the loaded volume and the channel of the preview;
+//! - [`level::RendererPlugin`] owns the renderer mode, the level and the levels built so far;
 //! - [`material::VolumeMaterialPlugin`] owns the ray-marching material (`shaders/volume.wgsl`)
-//!   and the GPU copy of what it shows;
-//! - [`camera::ViewerCameraPlugin`] owns the orbit camera and its saved views;
-//! - [`capture::CapturePlugin`] takes a screenshot at a given frame and exits (tests use it).
+//!   and the GPU copy of what the active mode shows;
+//! - [`camera::ViewerCameraPlugin`] owns the camera: interactive orbit, or the CPU renderer's
+//!   fixed orbit camera;
+//! - [`capture::CapturePlugin`] takes a screenshot at a given frame, logs the frame time and
+//!   exits (tests use it).
 
 pub mod camera;
 pub mod capture;
+pub mod level;
 pub mod material;
 pub mod volume;
 
@@ -16,9 +20,10 @@ use bevy::prelude::*;
 use bevy::render::RenderPlugin;
 use bevy::window::WindowResolution;
 use std::path::PathBuf;
+use std::sync::Arc;
 
 /// How the viewer starts.
-#[derive(Debug, Clone)]
+#[derive(Clone)]
 pub struct ViewerOptions {
     /// Save a PNG of the window at `screenshot_frame`, then exit.
     pub screenshot: Option<PathBuf>,
@@ -26,14 +31,23 @@ pub struct ViewerOptions {
     pub screenshot_frame: u32,
     /// Window size in physical pixels.
     pub window_size: (u32, u32),
-    /// Channel shown first.
+    /// Channel of the preview.
     pub channel: usize,
+    /// Renderer and level shown first.
+    pub renderer: level::RendererMode,
+    /// Where levels come from (`None`: only the channel preview).
+    pub levels: Option<Arc<dyn level::LevelSource>>,
+    /// Step, early termination and background.
+    pub march: material::MarchSettings,
+    /// Fixed or interactive camera.
+    pub camera: camera::CameraSetup,
 }
 
 /// Opens the viewer window on `volume` and runs until it is closed (or the screenshot is
 /// taken).
-pub fn run(volume: Volume, options: ViewerOptions) -> anyhow::Result<()> {
+pub fn run(volume: Arc<Volume>, options: ViewerOptions) -> anyhow::Result<()> {
     let mut app = App::new();
+    let bg = options.march.background;
     app.add_plugins(
         DefaultPlugins
             .set(WindowPlugin {
@@ -50,11 +64,20 @@ pub fn run(volume: Volume, options: ViewerOptions) -> anyhow::Result<()> {
                 ..default()
             }),
     )
-    .insert_resource(ClearColor(Color::srgb(0.06, 0.06, 0.08)))
+    // Outside the box the clear colour shows; inside, the shader composites over the same
+    // background.
+    .insert_resource(ClearColor(Color::srgb(bg[0], bg[1], bg[2])))
+    .insert_resource(options.march)
     .add_plugins((
         volume::VolumePlugin::new(volume, options.channel),
+        level::RendererPlugin {
+            start: options.renderer,
+            source: options.levels,
+        },
         material::VolumeMaterialPlugin,
-        camera::ViewerCameraPlugin,
+        camera::ViewerCameraPlugin {
+            setup: options.camera,
+        },
     ));
     if let Some(path) = options.screenshot {
         app.add_plugins(capture::CapturePlugin {

@@ -9,17 +9,17 @@ use std::sync::Arc;
 pub struct LoadedVolume(pub Arc<Volume>);
 
 impl LoadedVolume {
-    /// Size of the volume's box in world units: voxel counts × spacing, scaled so the longest
-    /// side is 1, which keeps the true aspect ratio of anisotropic voxels.
+    /// Size of the volume's box in world units: voxel counts × spacing. The box spans
+    /// `0..world_extent()`, the CPU renderer's world ([`crate::render::Camera`]), so that a
+    /// camera means the same view in the viewer and in `hsne-volume render`.
     pub fn world_extent(&self) -> Vec3 {
         let dims = self.0.dims();
         let s = self.0.spacing();
-        let e = Vec3::new(
+        Vec3::new(
             dims[0] as f32 * s[0],
             dims[1] as f32 * s[1],
             dims[2] as f32 * s[2],
-        );
-        e / e.max_element()
+        )
     }
 }
 
@@ -35,11 +35,8 @@ pub struct VolumePlugin {
 
 impl VolumePlugin {
     /// The plugin for `volume`, starting on `channel`.
-    pub fn new(volume: Volume, channel: usize) -> Self {
-        Self {
-            volume: Arc::new(volume),
-            channel,
-        }
+    pub fn new(volume: Arc<Volume>, channel: usize) -> Self {
+        Self { volume, channel }
     }
 }
 

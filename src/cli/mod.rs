@@ -94,9 +94,64 @@ pub struct ViewArgs {
     /// Window size in pixels, WIDTHxHEIGHT.
     #[arg(long, default_value = "1280x720", value_parser = data::parse_size)]
     size: (u32, u32),
-    /// Channel shown first (switch with [ and ] in the viewer).
+    /// Channel of the preview (switch with [ and ] in the viewer).
     #[arg(long, default_value_t = 0)]
     channel: usize,
+    /// Renderer shown first: `channel` (maximum intensity of --channel, needs no hierarchy),
+    /// `full` (full-data mode, cell search) or `position` (2D-position mode); the last two
+    /// load or build the hierarchy and colour the level with the labels TF.
+    #[arg(long, value_enum, default_value_t = ViewModeArg::Channel)]
+    mode: ViewModeArg,
+    /// Landmark level of full and position mode (1 = finest).
+    #[arg(long, default_value_t = 1)]
+    level: usize,
+    /// A fixed camera instead of the interactive one: the camera of `hsne-volume render
+    /// --orbit AZIMUTH,ELEVATION --fov F` (degrees), for comparing the two renderers.
+    #[arg(long, value_name = "AZ,EL", value_parser = parse_floats::<2>)]
+    camera_orbit: Option<[f32; 2]>,
+    /// Vertical field of view in degrees.
+    #[arg(long, default_value_t = 35.0)]
+    fov: f32,
+    /// Background colour R,G,B in 0..1.
+    #[arg(long, value_parser = parse_floats::<3>, default_value = "0.06,0.06,0.08")]
+    background: [f32; 3],
+    /// Step between samples, in voxels.
+    #[arg(long, default_value_t = crate::render::cpu::DEFAULT_STEP)]
+    step: f32,
+    /// Accumulated opacity at which a ray stops; 1 never stops a ray early.
+    #[arg(long, default_value_t = crate::render::cpu::DEFAULT_EARLY_TERMINATION)]
+    early_termination: f32,
+    #[command(flatten)]
+    hierarchy: preprocess::HierarchyArgs,
+    #[command(flatten)]
+    tsne: preprocess::EmbeddingArgs,
+}
+
+/// `N` finite comma-separated numbers.
+fn parse_floats<const N: usize>(s: &str) -> Result<[f32; N], String> {
+    let v: Vec<f32> = s
+        .split(',')
+        .map(|p| {
+            p.trim()
+                .parse::<f32>()
+                .map_err(|_| format!("{p:?} is not a number"))
+        })
+        .collect::<Result<_, _>>()?;
+    v.try_into()
+        .ok()
+        .filter(|a: &[f32; N]| a.iter().all(|x| x.is_finite()))
+        .ok_or_else(|| format!("expected {N} comma-separated numbers, got {s:?}"))
+}
+
+/// `view --mode` values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum ViewModeArg {
+    /// Maximum intensity of one channel.
+    Channel,
+    /// Full-data mode.
+    Full,
+    /// 2D-position mode.
+    Position,
 }
 
 /// Parses the command line and runs it.
@@ -244,13 +299,48 @@ fn export_level(args: &ExportArgs, volume: &crate::volume::Volume) -> Result<()>
 
 #[cfg(feature = "viewer")]
 fn view(args: ViewArgs) -> Result<()> {
-    let volume = args.data.load_normalised()?;
+    use crate::app::level::{HierarchyLevels, LevelSource, RenderMode, RendererMode};
+    use std::sync::Arc;
+    let volume = Arc::new(args.data.load_normalised()?);
     anyhow::ensure!(
         args.channel < volume.channel_count(),
         "--channel {} is out of range: the volume has {} channels",
         args.channel,
         volume.channel_count()
     );
+    anyhow::ensure!(
+        args.step.is_finite() && args.step > 0.0,
+        "--step must be positive"
+    );
+    anyhow::ensure!(
+        args.fov > 0.0 && args.fov < 180.0,
+        "--fov must lie in (0, 180) degrees"
+    );
+    let mode = match args.mode {
+        ViewModeArg::Channel => RenderMode::Channel,
+        ViewModeArg::Full => RenderMode::Full,
+        ViewModeArg::Position => RenderMode::Position,
+    };
+    let levels: Option<Arc<dyn LevelSource>> = if mode == RenderMode::Channel {
+        None
+    } else {
+        // The hierarchy and embeddings come from the same cache as `render`'s, so both see
+        // the same level.
+        let loaded = preprocess::load_or_build(&volume, &args.hierarchy, args.data.seed)?;
+        anyhow::ensure!(
+            (1..=loaded.hierarchy.levels.len()).contains(&args.level),
+            "--level {} does not exist in the viewer: the hierarchy has landmark levels 1 to {}",
+            args.level,
+            loaded.hierarchy.levels.len()
+        );
+        let seed = args.hierarchy.hsne_seed.unwrap_or(args.data.seed);
+        Some(Arc::new(HierarchyLevels::new(
+            volume.clone(),
+            loaded,
+            args.tsne.params(seed),
+            crate::tf::raster::DEFAULT_RESOLUTION,
+        )?))
+    };
     crate::app::run(
         volume,
         crate::app::ViewerOptions {
@@ -258,6 +348,20 @@ fn view(args: ViewArgs) -> Result<()> {
             screenshot_frame: args.frames.max(1),
             window_size: args.size,
             channel: args.channel,
+            renderer: RendererMode {
+                mode,
+                level: args.level,
+            },
+            levels,
+            march: crate::app::material::MarchSettings {
+                step: args.step,
+                early_termination: args.early_termination,
+                background: args.background,
+            },
+            camera: crate::app::camera::CameraSetup {
+                orbit: args.camera_orbit.map(|o| (o[0], o[1])),
+                fov_degrees: args.fov,
+            },
         },
     )
 }

@@ -1,45 +1,105 @@
-//! The volume ray-marching material (`shaders/volume.wgsl`, compiled into the binary).
+//! The volume ray-marching material (`shaders/volume.wgsl`, compiled into the binary): the
+//! GPU twin of the CPU reference renderer, in full-data or 2D-position mode (or a one-channel
+//! preview), switched by shader defs.
 //!
-//! This first version marches one channel and shows its maximum intensity projection; the
-//! full-data and 2D-position renderers will be shader defs of the same material.
+//! All data sits in storage buffers of f32/u32 and the shader interpolates by hand, because
+//! hardware texture filtering is not exact enough to reproduce the CPU's samples (see the
+//! shader's header). A binding holds at most the device's `max_storage_buffer_binding_size`
+//! (wgpu's default 128 MiB; lavapipe reports more): the N × D attribute block of full mode is
+//! the largest, 27 MiB for 64³ × 26. Larger volumes need a bricked or texture path (not yet
+//! written); the viewer refuses them with a message instead of failing on the GPU.
+//!
+//! [`rebuild_volume_material`] uploads only what the active [`RendererMode`] reads: the
+//! attributes, per-voxel landmark ids, landmark rows, search graph and landmark colours in full
+//! mode; the per-voxel positions and the TF raster in position mode; one channel in the
+//! preview. The bindings a mode does not read get a 16-byte placeholder.
 
+use super::level::{LevelData, Levels, RenderMode, RendererMode};
 use super::volume::{DisplayedChannel, LoadedVolume};
+use crate::mapping::CellParams;
+use crate::tf::Rgba;
 use crate::volume::Volume;
 use bevy::asset::{uuid_handle, RenderAssetUsages};
-use bevy::image::ImageSampler;
 use bevy::mesh::MeshVertexBufferLayoutRef;
 use bevy::pbr::{MaterialPipeline, MaterialPipelineKey};
 use bevy::prelude::*;
 use bevy::render::render_resource::{
-    AsBindGroup, Extent3d, Face, RenderPipelineDescriptor, ShaderType,
-    SpecializedMeshPipelineError, TextureDimension, TextureFormat,
+    AsBindGroup, Face, RenderPipelineDescriptor, ShaderType, SpecializedMeshPipelineError,
 };
-use bevy::shader::ShaderRef;
+use bevy::render::renderer::RenderDevice;
+use bevy::render::storage::ShaderBuffer;
+use bevy::shader::{ShaderDefVal, ShaderRef};
 
 /// The shader, inserted under a fixed handle so no file is looked up at run time.
 const VOLUME_SHADER: Handle<Shader> = uuid_handle!("6f0b9a5e-7a43-4a5e-9b1d-3c1f5e2a9d10");
 
-/// Ray-marching parameters, as the shader sees them.
+/// Most list expansions of one cell search on the GPU. The CPU search has no cap; a search
+/// expands each of its `beam` entries once per improvement, far below this in practice.
+pub const MAX_EXPANSIONS: u32 = 256;
+
+/// Ray-marching parameters, as the shader sees them (field comments in `volume.wgsl`).
 #[derive(Debug, Clone, Copy, ShaderType)]
 pub struct VolumeParams {
-    /// World-space corner of the volume box (w unused).
-    pub box_min: Vec4,
-    /// Opposite corner (w unused).
-    pub box_max: Vec4,
-    /// x: step in world units, y: maximum steps, z: display gain, w unused.
+    /// Voxels per axis; w: channels D.
+    pub dims: UVec4,
+    /// Voxel size in world units; w: step in voxels.
+    pub spacing: Vec4,
+    /// x: early termination, y: display gain of the preview.
     pub march: Vec4,
+    /// Background RGB (display values).
+    pub background: Vec4,
+    /// x: landmarks, y: graph neighbours, z: search flags, w: most expansions.
+    pub search: UVec4,
+    /// TF raster bounds (min x, min y, max x, max y).
+    pub raster_bounds: Vec4,
+    /// TF raster width and height.
+    pub raster_size: UVec4,
+}
+
+/// The pipeline variant of a material: which renderer, D and the search list length.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct VolumeMaterialKey {
+    mode: RenderMode,
+    channels: u32,
+    beam: u32,
 }
 
 /// A box-shaped mesh with this material shows the volume inside it.
 #[derive(Asset, TypePath, AsBindGroup, Debug, Clone)]
+#[bind_group_data(VolumeMaterialKey)]
 pub struct VolumeMaterial {
-    /// Box and step.
+    /// Geometry, step, compositing and search settings.
     #[uniform(0)]
     pub params: VolumeParams,
-    /// One channel as a 3D texture (x, y, z = width, height, depth), filtered trilinearly.
-    #[texture(1, dimension = "3d")]
-    #[sampler(2)]
-    pub channel: Handle<Image>,
+    /// Full: N × D attributes; position: N 2D positions; preview: one channel.
+    #[storage(1, read_only, visibility(fragment))]
+    pub voxel_data: Handle<ShaderBuffer>,
+    /// Full: per voxel (nearest landmark, cell-centre landmark).
+    #[storage(2, read_only, visibility(fragment))]
+    pub voxel_ids: Handle<ShaderBuffer>,
+    /// Full: landmark RGBA; position: TF raster texels (both corrected, premultiplied).
+    #[storage(3, read_only, visibility(fragment))]
+    pub colour_table: Handle<ShaderBuffer>,
+    /// Full: L × D landmark rows.
+    #[storage(4, read_only, visibility(fragment))]
+    pub landmark_rows: Handle<ShaderBuffer>,
+    /// Full: L × k search-graph lists.
+    #[storage(5, read_only, visibility(fragment))]
+    pub landmark_graph: Handle<ShaderBuffer>,
+    /// The renderer (a shader def, hence part of the pipeline key).
+    pub mode: RenderMode,
+    /// Candidate-list length of the cell search (sizes a shader array).
+    pub beam: u32,
+}
+
+impl From<&VolumeMaterial> for VolumeMaterialKey {
+    fn from(m: &VolumeMaterial) -> Self {
+        Self {
+            mode: m.mode,
+            channels: m.params.dims.w.max(1),
+            beam: m.beam.max(1),
+        }
+    }
 }
 
 impl Material for VolumeMaterial {
@@ -48,7 +108,8 @@ impl Material for VolumeMaterial {
     }
 
     fn alpha_mode(&self) -> AlphaMode {
-        AlphaMode::Premultiplied
+        // The shader composites over the background itself and writes opaque pixels.
+        AlphaMode::Opaque
     }
 
     fn enable_prepass() -> bool {
@@ -63,13 +124,36 @@ impl Material for VolumeMaterial {
         _pipeline: &MaterialPipeline,
         descriptor: &mut RenderPipelineDescriptor,
         _layout: &MeshVertexBufferLayoutRef,
-        _key: MaterialPipelineKey<Self>,
+        key: MaterialPipelineKey<Self>,
     ) -> Result<(), SpecializedMeshPipelineError> {
         // Draw the box's back faces: they are visible from outside and from inside the
         // volume, and the shader finds the ray's entry point itself.
         descriptor.primitive.cull_mode = Some(Face::Front);
+        let k = key.bind_group_data;
+        if let Some(fragment) = descriptor.fragment.as_mut() {
+            let defs = &mut fragment.shader_defs;
+            match k.mode {
+                RenderMode::Full => defs.push("MODE_FULL".into()),
+                RenderMode::Position => defs.push("MODE_POSITION".into()),
+                RenderMode::Channel => {}
+            }
+            defs.push(ShaderDefVal::UInt("CHANNELS".into(), k.channels));
+            defs.push(ShaderDefVal::UInt("BEAM".into(), k.beam));
+        }
         Ok(())
     }
+}
+
+/// How the frame is marched and composited (the CPU renderer's [`crate::render::RenderSettings`]
+/// besides the image size).
+#[derive(Resource, Debug, Clone, Copy, PartialEq)]
+pub struct MarchSettings {
+    /// Step between samples, in voxels.
+    pub step: f32,
+    /// Accumulated opacity at which a ray stops; 1 never stops a ray early.
+    pub early_termination: f32,
+    /// Background RGB in 0..1 (display values).
+    pub background: [f32; 3],
 }
 
 /// Registers the material and draws the loaded volume with it.
@@ -89,13 +173,12 @@ impl Plugin for VolumeMaterialPlugin {
             .expect("a fixed UUID handle accepts an asset");
         app.add_plugins(MaterialPlugin::<VolumeMaterial>::default())
             .add_systems(Startup, spawn_volume_box)
-            .add_systems(Update, upload_displayed_channel);
+            .add_systems(Update, rebuild_volume_material);
     }
 }
 
-/// Channel `c` of `volume` as an R8Unorm 3D texture, rescaled to its own min–max.
-pub fn channel_texture(volume: &Volume, c: usize) -> Image {
-    let [nx, ny, nz] = volume.dims();
+/// Channel `c` of `volume` rescaled to its own min–max, one f32 per voxel.
+pub fn channel_values(volume: &Volume, c: usize) -> Vec<f32> {
     let d = volume.channel_count();
     let values = volume.attributes_slice();
     let (lo, hi) = values
@@ -105,68 +188,271 @@ pub fn channel_texture(volume: &Volume, c: usize) -> Image {
         .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), &v| {
             (lo.min(v), hi.max(v))
         });
-    let scale = if hi > lo { 255.0 / (hi - lo) } else { 0.0 };
-    let bytes: Vec<u8> = values
+    let scale = if hi > lo { 1.0 / (hi - lo) } else { 0.0 };
+    values
         .iter()
         .skip(c)
         .step_by(d)
-        .map(|&v| ((v - lo) * scale).round().clamp(0.0, 255.0) as u8)
-        .collect();
-    let mut image = Image::new(
-        Extent3d {
-            width: nx as u32,
-            height: ny as u32,
-            depth_or_array_layers: nz as u32,
-        },
-        TextureDimension::D3,
-        bytes,
-        TextureFormat::R8Unorm,
-        RenderAssetUsages::RENDER_WORLD,
-    );
-    image.sampler = ImageSampler::linear();
-    image
+        .map(|&v| (v - lo) * scale)
+        .collect()
+}
+
+/// Straight RGBA → premultiplied, opacity corrected for a step of `step` voxels, clamped, as
+/// the CPU renderer prepares its tables once per frame (its `corrected`, which is private).
+pub fn corrected(c: Rgba, step: f32) -> [f32; 4] {
+    let clean = |x: f32| {
+        if x.is_finite() {
+            x.clamp(0.0, 1.0)
+        } else {
+            0.0
+        }
+    };
+    let a = clean(c[3]);
+    let a = if step == 1.0 {
+        a
+    } else {
+        1.0 - (1.0 - a).powf(step)
+    };
+    [clean(c[0]) * a, clean(c[1]) * a, clean(c[2]) * a, a]
+}
+
+fn buffer<T: bytemuck::Pod>(data: &[T]) -> ShaderBuffer {
+    // A zero-sized binding is invalid: an empty slice still gets one 16-byte word.
+    let bytes: &[u8] = bytemuck::cast_slice(data);
+    if bytes.is_empty() {
+        return placeholder();
+    }
+    ShaderBuffer::new(bytes, RenderAssetUsages::RENDER_WORLD)
+}
+
+fn placeholder() -> ShaderBuffer {
+    ShaderBuffer::new(&[0u8; 16], RenderAssetUsages::RENDER_WORLD)
+}
+
+/// The GPU data of one mode, before it becomes assets.
+struct Upload {
+    voxel_data: ShaderBuffer,
+    voxel_ids: ShaderBuffer,
+    colour_table: ShaderBuffer,
+    landmark_rows: ShaderBuffer,
+    landmark_graph: ShaderBuffer,
+    search: UVec4,
+    raster_bounds: Vec4,
+    raster_size: UVec4,
+}
+
+impl Upload {
+    fn empty() -> Self {
+        Self {
+            voxel_data: placeholder(),
+            voxel_ids: placeholder(),
+            colour_table: placeholder(),
+            landmark_rows: placeholder(),
+            landmark_graph: placeholder(),
+            search: UVec4::ZERO,
+            raster_bounds: Vec4::ZERO,
+            raster_size: UVec4::ONE,
+        }
+    }
+
+    fn channel(volume: &Volume, c: usize) -> Self {
+        Self {
+            voxel_data: buffer(&channel_values(volume, c)),
+            ..Self::empty()
+        }
+    }
+
+    fn full(volume: &Volume, level: &LevelData, step: f32, cell: CellParams) -> Self {
+        let maps = &level.maps;
+        let set = &maps.landmarks;
+        // Landmark rows without the CPU's padding: zero padding adds nothing to a distance.
+        let rows: Vec<f32> = (0..set.len())
+            .flat_map(|l| set.row(l)[..set.channels()].iter().copied())
+            .collect();
+        let ids: Vec<[u32; 2]> = maps
+            .nearest
+            .iter()
+            .zip(&maps.cell_nearest)
+            .map(|(&n, &c)| [n, c])
+            .collect();
+        let colours: Vec<[f32; 4]> = level
+            .landmark_colours
+            .iter()
+            .map(|&c| corrected(c, step))
+            .collect();
+        let flags = u32::from(cell.uniform_shortcut) | (u32::from(cell.ray_candidate) << 1) | 4;
+        Self {
+            voxel_data: buffer(volume.attributes_slice()),
+            voxel_ids: buffer(&ids),
+            colour_table: buffer(&colours),
+            landmark_rows: buffer(&rows),
+            landmark_graph: buffer(maps.search_graph.as_slice()),
+            search: UVec4::new(
+                set.len() as u32,
+                maps.search_graph.k() as u32,
+                flags,
+                MAX_EXPANSIONS,
+            ),
+            ..Self::empty()
+        }
+    }
+
+    fn position(level: &LevelData, step: f32) -> Self {
+        let r = &level.raster;
+        let texels: Vec<[f32; 4]> = r.texels.iter().map(|&c| corrected(c, step)).collect();
+        Self {
+            voxel_data: buffer(&level.voxel_positions),
+            colour_table: buffer(&texels),
+            raster_bounds: Vec4::new(
+                r.bounds.min[0],
+                r.bounds.min[1],
+                r.bounds.max[0],
+                r.bounds.max[1],
+            ),
+            raster_size: UVec4::new(r.width as u32, r.height as u32, 1, 1),
+            ..Self::empty()
+        }
+    }
+
+    fn largest_binding(&self) -> u64 {
+        [
+            &self.voxel_data,
+            &self.voxel_ids,
+            &self.colour_table,
+            &self.landmark_rows,
+            &self.landmark_graph,
+        ]
+        .iter()
+        .map(|b| b.data.as_ref().map_or(0, |d| d.len() as u64))
+        .max()
+        .unwrap_or(0)
+    }
 }
 
 fn spawn_volume_box(
     mut commands: Commands,
     volume: Res<LoadedVolume>,
-    channel: Res<DisplayedChannel>,
     mut meshes: ResMut<Assets<Mesh>>,
-    mut images: ResMut<Assets<Image>>,
+    mut buffers: ResMut<Assets<ShaderBuffer>>,
     mut materials: ResMut<Assets<VolumeMaterial>>,
 ) {
+    // The box spans world 0..dims·spacing, the CPU renderer's world, so that one camera
+    // means the same view in both.
     let extent = volume.world_extent();
-    let dims = volume.0.dims();
-    let voxel = extent / Vec3::new(dims[0] as f32, dims[1] as f32, dims[2] as f32);
-    let step = 0.5 * voxel.min_element();
-    let max_steps = (extent.length() / step).ceil() + 2.0;
+    let empty = Upload::empty();
     let material = VolumeMaterial {
         params: VolumeParams {
-            box_min: (-extent / 2.0).extend(0.0),
-            box_max: (extent / 2.0).extend(0.0),
-            march: Vec4::new(step, max_steps, 1.0, 0.0),
+            dims: UVec4::ZERO,
+            spacing: Vec4::ONE,
+            march: Vec4::new(1.0, 1.0, 0.0, 0.0),
+            background: Vec4::ZERO,
+            search: empty.search,
+            raster_bounds: empty.raster_bounds,
+            raster_size: empty.raster_size,
         },
-        channel: images.add(channel_texture(&volume.0, channel.0)),
+        voxel_data: buffers.add(empty.voxel_data),
+        voxel_ids: buffers.add(empty.voxel_ids),
+        colour_table: buffers.add(empty.colour_table),
+        landmark_rows: buffers.add(empty.landmark_rows),
+        landmark_graph: buffers.add(empty.landmark_graph),
+        mode: RenderMode::Channel,
+        beam: 1,
     };
     commands.spawn((
         Mesh3d(meshes.add(Cuboid::from_size(extent))),
         MeshMaterial3d(materials.add(material)),
+        Transform::from_translation(extent / 2.0),
     ));
 }
 
-fn upload_displayed_channel(
+/// Rebuilds the material's GPU data when the renderer, level, channel or march settings
+/// change, uploading only what the new mode reads. A level that cannot be built (or does not
+/// fit a binding) is reported and the renderer falls back to the channel preview.
+#[allow(clippy::too_many_arguments)]
+pub fn rebuild_volume_material(
+    mut renderer: ResMut<RendererMode>,
+    mut levels: ResMut<Levels>,
     channel: Res<DisplayedChannel>,
+    march: Res<MarchSettings>,
     volume: Res<LoadedVolume>,
+    device: Option<Res<RenderDevice>>,
     boxes: Query<&MeshMaterial3d<VolumeMaterial>>,
-    mut images: ResMut<Assets<Image>>,
+    mut buffers: ResMut<Assets<ShaderBuffer>>,
     mut materials: ResMut<Assets<VolumeMaterial>>,
+    mut shown: Local<Option<(RendererMode, usize, MarchSettings)>>,
 ) {
-    if !channel.is_changed() || channel.is_added() {
+    let now = (*renderer, channel.0, *march);
+    if shown.is_some_and(|s| s == now) {
         return;
     }
-    for handle in &boxes {
-        if let Some(mut m) = materials.get_mut(&handle.0) {
-            m.channel = images.add(channel_texture(&volume.0, channel.0));
+    let vol = &volume.0;
+    let cell = CellParams::default();
+    let built = match renderer.mode {
+        RenderMode::Channel => Ok(Upload::channel(vol, channel.0)),
+        mode => levels.get(renderer.level).map(|level| match mode {
+            RenderMode::Full => Upload::full(vol, &level, march.step, cell),
+            _ => Upload::position(&level, march.step),
+        }),
+    };
+    let limit = device.map(|d| d.limits().max_storage_buffer_binding_size);
+    let built = built.and_then(|u| match limit {
+        Some(max) if u.largest_binding() > max => Err(anyhow::anyhow!(
+            "the {:?} data needs a {} MiB storage binding; this device allows {} MiB",
+            renderer.mode,
+            u.largest_binding() >> 20,
+            max >> 20
+        )),
+        _ => Ok(u),
+    });
+    let upload = match built {
+        Ok(u) => u,
+        Err(e) => {
+            error!(
+                "cannot show level {} in {:?} mode: {e:#}",
+                renderer.level, renderer.mode
+            );
+            renderer.mode = RenderMode::Channel;
+            // The fallback is rebuilt on the next frame.
+            return;
         }
+    };
+    *shown = Some(now);
+    let dims = vol.dims();
+    let s = vol.spacing();
+    for handle in &boxes {
+        let Some(mut m) = materials.get_mut(&handle.0) else {
+            continue;
+        };
+        m.params = VolumeParams {
+            dims: UVec4::new(
+                dims[0] as u32,
+                dims[1] as u32,
+                dims[2] as u32,
+                vol.channel_count() as u32,
+            ),
+            spacing: Vec4::new(s[0], s[1], s[2], march.step),
+            march: Vec4::new(march.early_termination, 1.0, 0.0, 0.0),
+            background: Vec3::from(march.background).extend(1.0),
+            search: upload.search,
+            raster_bounds: upload.raster_bounds,
+            raster_size: upload.raster_size,
+        };
+        m.mode = renderer.mode;
+        m.beam = cell.beam as u32;
+        // New handles: the old buffers are freed once nothing refers to them.
+        m.voxel_data = buffers.add(upload.voxel_data.clone());
+        m.voxel_ids = buffers.add(upload.voxel_ids.clone());
+        m.colour_table = buffers.add(upload.colour_table.clone());
+        m.landmark_rows = buffers.add(upload.landmark_rows.clone());
+        m.landmark_graph = buffers.add(upload.landmark_graph.clone());
     }
+    info!(
+        "volume material: {:?} mode{}",
+        renderer.mode,
+        if renderer.mode == RenderMode::Channel {
+            format!(", channel {}", channel.0)
+        } else {
+            format!(", level {}", renderer.level)
+        }
+    );
 }
