@@ -852,5 +852,8 @@ fn cell_list_is_exact_at_voxel_centres_and_close_elsewhere() {
         same += (backend.nearest(&q, &ctx) == exact.nearest(&q, &ctx)) as usize;
         total += 1;
     }
-    assert!(same * 3 > total, "agreement off voxel centres {same}/{total}");
+    assert!(
+        same * 3 > total,
+        "agreement off voxel centres {same}/{total}"
+    );
 }

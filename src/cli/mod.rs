@@ -128,7 +128,7 @@ pub struct ViewArgs {
 }
 
 /// `N` finite comma-separated numbers.
-fn parse_floats<const N: usize>(s: &str) -> Result<[f32; N], String> {
+pub(crate) fn parse_floats<const N: usize>(s: &str) -> Result<[f32; N], String> {
     let v: Vec<f32> = s
         .split(',')
         .map(|p| {

@@ -128,33 +128,11 @@ pub struct RenderArgs {
 }
 
 fn parse_pair(s: &str) -> Result<(f32, f32), String> {
-    let v: Vec<f32> = s
-        .split(',')
-        .map(|p| {
-            p.trim()
-                .parse::<f32>()
-                .map_err(|_| format!("{p:?} is not a number"))
-        })
-        .collect::<Result<_, _>>()?;
-    match v[..] {
-        [a, b] if a.is_finite() && b.is_finite() => Ok((a, b)),
-        _ => Err(format!("expected A,B (two numbers), got {s:?}")),
-    }
+    super::parse_floats::<2>(s).map(|[a, b]| (a, b))
 }
 
 fn parse_triple(s: &str) -> Result<[f32; 3], String> {
-    let v: Vec<f32> = s
-        .split(',')
-        .map(|p| {
-            p.trim()
-                .parse::<f32>()
-                .map_err(|_| format!("{p:?} is not a number"))
-        })
-        .collect::<Result<_, _>>()?;
-    match v[..] {
-        [a, b, c] if v.iter().all(|x| x.is_finite()) => Ok([a, b, c]),
-        _ => Err(format!("expected X,Y,Z (three numbers), got {s:?}")),
-    }
+    super::parse_floats::<3>(s)
 }
 
 /// What colours the level: one RGBA per landmark and the TF raster of position mode.

@@ -192,7 +192,7 @@ pub struct Frame {
 
 /// Straight RGBA → premultiplied RGBA with the opacity corrected for a step of `step` voxels;
 /// non-finite values count as 0 and everything is clamped to [0, 1].
-fn corrected(c: Rgba, step: f32) -> [f32; 4] {
+pub fn corrected(c: Rgba, step: f32) -> [f32; 4] {
     let clean = |x: f32| {
         if x.is_finite() {
             x.clamp(0.0, 1.0)

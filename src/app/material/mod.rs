@@ -17,7 +17,7 @@
 use super::level::{LevelData, Levels, RenderMode, RendererMode};
 use super::volume::{DisplayedChannel, LoadedVolume};
 use crate::mapping::CellParams;
-use crate::tf::Rgba;
+use crate::render::cpu::corrected;
 use crate::volume::Volume;
 use bevy::asset::{uuid_handle, RenderAssetUsages};
 use bevy::mesh::MeshVertexBufferLayoutRef;
@@ -195,25 +195,6 @@ pub fn channel_values(volume: &Volume, c: usize) -> Vec<f32> {
         .step_by(d)
         .map(|&v| (v - lo) * scale)
         .collect()
-}
-
-/// Straight RGBA → premultiplied, opacity corrected for a step of `step` voxels, clamped, as
-/// the CPU renderer prepares its tables once per frame (its `corrected`, which is private).
-pub fn corrected(c: Rgba, step: f32) -> [f32; 4] {
-    let clean = |x: f32| {
-        if x.is_finite() {
-            x.clamp(0.0, 1.0)
-        } else {
-            0.0
-        }
-    };
-    let a = clean(c[3]);
-    let a = if step == 1.0 {
-        a
-    } else {
-        1.0 - (1.0 - a).powf(step)
-    };
-    [clean(c[0]) * a, clean(c[1]) * a, clean(c[2]) * a, a]
 }
 
 fn buffer<T: bytemuck::Pod>(data: &[T]) -> ShaderBuffer {
