@@ -124,7 +124,7 @@ pub fn build(
     let leaf_size = params.leaf_size.max(2 * (k + 1));
     if params.trees == 0 || n < params.tree_from || n < 2 * leaf_size {
         let (nbr, dist) = grid_start(data, d, k, grid, params, progress);
-        return rounds(data, d, k, nbr, dist, params, progress);
+        return rounds(data, d, k, nbr, dist, None, params, progress);
     }
     tree_build(data, d, k, grid, leaf_size, params, progress)
 }
@@ -228,9 +228,10 @@ fn tree_build(
 
     // The first tree's leaves are contiguous in the permuted order.
     progress.stage("kNN graph: exact kNN in tree leaves", params.trees as u64);
+    let bounds = first.bounds;
     let own = Leaves {
         order: (0..n as u32).collect(),
-        bounds: first.bounds,
+        bounds: bounds.clone(),
     };
     let mut nbr = vec![0u32; n * k];
     let mut dist = vec![0f32; n * k];
@@ -282,7 +283,7 @@ fn tree_build(
     }
     drop(inv);
 
-    let (pnbr, pdist, rounds) = rounds(&pdata, d, k, nbr, dist, params, progress);
+    let (pnbr, pdist, rounds) = rounds(&pdata, d, k, nbr, dist, Some(&bounds), params, progress);
     drop(pdata);
     // Back to the original indices: row o is the permuted row inv(o), relabelled; ties in
     // distance are re-sorted by the original index.
@@ -344,13 +345,17 @@ fn merge_rows(
         );
 }
 
-/// Descent rounds from a start graph (rows sorted by (distance, index)).
+/// Descent rounds from a start graph (rows sorted by (distance, index)). `leaves`: the
+/// boundaries of contiguous index ranges within which every start row already held its exact
+/// k nearest (the first tree's leaves in permuted order).
+#[allow(clippy::too_many_arguments)]
 fn rounds(
     data: &[f32],
     d: usize,
     k: usize,
     mut nbr: Vec<u32>,
     mut dist: Vec<f32>,
+    leaves: Option<&[usize]>,
     params: &DescentParams,
     progress: &dyn Progress,
 ) -> (Vec<u32>, Vec<f32>, usize) {
@@ -394,11 +399,22 @@ fn rounds(
                         stamp[q as usize] = p as u32;
                     }
                     cand.clear();
+                    // A point of p's own leaf that is not in p's row never can be: the row
+                    // started as the exact k nearest of the leaf and only got better. Skipping
+                    // those (the bulk of the candidates in leaf order) saves their distances
+                    // and changes no result.
+                    let (lo, hi) = leaves.map_or((0, 0), |b| {
+                        let l = b.partition_point(|&x| x <= p) - 1;
+                        (b[l] as u32, b[l + 1] as u32)
+                    });
                     let mut take = |q: usize, only_fresh: bool, cand: &mut Vec<u32>| {
                         let row = &nbr_ref[q * k..q * k + sample];
                         let fr = &fresh_ref[q * k..q * k + sample];
                         for (&c, &f) in row.iter().zip(fr) {
-                            if (!only_fresh || f) && stamp[c as usize] != p as u32 {
+                            if (!only_fresh || f)
+                                && !(lo..hi).contains(&c)
+                                && stamp[c as usize] != p as u32
+                            {
                                 stamp[c as usize] = p as u32;
                                 cand.push(c);
                             }
