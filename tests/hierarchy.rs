@@ -230,6 +230,11 @@ fn preprocess_caches_and_rebuilds_a_damaged_cache() {
         let mut l = j["levels"].clone();
         for e in l.as_array_mut().unwrap() {
             e["seconds"] = serde_json::Value::Null;
+            // The embeddings come from the cache too: same values, no build time.
+            if e["embedding"].is_object() {
+                e["embedding"]["seconds"] = serde_json::Value::Null;
+                e["embedding"]["cached"] = serde_json::Value::Bool(true);
+            }
         }
         l
     });
