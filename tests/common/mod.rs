@@ -6,9 +6,13 @@ use std::process::{Command, Output};
 
 /// The committed fixture folder.
 pub fn data(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/data")
-        .join(name)
+    // The checkout the tests run from (cargo sets it at run time too), so a test binary
+    // reused from a build in another checkout still reads this checkout's fixtures.
+    let root = std::env::var_os("CARGO_MANIFEST_DIR")
+        .map(PathBuf::from)
+        .filter(|r| r.join("tests/data").is_dir())
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")));
+    root.join("tests/data").join(name)
 }
 
 /// Runs the binary with `args`.
