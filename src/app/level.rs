@@ -9,7 +9,7 @@ use crate::dr::influence::DEFAULT_THRESHOLD;
 use crate::dr::tsne::TsneParams;
 use crate::mapping::{LevelMaps, PositionRule, DEFAULT_GRAPH_K};
 use crate::tf::labels::LabelTf;
-use crate::tf::{Bounds, Rgba, TfRaster};
+use crate::tf::{Rgba, TfRaster};
 use crate::volume::Volume;
 use anyhow::{bail, Context, Result};
 use bevy::prelude::*;
@@ -151,15 +151,8 @@ impl LevelSource for HierarchyLevels {
         let labels = volume.labels().context("labelled data")?;
         let landmark_colours =
             LabelTf::phantom().landmark_colours(labels, maps.landmarks.original_voxel())?;
-        // The same raster as `hsne-volume render --tf labels`: each texel takes its nearest
-        // landmark's colour within about two mean landmark spacings.
-        let r = self.raster_side;
-        let radius = (2.0 * (r * r) as f32 / embedding.len().max(1) as f32)
-            .sqrt()
-            .max(1.0);
-        let bounds = Bounds::of_points(&embedding).context("the embedding has no extent")?;
-        let raster =
-            TfRaster::from_landmark_colours(&embedding, &landmark_colours, bounds, r, r, radius)?;
+        // The same raster as `hsne-volume render --tf labels`.
+        let raster = LabelTf::raster(&embedding, &landmark_colours, self.raster_side)?;
         let voxel_positions = maps.positions(&embedding, PositionRule::MaxInfluence)?;
         Ok(LevelData {
             maps,

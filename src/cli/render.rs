@@ -156,18 +156,7 @@ fn colouring(
             )?;
             let tf = LabelTf::phantom();
             let landmark_colours = tf.landmark_colours(labels, original_voxel)?;
-            // Splat radius: about two mean landmark spacings of the raster.
-            let radius = (2.0 * (r * r) as f32 / embedding.len().max(1) as f32)
-                .sqrt()
-                .max(1.0);
-            let raster = TfRaster::from_landmark_colours(
-                embedding,
-                &landmark_colours,
-                bounds,
-                r,
-                r,
-                radius,
-            )?;
+            let raster = LabelTf::raster(embedding, &landmark_colours, r)?;
             Colouring {
                 landmark_colours,
                 raster,
@@ -354,8 +343,9 @@ pub fn run(args: &RenderArgs) -> Result<()> {
             "exact_frame_seconds": exact_frame.stats.wall_seconds,
         });
     }
+    // The ground-truth frame costs a whole render: only for the JSON summary that shows it.
     let truth = match volume.labels() {
-        Some(_) if args.tf == "labels" => {
+        Some(_) if args.json && args.tf == "labels" => {
             let gt = ground_truth(&volume, &camera, &LabelTf::phantom(), &settings)?;
             Some(psnr(&gt.image, &frame.image)?)
         }

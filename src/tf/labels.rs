@@ -7,7 +7,7 @@
 //! colour within a radius). The same per-label colours, applied to every voxel
 //! ([`LabelTf::voxel_colours`]), drive the ground-truth render.
 
-use super::{Rgba, TfError, TRANSPARENT};
+use super::{Bounds, Rgba, TfError, TfRaster, TRANSPARENT};
 
 /// Distinct colours for the first classes (the phantom's seven, in label order: background,
 /// tissue A, tissue B, shell, vessel, rare cells, tissue A variant); later classes get hues
@@ -103,6 +103,22 @@ impl LabelTf {
                 )
             })
             .collect()
+    }
+
+    /// The 2D-position raster of landmark colours `colours` at `embedding` (`side`² texels):
+    /// each texel takes its nearest landmark's colour within about two mean landmark
+    /// spacings, so the raster shows where the level has landmarks. The CLI and the viewer
+    /// both use it, so their position-mode images agree.
+    pub fn raster(
+        embedding: &[[f32; 2]],
+        colours: &[Rgba],
+        side: usize,
+    ) -> Result<TfRaster, TfError> {
+        let bounds = Bounds::of_points(embedding)?;
+        let radius = (2.0 * (side * side) as f32 / embedding.len().max(1) as f32)
+            .sqrt()
+            .max(1.0);
+        TfRaster::from_landmark_colours(embedding, colours, bounds, side, side, radius)
     }
 
     /// The RGBA of every voxel, by its label (the ground-truth render's colours).
