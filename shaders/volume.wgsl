@@ -12,7 +12,12 @@
 //   MODE_POSITION  the voxels' 2D embedding positions interpolated, the TF raster looked up
 //                  (nearest texel, transparent outside);
 //   neither        maximum intensity of one channel (the preview).
-// CHANNELS (D) and BEAM (the search's list length) size the per-invocation arrays.
+// CHANNELS (D), BEAM (the search's list length) and GRAPH_K (neighbours per landmark) are
+// shader defs, so every loop over channels, list entries or neighbours has a constant trip
+// count and the compiler unrolls it. That is needed, not only fast: llvmpipe (lavapipe, the
+// CI's software Vulkan) stops an invocation's loops after 65,535 iterations counted over all
+// loops together (gallivm's LP_MAX_TGSI_LOOP_ITERATIONS), which cut full-data rays short
+// while the inner loops ran on run-time bounds; unrolled loops are not counted.
 // All data lives in f32/u32 storage buffers and is interpolated by hand, not by texture
 // filtering: hardware filtering weights have 8 bits of sub-texel precision on lavapipe (and
 // Rgba16Float holds 11-bit mantissas), which would move samples across Voronoi boundaries and
@@ -125,37 +130,29 @@ var<private> cur: Cell;
 
 fn add_corner(w: f32, corner: u32) {
     if w != 0.0 {
-        let d = params.dims.w;
-        let at = corner * d;
-        for (var ch = 0u; ch < d; ch++) {
+        let at = corner * #{CHANNELS}u;
+        for (var ch = 0u; ch < #{CHANNELS}u; ch++) {
             sample_attrs[ch] += w * voxel_data[at + ch];
         }
     }
 }
 
 fn interpolate_sample() {
-    let d = params.dims.w;
-    for (var ch = 0u; ch < d; ch++) {
+    for (var ch = 0u; ch < #{CHANNELS}u; ch++) {
         sample_attrs[ch] = 0.0;
     }
-    // Corners in order, each with a constant index.
-    add_corner(cur.weights[0], cur.corners[0]);
-    add_corner(cur.weights[1], cur.corners[1]);
-    add_corner(cur.weights[2], cur.corners[2]);
-    add_corner(cur.weights[3], cur.corners[3]);
-    add_corner(cur.weights[4], cur.corners[4]);
-    add_corner(cur.weights[5], cur.corners[5]);
-    add_corner(cur.weights[6], cur.corners[6]);
-    add_corner(cur.weights[7], cur.corners[7]);
+    // Corners in order, as the CPU adds them.
+    for (var c = 0u; c < 8u; c++) {
+        add_corner(cur.weights[c], cur.corners[c]);
+    }
 }
 
 // Squared distance to landmark l with the CPU's arithmetic (sq_dist): channel c accumulates
 // into partial sum c mod 8, the sums combined in a fixed tree.
 fn landmark_distance(l: u32) -> f32 {
-    let d = params.dims.w;
     var acc = array<f32, 8>(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
-    let at = l * d;
-    for (var ch = 0u; ch < d; ch++) {
+    let at = l * #{CHANNELS}u;
+    for (var ch = 0u; ch < #{CHANNELS}u; ch++) {
         let x = landmark_rows[at + ch] - sample_attrs[ch];
         acc[ch & 7u] += x * x;
     }
@@ -167,12 +164,11 @@ fn before(da: f32, ia: u32, db: f32, ib: u32) -> bool {
 }
 
 fn in_pool(id: u32) -> bool {
-    for (var j = 0u; j < pool_len; j++) {
-        if pool_id[j] == id {
-            return true;
-        }
+    var found = false;
+    for (var j = 0u; j < #{BEAM}u; j++) {
+        found = found || (j < pool_len && pool_id[j] == id);
     }
-    return false;
+    return found;
 }
 
 // Measures `id` and offers it to the list (Pool::offer). The CPU skips landmarks measured
@@ -184,16 +180,26 @@ fn offer(id: u32) {
         return;
     }
     let d = landmark_distance(id);
-    let cap = u32(#{BEAM});
+    let cap = #{BEAM}u;
     if pool_len == cap && !before(d, id, pool_d[cap - 1u], pool_id[cap - 1u]) {
         return;
     }
-    var at = min(pool_len, cap - 1u);
-    while at > 0u && before(d, id, pool_d[at - 1u], pool_id[at - 1u]) {
-        pool_d[at] = pool_d[at - 1u];
-        pool_id[at] = pool_id[at - 1u];
-        pool_done[at] = pool_done[at - 1u];
-        at -= 1u;
+    // Its place: the number of entries ahead of it.
+    var at = 0u;
+    for (var j = 0u; j < #{BEAM}u; j++) {
+        if j < pool_len && before(pool_d[j], pool_id[j], d, id) {
+            at += 1u;
+        }
+    }
+    // Shift the entries behind it one place back, from the end (the last falls off a full
+    // list).
+    for (var s = 1u; s < #{BEAM}u; s++) {
+        let j = cap - s;
+        if j > at && j <= pool_len {
+            pool_d[j] = pool_d[j - 1u];
+            pool_id[j] = pool_id[j - 1u];
+            pool_done[j] = pool_done[j - 1u];
+        }
     }
     pool_d[at] = d;
     pool_id[at] = id;
@@ -237,23 +243,21 @@ fn cell_search(previous: u32) -> u32 {
     if (flags & 2u) != 0u && previous < params.search.x {
         offer(previous);
     }
-    let k = params.search.y;
     // Expand the best unexpanded entry until all are expanded; a fixed cap bounds the loop
     // (the CPU search has none; the cap is far above what a search takes).
     for (var expansion = 0u; expansion < params.search.w; expansion++) {
         var at = NO_ID;
-        for (var j = 0u; j < pool_len; j++) {
-            if !pool_done[j] {
+        for (var j = 0u; j < #{BEAM}u; j++) {
+            if at == NO_ID && j < pool_len && !pool_done[j] {
                 at = j;
-                break;
             }
         }
         if at == NO_ID {
             break;
         }
         pool_done[at] = true;
-        let first = pool_id[at] * k;
-        for (var n = 0u; n < k; n++) {
+        let first = pool_id[at] * #{GRAPH_K}u;
+        for (var n = 0u; n < #{GRAPH_K}u; n++) {
             offer(landmark_graph[first + n]);
         }
     }

@@ -221,11 +221,10 @@ fn gpu_position_mode_matches_the_cpu_renderer() {
     }
 }
 
-/// Known failure (see the branch's report): the GPU cell search and the GPU brute force agree
-/// with each other, and with the CPU at voxel centres, but pick other (mostly transparent)
-/// landmarks for interpolated samples; ≈ 18 dB.
+/// The cell search on the GPU against the CPU's. (Before its loops had constant trip counts
+/// this was ≈ 18 dB on lavapipe: llvmpipe ends an invocation's loops after 65,535 iterations in
+/// total, which cut full-data rays short.)
 #[test]
-#[ignore = "full mode on the GPU disagrees with the CPU for interpolated samples (≈ 18 dB)"]
 fn gpu_full_mode_matches_the_cpu_renderer() {
     if let Some(p) = gpu_vs_cpu("full") {
         assert!(p >= 35.0, "full mode PSNR {p:.1} dB < 35 dB");

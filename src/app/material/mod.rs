@@ -56,12 +56,14 @@ pub struct VolumeParams {
     pub raster_size: UVec4,
 }
 
-/// The pipeline variant of a material: which renderer, D and the search list length.
+/// The pipeline variant of a material: which renderer, D, the search list length and the
+/// search graph's neighbours per landmark (all shader defs).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub struct VolumeMaterialKey {
     mode: RenderMode,
     channels: u32,
     beam: u32,
+    graph_k: u32,
 }
 
 /// A box-shaped mesh with this material shows the volume inside it.
@@ -98,6 +100,7 @@ impl From<&VolumeMaterial> for VolumeMaterialKey {
             mode: m.mode,
             channels: m.params.dims.w.max(1),
             beam: m.beam.max(1),
+            graph_k: m.params.search.y.max(1),
         }
     }
 }
@@ -139,6 +142,7 @@ impl Material for VolumeMaterial {
             }
             defs.push(ShaderDefVal::UInt("CHANNELS".into(), k.channels));
             defs.push(ShaderDefVal::UInt("BEAM".into(), k.beam));
+            defs.push(ShaderDefVal::UInt("GRAPH_K".into(), k.graph_k));
         }
         Ok(())
     }
