@@ -1,5 +1,6 @@
 //! The `hsne-volume` command line: each subcommand is a thin call into the core.
 
+pub mod compare;
 mod data;
 mod info;
 mod phantom;
@@ -41,6 +42,8 @@ enum Command {
     Preprocess(preprocess::PreprocessArgs),
     /// Render one frame with the CPU reference renderer (full-data or 2D-position mode).
     Render(render::RenderArgs),
+    /// Render the same view for several levels × modes (CPU, headless) into a labelled grid.
+    Compare(compare::CompareArgs),
     /// Open the viewer (the default when no subcommand is given).
     View(ViewArgs),
 }
@@ -163,6 +166,7 @@ pub fn run() -> Result<()> {
         Some(Command::Export(args)) => export(&args),
         Some(Command::Preprocess(args)) => preprocess::run(&args),
         Some(Command::Render(args)) => render::run(&args),
+        Some(Command::Compare(args)) => compare::run(&args),
         Some(Command::View(args)) => view(args),
         None => view(cli.view),
     }

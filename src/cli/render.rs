@@ -127,7 +127,7 @@ pub struct RenderArgs {
     json: bool,
 }
 
-fn parse_pair(s: &str) -> Result<(f32, f32), String> {
+pub(crate) fn parse_pair(s: &str) -> Result<(f32, f32), String> {
     super::parse_floats::<2>(s).map(|[a, b]| (a, b))
 }
 

@@ -7,6 +7,7 @@
 
 pub mod camera;
 pub mod cpu;
+pub mod grid;
 pub mod metrics;
 
 pub use camera::{Camera, Projection};

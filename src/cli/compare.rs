@@ -1,0 +1,287 @@
+//! `hsne-volume compare`: the same view rendered for each chosen level × mode by the CPU
+//! reference renderer, headless, written as single images and as one labelled grid (level,
+//! mode, frame time, PSNR against the full-data exact render of the same level).
+
+use super::preprocess::{load_or_build, load_or_embed, EmbeddingArgs, HierarchyArgs};
+use super::render::{ModeArg, NnArg};
+use super::DataArgs;
+use crate::dr::influence::DEFAULT_THRESHOLD;
+use crate::mapping::{CellParams, HnswBackend, HnswParams, LevelMaps, NearestLandmark};
+use crate::mapping::{PositionRule, DEFAULT_GRAPH_K};
+use crate::render::grid::{compose, GridCell};
+use crate::render::metrics::{differing_pixel_share, psnr, save_png};
+use crate::render::{render, Camera, Mode, RenderSettings};
+use crate::tf::carry::{carry_tf, SourceMap};
+use crate::tf::labels::LabelTf;
+use crate::tf::preset::Preset;
+use crate::tf::{RasterFilter, Rgba, TfRaster};
+use anyhow::{bail, Context, Result};
+use std::path::{Path, PathBuf};
+
+/// Arguments of `compare`.
+#[derive(Debug, clap::Args)]
+pub struct CompareArgs {
+    #[command(flatten)]
+    data: DataArgs,
+    #[command(flatten)]
+    hierarchy: HierarchyArgs,
+    #[command(flatten)]
+    tsne: EmbeddingArgs,
+    /// Landmark levels to compare, comma-separated (1 = finest).
+    #[arg(
+        long = "compare-levels",
+        value_delimiter = ',',
+        default_value = "1,2,3"
+    )]
+    compare_levels: Vec<usize>,
+    /// Renderer modes to compare, comma-separated.
+    #[arg(
+        long,
+        value_enum,
+        value_delimiter = ',',
+        default_value = "full,position"
+    )]
+    modes: Vec<ModeArg>,
+    /// Nearest-landmark backend of full mode (every cell's PSNR is against `exact`).
+    #[arg(long, value_enum, default_value_t = NnArg::Cell)]
+    nn: NnArg,
+    /// Transfer function: `labels` (per ground-truth class; needs labelled data), or a JSON
+    /// preset painted on the embedding of --tf-level and carried to the other levels through
+    /// original voxels.
+    #[arg(long, default_value = "labels")]
+    tf: String,
+    /// Level the --tf preset was painted on (default: the first of --compare-levels).
+    #[arg(long)]
+    tf_level: Option<usize>,
+    /// Size of each render, WIDTHxHEIGHT.
+    #[arg(long, default_value = "256x256", value_parser = super::data::parse_size)]
+    size: (u32, u32),
+    /// Step between samples, in voxels.
+    #[arg(long, default_value_t = crate::render::cpu::DEFAULT_STEP)]
+    step: f32,
+    /// Camera on an orbit around the volume: AZIMUTH,ELEVATION in degrees.
+    #[arg(long, default_value = "35,25", value_parser = super::render::parse_pair)]
+    orbit: (f32, f32),
+    /// Vertical field of view in degrees.
+    #[arg(long, default_value_t = 35.0)]
+    fov: f32,
+    /// The grid PNG; the single renders go beside it as `<stem>-level<L>-<mode>.png`.
+    #[arg(long, value_name = "GRID.png", default_value = "compare.png")]
+    out: PathBuf,
+    /// Print a JSON summary (one entry per cell) on stdout.
+    #[arg(long)]
+    json: bool,
+}
+
+/// One level's landmark colours and TF raster.
+struct Colouring {
+    landmark_colours: Vec<Rgba>,
+    raster: TfRaster,
+}
+
+/// Where a single render of the grid is written.
+pub fn cell_path(grid: &Path, level: usize, mode: &str) -> PathBuf {
+    let stem = grid
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "compare".into());
+    grid.with_file_name(format!("{stem}-level{level}-{mode}.png"))
+}
+
+/// Runs `compare`.
+pub fn run(args: &CompareArgs) -> Result<()> {
+    if args.compare_levels.is_empty() || args.modes.is_empty() {
+        bail!("--compare-levels and --modes each need at least one value");
+    }
+    let volume = args.data.load_normalised()?;
+    let seed = args.hierarchy.hsne_seed.unwrap_or(args.data.seed);
+    let loaded = load_or_build(&volume, &args.hierarchy, args.data.seed)?;
+    let levels = &loaded.hierarchy.levels;
+    for &l in &args.compare_levels {
+        if l == 0 || l > levels.len() {
+            bail!(
+                "--compare-levels: level {l} does not exist; the hierarchy has landmark levels 1 \
+                 to {}",
+                levels.len()
+            );
+        }
+    }
+    let tsne = args.tsne.params(seed);
+    let world: [f32; 3] = std::array::from_fn(|i| volume.dims()[i] as f32 * volume.spacing()[i]);
+    let camera = Camera::orbit(world, args.orbit.0, args.orbit.1, args.fov, 0.9);
+    let settings = RenderSettings {
+        width: args.size.0,
+        height: args.size.1,
+        step: args.step,
+        early_termination: crate::render::cpu::DEFAULT_EARLY_TERMINATION,
+        background: [0.0; 3],
+        record_samples: false,
+    };
+
+    // A preset is painted on one level; the others get its colours through original voxels.
+    let source = match args.tf.as_str() {
+        "labels" => None,
+        file => {
+            let tf = Preset::load(Path::new(file))?.transfer_function();
+            tf.validate()?;
+            let level = args.tf_level.unwrap_or(args.compare_levels[0]);
+            if level == 0 || level > levels.len() {
+                bail!("--tf-level {level} does not exist");
+            }
+            let embedding = load_or_embed(&volume, &loaded, level, &tsne)?
+                .embedding
+                .positions;
+            eprintln!("building the level {level} maps (TF source)…");
+            let maps =
+                LevelMaps::for_level(&volume, levels, level, DEFAULT_THRESHOLD, DEFAULT_GRAPH_K)?;
+            Some((tf, embedding, maps.max_influence))
+        }
+    };
+
+    let mut cells = Vec::new();
+    let mut summary = Vec::new();
+    for &level in &args.compare_levels {
+        let embedding = load_or_embed(&volume, &loaded, level, &tsne)?
+            .embedding
+            .positions;
+        eprintln!("building the level {level} maps…");
+        let maps =
+            LevelMaps::for_level(&volume, levels, level, DEFAULT_THRESHOLD, DEFAULT_GRAPH_K)?;
+        let original = maps.landmarks.original_voxel();
+        let landmark_colours = match &source {
+            None => {
+                let labels = volume.labels().context(
+                    "--tf labels needs labelled data (the phantom, or --label-file); give --tf \
+                     FILE",
+                )?;
+                LabelTf::phantom().landmark_colours(labels, original)?
+            }
+            Some((tf, src_embedding, src_map)) => {
+                carry_tf(tf, src_embedding, SourceMap::Landmarks(src_map), original)?
+            }
+        };
+        let colouring = Colouring {
+            // The raster of position mode from the landmarks' colours, as `render` makes it.
+            raster: LabelTf::raster(
+                &embedding,
+                &landmark_colours,
+                crate::tf::raster::DEFAULT_RESOLUTION,
+            )?,
+            landmark_colours,
+        };
+        let exact = maps.exact();
+        let reference = render(
+            &volume,
+            &camera,
+            &Mode::Full {
+                backend: &exact,
+                colours: &colouring.landmark_colours,
+            },
+            &settings,
+        )?;
+        for &mode in &args.modes {
+            let (frame, name) = match mode {
+                ModeArg::Full => {
+                    let cell;
+                    let hnsw;
+                    let backend: &dyn NearestLandmark = match args.nn {
+                        NnArg::Exact => &exact,
+                        NnArg::Cell => {
+                            cell = maps.cell(CellParams::default())?;
+                            &cell
+                        }
+                        NnArg::Hnsw => {
+                            hnsw = HnswBackend::build(&maps.landmarks, HnswParams::default())?;
+                            &hnsw
+                        }
+                        NnArg::CellList => {
+                            bail!("compare supports --nn exact, cell and hnsw")
+                        }
+                    };
+                    let frame = if args.nn == NnArg::Exact {
+                        reference.clone()
+                    } else {
+                        render(
+                            &volume,
+                            &camera,
+                            &Mode::Full {
+                                backend,
+                                colours: &colouring.landmark_colours,
+                            },
+                            &settings,
+                        )?
+                    };
+                    (frame, format!("full {}", backend.name()))
+                }
+                ModeArg::Position => {
+                    let positions = maps.positions(&embedding, PositionRule::MaxInfluence)?;
+                    let frame = render(
+                        &volume,
+                        &camera,
+                        &Mode::Position {
+                            positions: &positions,
+                            raster: &colouring.raster,
+                            filter: RasterFilter::Nearest,
+                        },
+                        &settings,
+                    )?;
+                    (frame, "position".to_string())
+                }
+            };
+            let p = psnr(&reference.image, &frame.image)?;
+            let differing = differing_pixel_share(&reference.image, &frame.image, 0)?;
+            let mode_name = match mode {
+                ModeArg::Full => "full",
+                ModeArg::Position => "position",
+            };
+            let path = cell_path(&args.out, level, mode_name);
+            save_png(&frame.image, &path)?;
+            let seconds = frame.stats.wall_seconds;
+            eprintln!(
+                "level {level} {name}: {seconds:.3} s, PSNR vs exact {}",
+                format_db(p)
+            );
+            cells.push(GridCell {
+                image: frame.image,
+                caption: vec![
+                    format!("level {level} ({} landmarks)", embedding.len()),
+                    name.clone(),
+                    format!("{:.0} ms (CPU)", seconds * 1e3),
+                    format!("PSNR vs exact {}", format_db(p)),
+                ],
+            });
+            summary.push(serde_json::json!({
+                "level": level,
+                "landmarks": embedding.len(),
+                "mode": mode,
+                "nn": (mode == ModeArg::Full).then_some(args.nn),
+                "frame_seconds": seconds,
+                "psnr_vs_exact_db": p.is_finite().then_some(p),
+                "identical_to_exact": p.is_infinite(),
+                "differing_pixel_share_vs_exact": differing,
+                "image": path,
+            }));
+        }
+    }
+    let grid = compose(&cells, args.modes.len())?;
+    save_png(&grid, &args.out)?;
+    eprintln!("wrote {} ({} cells)", args.out.display(), cells.len());
+    if args.json {
+        let out = serde_json::json!({
+            "grid": args.out,
+            "size": [args.size.0, args.size.1],
+            "cells": summary,
+        });
+        println!("{}", serde_json::to_string_pretty(&out)?);
+    }
+    Ok(())
+}
+
+/// A PSNR for a caption: "∞ dB" for identical images.
+pub fn format_db(p: f64) -> String {
+    if p.is_finite() {
+        format!("{p:.1} dB")
+    } else {
+        "∞ dB (identical)".into()
+    }
+}
