@@ -194,6 +194,8 @@ fn gpu_vs_cpu(mode: &str) -> Option<f64> {
             &[
                 "--camera-orbit",
                 "35,25",
+                "--overlay",
+                "false",
                 "--background",
                 "0,0,0",
                 "--frames",
@@ -228,5 +230,95 @@ fn gpu_position_mode_matches_the_cpu_renderer() {
 fn gpu_full_mode_matches_the_cpu_renderer() {
     if let Some(p) = gpu_vs_cpu("full") {
         assert!(p >= 35.0, "full mode PSNR {p:.1} dB < 35 dB");
+    }
+}
+
+/// Share of pixels of `img` close to the script's widget colour (magenta, opacity 0.8).
+fn magenta_share(img: &image::RgbImage) -> f64 {
+    let m = img
+        .pixels()
+        .filter(|p| {
+            let [r, g, b] = p.0;
+            r > 120 && b > 120 && (g as i32) < (r.min(b) as i32) / 2
+        })
+        .count();
+    m as f64 / img.pixels().len() as f64
+}
+
+/// A whole session, scripted: start on the phantom in 2D-position mode, switch level, paint a
+/// widget, switch to full-data mode, record a comparison grid of levels 1–2 × both modes on the
+/// GPU, exit. The grid and its single images exist; the cells differ where they should (the
+/// widget's colour shows at both levels, carried to level 1; the two modes of a level differ;
+/// full-data mode on the GPU matches the CPU's exact render as the caption's PSNR says).
+#[test]
+fn scripted_session_records_a_comparison_grid() {
+    let dir = common::tempdir();
+    let cache = dir.path().join("cache");
+    let grid = dir.path().join("grid.png");
+    let script = format!(
+        "level 2; widget rectangle; mode full; compare 1,2 full,position {}; exit",
+        grid.display()
+    );
+    let Some(out) = run_viewer(&[
+        "view",
+        "phantom",
+        "--dims",
+        "24,24,24",
+        "--levels",
+        "2",
+        "--cache",
+        cache.to_str().unwrap(),
+        "--mode",
+        "position",
+        "--size",
+        "160x120",
+        "--script",
+        &script,
+    ]) else {
+        return;
+    };
+    let log = String::from_utf8_lossy(&out.stderr);
+    assert!(log.contains("comparison grid:"), "no grid reported: {log}");
+    let g = screenshot_pixels(&grid);
+    let cell = |level: usize, mode: &str| {
+        screenshot_pixels(&dir.path().join(format!("grid-level{level}-{mode}.png")))
+    };
+    let (f1, p1, f2, p2) = (
+        cell(1, "full"),
+        cell(1, "position"),
+        cell(2, "full"),
+        cell(2, "position"),
+    );
+    // Two columns of 160-pixel-wide renders with captions under them.
+    assert!(
+        g.width() >= 2 * 160 && g.height() >= 2 * 120,
+        "grid {:?}",
+        g.dimensions()
+    );
+    assert_eq!(f1.dimensions(), (160, 120));
+    // The widget painted on level 2 shows there in full mode and is carried to level 1.
+    let (m1, m2) = (magenta_share(&f1), magenta_share(&f2));
+    eprintln!(
+        "magenta share: level 1 full {m1:.3}, level 2 full {m2:.3}, position {:.3} / {:.3}",
+        magenta_share(&p1),
+        magenta_share(&p2)
+    );
+    assert!(m2 > 0.005, "the level-2 widget is not visible ({m2})");
+    assert!(m1 > 0.005, "the widget was not carried to level 1 ({m1})");
+    // Full and position mode differ (the 2D-position artefact), and so do the levels.
+    assert!(psnr(&f1, &p1) < 60.0 && psnr(&f2, &p2) < 60.0);
+    assert!(psnr(&f1, &f2) < 60.0);
+    // Each full-data cell agrees with the CPU's exact render (its caption's PSNR, logged).
+    for line in log.lines().filter(|l| l.contains("comparison: level")) {
+        eprintln!("{line}");
+        if line.contains(" full:") {
+            let db: f64 = line
+                .rsplit("exact ")
+                .next()
+                .and_then(|s| s.split_whitespace().next())
+                .and_then(|s| s.parse().ok())
+                .unwrap_or(f64::INFINITY);
+            assert!(db >= 35.0, "GPU full mode vs CPU exact: {line}");
+        }
     }
 }

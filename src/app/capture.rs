@@ -3,6 +3,8 @@
 //! It also logs the mean frame time from frame 4 to the screenshot frame (the first frames
 //! compile pipelines and upload data), which is how the GPU renderer is timed on lavapipe.
 
+use super::level::{Levels, RenderMode, RendererMode};
+use super::material::ShownRenderer;
 use bevy::prelude::*;
 use bevy::render::view::screenshot::{Screenshot, ScreenshotCaptured};
 use std::path::PathBuf;
@@ -34,13 +36,24 @@ impl Plugin for CapturePlugin {
 /// Frames skipped before frame times count.
 const WARM_UP_FRAMES: u32 = 3;
 
+#[allow(clippy::too_many_arguments)]
 fn request_screenshot(
     mut commands: Commands,
     request: Res<CaptureRequest>,
     time: Res<Time<Real>>,
+    renderer: Res<RendererMode>,
+    levels: Res<Levels>,
+    shown: Res<ShownRenderer>,
     mut frame: Local<u32>,
     mut timed: Local<(u32, f64)>,
 ) {
+    // Frames count from when the requested renderer and level are shown (levels are built in
+    // the background).
+    let ready =
+        !levels.busy() && (renderer.mode == RenderMode::Channel || shown.0 == Some(*renderer));
+    if !ready {
+        return;
+    }
     *frame += 1;
     if *frame > WARM_UP_FRAMES + 1 {
         // The delta of this frame's start from the previous one's: one whole frame.

@@ -1,8 +1,9 @@
 //! What the renderers need of one HSNE level, and the ECS state that picks mode and level.
 //!
 //! The viewer asks a [`LevelSource`] for a level's [`LevelData`] the first time the level is
-//! shown and keeps it in [`Levels`]; [`super::material`] turns it into GPU buffers for the
-//! active [`RendererMode`] only.
+//! shown, on a background task (the old picture stays until the new maps are ready), and keeps
+//! it in [`Levels`]; [`super::material`] turns it into GPU buffers for the active
+//! [`RendererMode`] only.
 
 use crate::cli::preprocess::{load_or_embed, Loaded};
 use crate::dr::influence::DEFAULT_THRESHOLD;
@@ -13,8 +14,10 @@ use crate::tf::{Rgba, TfRaster};
 use crate::volume::Volume;
 use anyhow::{bail, Context, Result};
 use bevy::prelude::*;
+use bevy::tasks::{block_on, futures_lite::future, AsyncComputeTaskPool, Task};
 use std::collections::HashMap;
 use std::sync::Arc;
+use std::time::Instant;
 
 /// Which renderer the material runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -49,6 +52,10 @@ pub struct LevelData {
     pub voxel_positions: Vec<[f32; 2]>,
     /// The TF raster over the embedding's bounding box (position mode).
     pub raster: TfRaster,
+    /// The level's 2D embedding, one position per landmark.
+    pub embedding: Vec<[f32; 2]>,
+    /// Each landmark's weight (the voxels it stands for).
+    pub weights: Vec<f32>,
 }
 
 /// Builds [`LevelData`] on request (the viewer does not know where hierarchies come from).
@@ -59,11 +66,26 @@ pub trait LevelSource: Send + Sync {
     fn level(&self, level: usize) -> Result<LevelData>;
 }
 
-/// The level source and the levels built so far.
-#[derive(Resource, Clone)]
+/// The level source, the levels built so far and those being built.
+#[derive(Resource)]
 pub struct Levels {
     source: Option<Arc<dyn LevelSource>>,
     built: HashMap<usize, Arc<LevelData>>,
+    building: HashMap<usize, (Task<Result<LevelData>>, Instant)>,
+    failed: HashMap<usize, String>,
+}
+
+/// Where a level stands.
+#[derive(Debug, Clone, PartialEq)]
+pub enum LevelState {
+    /// Built and ready.
+    Ready,
+    /// Being built on a background task, for this many seconds so far.
+    Building(f64),
+    /// Its build failed with this message.
+    Failed(String),
+    /// Not asked for yet.
+    Absent,
 }
 
 impl Levels {
@@ -72,6 +94,8 @@ impl Levels {
         Self {
             source,
             built: HashMap::new(),
+            building: HashMap::new(),
+            failed: HashMap::new(),
         }
     }
 
@@ -80,18 +104,80 @@ impl Levels {
         self.source.as_ref().map_or(0, |s| s.level_count())
     }
 
-    /// Level `level`'s data, built on first use.
-    pub fn get(&mut self, level: usize) -> Result<Arc<LevelData>> {
+    /// Level `level`'s data when it is built; otherwise starts building it in the background
+    /// (once) and returns `None`.
+    pub fn request(&mut self, level: usize) -> Option<Arc<LevelData>> {
         if let Some(data) = self.built.get(&level) {
-            return Ok(data.clone());
+            return Some(data.clone());
         }
-        let source = self
-            .source
-            .as_ref()
-            .context("this viewer was started without a hierarchy (use --mode full|position)")?;
-        let data = Arc::new(source.level(level)?);
-        self.built.insert(level, data.clone());
-        Ok(data)
+        if self.building.contains_key(&level) || self.failed.contains_key(&level) {
+            return None;
+        }
+        let Some(source) = self.source.clone() else {
+            self.failed.insert(
+                level,
+                "this viewer was started without a hierarchy (use --mode full|position)".into(),
+            );
+            return None;
+        };
+        let task = AsyncComputeTaskPool::get().spawn(async move { source.level(level) });
+        self.building.insert(level, (task, Instant::now()));
+        None
+    }
+
+    /// Level `level`'s data if it is built (never starts a build).
+    pub fn get(&self, level: usize) -> Option<Arc<LevelData>> {
+        self.built.get(&level).cloned()
+    }
+
+    /// Where level `level` stands.
+    pub fn state(&self, level: usize) -> LevelState {
+        if self.built.contains_key(&level) {
+            LevelState::Ready
+        } else if let Some((_, since)) = self.building.get(&level) {
+            LevelState::Building(since.elapsed().as_secs_f64())
+        } else if let Some(e) = self.failed.get(&level) {
+            LevelState::Failed(e.clone())
+        } else {
+            LevelState::Absent
+        }
+    }
+
+    /// True while some level is being built.
+    pub fn busy(&self) -> bool {
+        !self.building.is_empty()
+    }
+
+    /// Moves finished builds into the built levels.
+    fn poll(&mut self) {
+        let done: Vec<usize> = self
+            .building
+            .iter_mut()
+            .filter_map(|(&l, (task, _))| task.is_finished().then_some(l))
+            .collect();
+        for level in done {
+            let (task, since) = self.building.remove(&level).expect("listed above");
+            match block_on(future::poll_once(task)).expect("the task has finished") {
+                Ok(data) => {
+                    info!(
+                        "level {level} ready ({} landmarks) after {:.1} s",
+                        data.embedding.len(),
+                        since.elapsed().as_secs_f64()
+                    );
+                    self.built.insert(level, Arc::new(data));
+                }
+                Err(e) => {
+                    error!("cannot build level {level}: {e:#}");
+                    self.failed.insert(level, format!("{e:#}"));
+                }
+            }
+        }
+    }
+}
+
+fn poll_level_builds(mut levels: ResMut<Levels>) {
+    if levels.busy() {
+        levels.poll();
     }
 }
 
@@ -159,6 +245,8 @@ impl LevelSource for HierarchyLevels {
             landmark_colours,
             voxel_positions,
             raster,
+            embedding,
+            weights: levels[level - 1].weights.clone(),
         })
     }
 }
@@ -176,15 +264,19 @@ impl Plugin for RendererPlugin {
     fn build(&self, app: &mut App) {
         app.insert_resource(self.start)
             .insert_resource(Levels::new(self.source.clone()))
-            .add_systems(Update, switch_renderer_with_keys);
+            .add_systems(Update, (poll_level_builds, switch_renderer_with_keys));
     }
 }
 
 fn switch_renderer_with_keys(
     keys: Res<ButtonInput<KeyCode>>,
+    typing: Option<Res<bevy_egui::input::EguiWantsInput>>,
     levels: Res<Levels>,
     mut renderer: ResMut<RendererMode>,
 ) {
+    if typing.is_some_and(|t| t.wants_any_keyboard_input()) {
+        return;
+    }
     let mut next = *renderer;
     let count = levels.count();
     if keys.just_pressed(KeyCode::KeyC) {

@@ -6,13 +6,21 @@
 //!   and the GPU copy of what the active mode shows;
 //! - [`camera::ViewerCameraPlugin`] owns the camera: interactive orbit, or the CPU renderer's
 //!   fixed orbit camera;
+//! - [`tf::TfPlugin`] owns the TF widgets (entities) and the colours computed from them;
+//! - [`overlay::OverlayPlugin`] draws the egui overlay (pickers, scatter plot, widget editing);
+//! - [`compare::ComparePlugin`] records comparison grids;
+//! - [`script::ScriptPlugin`] runs `--script` steps (tests use it);
 //! - [`capture::CapturePlugin`] takes a screenshot at a given frame, logs the frame time and
 //!   exits (tests use it).
 
 pub mod camera;
 pub mod capture;
+pub mod compare;
 pub mod level;
 pub mod material;
+pub mod overlay;
+pub mod script;
+pub mod tf;
 pub mod volume;
 
 use crate::volume::Volume;
@@ -41,6 +49,10 @@ pub struct ViewerOptions {
     pub march: material::MarchSettings,
     /// Fixed or interactive camera.
     pub camera: camera::CameraSetup,
+    /// Scripted steps to run (`--script`).
+    pub script: Vec<script::Step>,
+    /// Draw the egui overlay.
+    pub overlay: bool,
 }
 
 /// Opens the viewer window on `volume` and runs until it is closed (or the screenshot is
@@ -75,10 +87,20 @@ pub fn run(volume: Arc<Volume>, options: ViewerOptions) -> anyhow::Result<()> {
             source: options.levels,
         },
         material::VolumeMaterialPlugin,
+        tf::TfPlugin,
         camera::ViewerCameraPlugin {
             setup: options.camera,
         },
+        bevy_egui::EguiPlugin::default(),
+        overlay::OverlayPlugin,
+        compare::ComparePlugin,
     ));
+    app.insert_resource(overlay::OverlayVisible(options.overlay));
+    if !options.script.is_empty() {
+        app.add_plugins(script::ScriptPlugin {
+            steps: options.script,
+        });
+    }
     if let Some(path) = options.screenshot {
         app.add_plugins(capture::CapturePlugin {
             path,

@@ -91,9 +91,18 @@ pub struct ViewArgs {
     /// Save a screenshot of the window to this PNG after --frames frames, then exit.
     #[arg(long, value_name = "PNG")]
     screenshot: Option<PathBuf>,
-    /// Frame at which --screenshot is taken (the scene needs a few frames to appear).
+    /// Frame at which --screenshot is taken, counted from when the first level is shown (the
+    /// scene needs a few frames to appear).
     #[arg(long, default_value_t = 10)]
     frames: u32,
+    /// Steps to run, separated by `;`: `level L`, `mode full|position|channel`, `widget
+    /// rectangle|ellipse|lasso`, `compare LEVELS MODES OUT.png`, `screenshot OUT.png`, `wait
+    /// N`, `exit` (each waits for the previous one's maps and comparisons).
+    #[arg(long)]
+    script: Option<String>,
+    /// Draw the egui overlay (TF editor, pickers, statistics).
+    #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
+    overlay: bool,
     /// Window size in pixels, WIDTHxHEIGHT.
     #[arg(long, default_value = "1280x720", value_parser = data::parse_size)]
     size: (u32, u32),
@@ -320,12 +329,16 @@ fn view(args: ViewArgs) -> Result<()> {
         args.fov > 0.0 && args.fov < 180.0,
         "--fov must lie in (0, 180) degrees"
     );
+    let script = match &args.script {
+        Some(s) => crate::app::script::parse(s).map_err(|e| anyhow::anyhow!("--script: {e}"))?,
+        None => Vec::new(),
+    };
     let mode = match args.mode {
         ViewModeArg::Channel => RenderMode::Channel,
         ViewModeArg::Full => RenderMode::Full,
         ViewModeArg::Position => RenderMode::Position,
     };
-    let levels: Option<Arc<dyn LevelSource>> = if mode == RenderMode::Channel {
+    let levels: Option<Arc<dyn LevelSource>> = if mode == RenderMode::Channel && script.is_empty() {
         None
     } else {
         // The hierarchy and embeddings come from the same cache as `render`'s, so both see
@@ -366,6 +379,8 @@ fn view(args: ViewArgs) -> Result<()> {
                 orbit: args.camera_orbit.map(|o| (o[0], o[1])),
                 fov_degrees: args.fov,
             },
+            script,
+            overlay: args.overlay,
         },
     )
 }

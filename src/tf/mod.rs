@@ -179,6 +179,43 @@ impl TransferFunction {
 
     /// One RGBA per landmark, evaluated at its embedding position (full-data mode). A
     /// landmark with a non-finite position is transparent.
+    /// The top widget covering `p`, if any.
+    pub fn top_widget(&self, p: [f32; 2]) -> Option<&Widget> {
+        self.widgets.iter().rev().find(|w| w.shape.contains(p))
+    }
+
+    /// Per-landmark RGBA with the widgets painted over `base` (a TF carried from another
+    /// level, or the labels TF): a landmark under a widget takes the top widget's colour, the
+    /// others keep their base colour.
+    pub fn colours_over(&self, embedding: &[[f32; 2]], base: &[Rgba]) -> Vec<Rgba> {
+        embedding
+            .iter()
+            .zip(base)
+            .map(|(&p, &b)| self.top_widget(p).map_or(b, Widget::rgba))
+            .collect()
+    }
+
+    /// The raster `base` with the widgets painted over it, texel centre by texel centre (as
+    /// [`TfRaster::from_tf`] evaluates them).
+    pub fn raster_over(&self, base: &TfRaster) -> TfRaster {
+        let mut out = base.clone();
+        if self.widgets.is_empty() {
+            return out;
+        }
+        let [w, h] = base.bounds.size();
+        for (j, row) in out.texels.chunks_mut(base.width).enumerate() {
+            let y = base.bounds.min[1] + (j as f32 + 0.5) / base.height as f32 * h;
+            for (i, t) in row.iter_mut().enumerate() {
+                let x = base.bounds.min[0] + (i as f32 + 0.5) / base.width as f32 * w;
+                if let Some(widget) = self.top_widget([x, y]) {
+                    *t = widget.rgba();
+                }
+            }
+        }
+        out
+    }
+
+    /// Every point's RGBA under this TF alone (transparent where no widget covers it).
     pub fn landmark_colours(&self, embedding: &[[f32; 2]]) -> Vec<Rgba> {
         embedding.iter().map(|&p| self.evaluate(p)).collect()
     }
@@ -226,6 +263,37 @@ impl TransferFunction {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn widgets_paint_over_a_base_and_leave_the_rest() {
+        let red = [1.0, 0.0, 0.0, 1.0];
+        let grey = [0.5, 0.5, 0.5, 0.2];
+        let tf = TransferFunction::new(vec![Widget::new(
+            Shape::Rectangle {
+                min: [0.0, 0.0],
+                max: [1.0, 1.0],
+            },
+            [1.0, 0.0, 0.0],
+            1.0,
+        )]);
+        let pts = [[0.5, 0.5], [2.0, 2.0]];
+        assert_eq!(tf.colours_over(&pts, &[grey, grey]), vec![red, grey]);
+        let base = TfRaster::from_tf(
+            &TransferFunction::default(),
+            Bounds {
+                min: [0.0, 0.0],
+                max: [4.0, 4.0],
+            },
+            4,
+            4,
+        )
+        .unwrap();
+        let over = tf.raster_over(&base);
+        // Texel (0, 0) has its centre at (0.5, 0.5): inside; (3, 3) outside.
+        assert_eq!(over.texels[0], red);
+        assert_eq!(over.texels[15], [0.0; 4]);
+        assert_eq!(TransferFunction::default().raster_over(&base), base);
+    }
 
     #[test]
     fn topmost_widget_wins_and_outside_is_transparent() {

@@ -14,7 +14,8 @@
 //! mode; the per-voxel positions and the TF raster in position mode; one channel in the
 //! preview. The bindings a mode does not read get a 16-byte placeholder.
 
-use super::level::{LevelData, Levels, RenderMode, RendererMode};
+use super::level::{LevelData, LevelState, Levels, RenderMode, RendererMode};
+use super::tf::TfColours;
 use super::volume::{DisplayedChannel, LoadedVolume};
 use crate::mapping::CellParams;
 use crate::render::cpu::corrected;
@@ -160,6 +161,11 @@ pub struct MarchSettings {
     pub background: [f32; 3],
 }
 
+/// What the material shows now (`None` until the first upload): a renderer change takes effect
+/// only once its level is built.
+#[derive(Resource, Debug, Clone, Copy, Default, PartialEq)]
+pub struct ShownRenderer(pub Option<RendererMode>);
+
 /// Registers the material and draws the loaded volume with it.
 pub struct VolumeMaterialPlugin;
 
@@ -177,6 +183,7 @@ impl Plugin for VolumeMaterialPlugin {
             .expect("a fixed UUID handle accepts an asset");
         app.add_plugins(MaterialPlugin::<VolumeMaterial>::default())
             .add_systems(Startup, spawn_volume_box)
+            .init_resource::<ShownRenderer>()
             .add_systems(Update, rebuild_volume_material);
     }
 }
@@ -247,7 +254,13 @@ impl Upload {
         }
     }
 
-    fn full(volume: &Volume, level: &LevelData, step: f32, cell: CellParams) -> Self {
+    fn full(
+        volume: &Volume,
+        level: &LevelData,
+        tf: &TfColours,
+        step: f32,
+        cell: CellParams,
+    ) -> Self {
         let maps = &level.maps;
         let set = &maps.landmarks;
         // Landmark rows without the CPU's padding: zero padding adds nothing to a distance.
@@ -260,16 +273,11 @@ impl Upload {
             .zip(&maps.cell_nearest)
             .map(|(&n, &c)| [n, c])
             .collect();
-        let colours: Vec<[f32; 4]> = level
-            .landmark_colours
-            .iter()
-            .map(|&c| corrected(c, step))
-            .collect();
         let flags = u32::from(cell.uniform_shortcut) | (u32::from(cell.ray_candidate) << 1) | 4;
         Self {
             voxel_data: buffer(volume.attributes_slice()),
             voxel_ids: buffer(&ids),
-            colour_table: buffer(&colours),
+            colour_table: Self::colour_table(RenderMode::Full, level, tf, step),
             landmark_rows: buffer(&rows),
             landmark_graph: buffer(maps.search_graph.as_slice()),
             search: UVec4::new(
@@ -282,12 +290,45 @@ impl Upload {
         }
     }
 
-    fn position(level: &LevelData, step: f32) -> Self {
-        let r = &level.raster;
-        let texels: Vec<[f32; 4]> = r.texels.iter().map(|&c| corrected(c, step)).collect();
+    /// The colour table of `mode`: the TF's per-landmark RGBA (full) or its raster
+    /// (position), opacity corrected for the step; the level's own colours until the TF has
+    /// been computed for it.
+    fn colour_table(
+        mode: RenderMode,
+        level: &LevelData,
+        tf: &TfColours,
+        step: f32,
+    ) -> ShaderBuffer {
+        let texels: Vec<[f32; 4]> = match mode {
+            RenderMode::Full if tf.landmark_colours.len() == level.embedding.len() => tf
+                .landmark_colours
+                .iter()
+                .map(|&c| corrected(c, step))
+                .collect(),
+            RenderMode::Full => level
+                .landmark_colours
+                .iter()
+                .map(|&c| corrected(c, step))
+                .collect(),
+            _ => {
+                let r = match &tf.raster {
+                    Some(r) if tf.landmark_colours.len() == level.embedding.len() => r,
+                    _ => &level.raster,
+                };
+                r.texels.iter().map(|&c| corrected(c, step)).collect()
+            }
+        };
+        buffer(&texels)
+    }
+
+    fn position(level: &LevelData, tf: &TfColours, step: f32) -> Self {
+        let r = match &tf.raster {
+            Some(r) if tf.landmark_colours.len() == level.embedding.len() => r,
+            _ => &level.raster,
+        };
         Self {
             voxel_data: buffer(&level.voxel_positions),
-            colour_table: buffer(&texels),
+            colour_table: Self::colour_table(RenderMode::Position, level, tf, step),
             raster_bounds: Vec4::new(
                 r.bounds.min[0],
                 r.bounds.min[1],
@@ -351,33 +392,60 @@ fn spawn_volume_box(
 }
 
 /// Rebuilds the material's GPU data when the renderer, level, channel or march settings
-/// change, uploading only what the new mode reads. A level that cannot be built (or does not
-/// fit a binding) is reported and the renderer falls back to the channel preview.
+/// change, uploading only what the new mode reads, and only the colour table when just the TF
+/// changed. A level still being built leaves the old picture in place; a level that cannot be
+/// built (or does not fit a binding) is reported and the renderer falls back to the channel
+/// preview.
 #[allow(clippy::too_many_arguments)]
 pub fn rebuild_volume_material(
     mut renderer: ResMut<RendererMode>,
     mut levels: ResMut<Levels>,
     channel: Res<DisplayedChannel>,
     march: Res<MarchSettings>,
+    tf: Res<TfColours>,
     volume: Res<LoadedVolume>,
     device: Option<Res<RenderDevice>>,
     boxes: Query<&MeshMaterial3d<VolumeMaterial>>,
     mut buffers: ResMut<Assets<ShaderBuffer>>,
     mut materials: ResMut<Assets<VolumeMaterial>>,
     mut shown: Local<Option<(RendererMode, usize, MarchSettings)>>,
+    mut shown_tf: Local<u64>,
+    mut shown_state: ResMut<ShownRenderer>,
 ) {
     let now = (*renderer, channel.0, *march);
     if shown.is_some_and(|s| s == now) {
+        // Same data: at most the TF changed.
+        if renderer.mode != RenderMode::Channel
+            && *shown_tf != tf.generation
+            && tf.level == renderer.level
+        {
+            if let Some(level) = levels.get(renderer.level) {
+                let table = Upload::colour_table(renderer.mode, &level, &tf, march.step);
+                for handle in &boxes {
+                    if let Some(mut m) = materials.get_mut(&handle.0) {
+                        m.colour_table = buffers.add(table.clone());
+                    }
+                }
+                *shown_tf = tf.generation;
+            }
+        }
         return;
     }
     let vol = &volume.0;
     let cell = CellParams::default();
     let built = match renderer.mode {
         RenderMode::Channel => Ok(Upload::channel(vol, channel.0)),
-        mode => levels.get(renderer.level).map(|level| match mode {
-            RenderMode::Full => Upload::full(vol, &level, march.step, cell),
-            _ => Upload::position(&level, march.step),
-        }),
+        mode => match levels.request(renderer.level) {
+            Some(level) => Ok(match mode {
+                RenderMode::Full => Upload::full(vol, &level, &tf, march.step, cell),
+                _ => Upload::position(&level, &tf, march.step),
+            }),
+            None => match levels.state(renderer.level) {
+                LevelState::Failed(e) => Err(anyhow::anyhow!(e)),
+                // Still building: keep showing what is shown.
+                _ => return,
+            },
+        },
     };
     let limit = device.map(|d| d.limits().max_storage_buffer_binding_size);
     let built = built.and_then(|u| match limit {
@@ -401,6 +469,12 @@ pub fn rebuild_volume_material(
             return;
         }
     };
+    *shown_tf = if tf.level == renderer.level {
+        tf.generation
+    } else {
+        0
+    };
+    shown_state.0 = Some(*renderer);
     *shown = Some(now);
     let dims = vol.dims();
     let s = vol.spacing();

@@ -1,0 +1,280 @@
+//! Scripted sessions (`hsne-volume view --script "…"`): the steps a person takes, for tests
+//! and demos. Steps are separated by `;`; each waits until the previous one's level is built
+//! and shown and any comparison has finished.
+//!
+//! - `level L` — show level L;
+//! - `mode full|position|channel` — switch the renderer;
+//! - `widget rectangle|ellipse|lasso` — add a widget on the shown level's embedding, centred
+//!   on the visible landmark nearest the median, a tenth of the extent each way, magenta at
+//!   opacity 0.8;
+//! - `compare LEVELS MODES OUT.png` — record a comparison grid (e.g. `compare 1,2
+//!   full,position grid.png`);
+//! - `screenshot OUT.png` — save the window;
+//! - `wait N` — let N frames pass;
+//! - `exit` — quit.
+
+use super::compare::ComparisonRequest;
+use super::level::{Levels, RenderMode, RendererMode};
+use super::material::ShownRenderer;
+use super::tf::{set_widgets, widget_list, TfBase, TfColours, TfHistory, TfWidget};
+use crate::tf::{Bounds, Shape, Widget};
+use bevy::prelude::*;
+use bevy::render::view::screenshot::{save_to_disk, Screenshot};
+use std::path::PathBuf;
+
+/// One scripted step.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Step {
+    /// Show a level.
+    Level(usize),
+    /// Switch the renderer.
+    Mode(RenderMode),
+    /// Add a widget of this kind over the middle of the embedding.
+    Widget(String),
+    /// Record a comparison grid.
+    Compare(Vec<usize>, Vec<RenderMode>, PathBuf),
+    /// Save the window.
+    Screenshot(PathBuf),
+    /// Let frames pass.
+    Wait(u32),
+    /// Quit.
+    Exit,
+}
+
+fn parse_mode(s: &str) -> Result<RenderMode, String> {
+    match s {
+        "full" => Ok(RenderMode::Full),
+        "position" => Ok(RenderMode::Position),
+        "channel" => Ok(RenderMode::Channel),
+        other => Err(format!("unknown mode `{other}` (full, position, channel)")),
+    }
+}
+
+/// Parses a script (see the module documentation).
+pub fn parse(script: &str) -> Result<Vec<Step>, String> {
+    script
+        .split(';')
+        .map(str::trim)
+        .filter(|s| !s.is_empty())
+        .map(|s| {
+            let words: Vec<&str> = s.split_whitespace().collect();
+            let arg = |i: usize| {
+                words
+                    .get(i)
+                    .copied()
+                    .ok_or_else(|| format!("`{s}`: missing argument {i}"))
+            };
+            Ok(match words[0] {
+                "level" => Step::Level(arg(1)?.parse().map_err(|e| format!("`{s}`: {e}"))?),
+                "mode" => Step::Mode(parse_mode(arg(1)?)?),
+                "widget" => match arg(1)? {
+                    k @ ("rectangle" | "ellipse" | "lasso") => Step::Widget(k.into()),
+                    k => return Err(format!("unknown widget `{k}`")),
+                },
+                "compare" => Step::Compare(
+                    arg(1)?
+                        .split(',')
+                        .map(|l| l.parse().map_err(|e| format!("`{s}`: {e}")))
+                        .collect::<Result<_, _>>()?,
+                    arg(2)?
+                        .split(',')
+                        .map(parse_mode)
+                        .collect::<Result<_, _>>()?,
+                    PathBuf::from(arg(3)?),
+                ),
+                "screenshot" => Step::Screenshot(PathBuf::from(arg(1)?)),
+                "wait" => Step::Wait(arg(1)?.parse().map_err(|e| format!("`{s}`: {e}"))?),
+                "exit" => Step::Exit,
+                other => return Err(format!("unknown script step `{other}`")),
+            })
+        })
+        .collect()
+}
+
+/// Runs a parsed script.
+pub struct ScriptPlugin {
+    /// The steps.
+    pub steps: Vec<Step>,
+}
+
+#[derive(Resource)]
+struct Script {
+    steps: Vec<Step>,
+    next: usize,
+    frames: u32,
+    wait: u32,
+}
+
+impl Plugin for ScriptPlugin {
+    fn build(&self, app: &mut App) {
+        app.insert_resource(Script {
+            steps: self.steps.clone(),
+            next: 0,
+            frames: 0,
+            wait: FRAMES_BETWEEN_STEPS,
+        })
+        .add_systems(Update, run_script);
+    }
+}
+
+/// Frames between steps (the first frames compile pipelines).
+const FRAMES_BETWEEN_STEPS: u32 = 3;
+
+#[allow(clippy::too_many_arguments)]
+fn run_script(
+    mut commands: Commands,
+    mut script: ResMut<Script>,
+    mut renderer: ResMut<RendererMode>,
+    mut levels: ResMut<Levels>,
+    shown: Res<ShownRenderer>,
+    mut compare: ResMut<ComparisonRequest>,
+    mut history: ResMut<TfHistory>,
+    mut base: ResMut<TfBase>,
+    colours: Res<TfColours>,
+    widgets: Query<(Entity, &TfWidget)>,
+    mut exit: MessageWriter<AppExit>,
+) {
+    script.frames += 1;
+    let settled = !levels.busy()
+        && !compare.running()
+        && (renderer.mode == RenderMode::Channel || shown.0 == Some(*renderer));
+    if !settled || script.frames < script.wait {
+        return;
+    }
+    let Some(step) = script.steps.get(script.next).cloned() else {
+        return;
+    };
+    if let Some(m) = compare.last_message() {
+        if m.starts_with("comparison failed") {
+            error!("{m}");
+            exit.write(AppExit::error());
+            return;
+        }
+    }
+    info!("script step: {step:?}");
+    let wait = match step {
+        Step::Wait(n) => n,
+        _ => FRAMES_BETWEEN_STEPS,
+    };
+    match step {
+        Step::Level(l) => {
+            renderer.level = l;
+            levels.request(l);
+        }
+        Step::Mode(m) => renderer.mode = m,
+        Step::Widget(kind) => {
+            let Some(data) = levels.get(renderer.level) else {
+                error!("script: no level shown to paint a widget on");
+                exit.write(AppExit::error());
+                return;
+            };
+            let Ok(b) = Bounds::of_points(&data.embedding) else {
+                return;
+            };
+            // Centred on a visible landmark (the one nearest the coordinate-wise median of the
+            // landmarks the TF shows now), so that the widget recolours something visible: the
+            // middle of an embedding's box is often empty, and the largest class is often
+            // the transparent background.
+            let shows = |l: usize| {
+                colours.level == renderer.level
+                    && colours.landmark_colours.get(l).is_some_and(|c| c[3] > 0.0)
+            };
+            let mut pts: Vec<[f32; 2]> = (0..data.embedding.len())
+                .filter(|&l| shows(l))
+                .map(|l| data.embedding[l])
+                .collect();
+            if pts.is_empty() {
+                pts = data.embedding.clone();
+            }
+            let median = |axis: usize| {
+                let mut v: Vec<f32> = pts.iter().map(|p| p[axis]).collect();
+                v.sort_by(f32::total_cmp);
+                v[v.len() / 2]
+            };
+            let m = [median(0), median(1)];
+            let c = pts
+                .iter()
+                .copied()
+                .min_by(|p, q| {
+                    let d = |a: &[f32; 2]| (a[0] - m[0]).powi(2) + (a[1] - m[1]).powi(2);
+                    d(p).total_cmp(&d(q))
+                })
+                .unwrap_or(m);
+            let [w, h] = b.size();
+            let (rx, ry) = (w / 10.0, h / 10.0);
+            let shape = match kind.as_str() {
+                "rectangle" => Shape::Rectangle {
+                    min: [c[0] - rx, c[1] - ry],
+                    max: [c[0] + rx, c[1] + ry],
+                },
+                "ellipse" => Shape::Ellipse {
+                    centre: c,
+                    radii: [rx, ry],
+                    rotation_degrees: 0.0,
+                },
+                _ => Shape::Lasso {
+                    points: vec![
+                        [c[0] - rx, c[1] - ry],
+                        [c[0] + rx, c[1] - ry],
+                        [c[0], c[1] + ry],
+                    ],
+                },
+            };
+            let mut list: Vec<Widget> = widget_list(&widgets)
+                .into_iter()
+                .map(|(_, w)| w.widget)
+                .collect();
+            history.push(renderer.level, list.clone());
+            if base.rehome(renderer.level, &colours) {
+                list.clear();
+            }
+            list.push(Widget::new(shape, [1.0, 0.0, 1.0], 0.8));
+            set_widgets(&mut commands, widgets.iter().map(|(e, _)| e), &list);
+        }
+        Step::Compare(l, m, out) => {
+            if let Err(e) = compare.start(l, m, out) {
+                error!("script: {e}");
+                exit.write(AppExit::error());
+                return;
+            }
+        }
+        Step::Screenshot(path) => {
+            commands
+                .spawn(Screenshot::primary_window())
+                .observe(save_to_disk(path));
+        }
+        Step::Wait(_) => {}
+        Step::Exit => {
+            exit.write(AppExit::Success);
+        }
+    }
+    script.next += 1;
+    script.frames = 0;
+    script.wait = wait;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn scripts_parse_and_bad_steps_are_named() {
+        let s = parse(
+            "level 2; widget rectangle; mode position; compare 1,2 full,position g.png; exit",
+        )
+        .unwrap();
+        assert_eq!(s.len(), 5);
+        assert_eq!(s[0], Step::Level(2));
+        assert_eq!(
+            s[3],
+            Step::Compare(
+                vec![1, 2],
+                vec![RenderMode::Full, RenderMode::Position],
+                "g.png".into()
+            )
+        );
+        assert!(parse("fly away").unwrap_err().contains("fly"));
+        assert!(parse("mode sideways").is_err());
+        assert!(parse("level").is_err());
+    }
+}
