@@ -322,3 +322,75 @@ fn scripted_session_records_a_comparison_grid() {
         }
     }
 }
+
+/// Drill-down, scripted: paint a widget on level 2, drill into the level-1 landmarks under it
+/// (only they stay coloured, with the widget's colour carried down), then back up: the picture
+/// before the drill-down returns.
+#[test]
+fn scripted_drill_down_and_back() {
+    let dir = common::tempdir();
+    let cache = dir.path().join("cache");
+    let shot = |n: &str| dir.path().join(format!("{n}.png"));
+    let script = format!(
+        "level 2; widget ellipse; wait 3; screenshot {}; drill; wait 3; screenshot {}; back; \
+         wait 3; screenshot {}; wait 2; exit",
+        shot("before").display(),
+        shot("down").display(),
+        shot("up").display()
+    );
+    let Some(out) = run_viewer(&[
+        "view",
+        "phantom",
+        "--dims",
+        "24,24,24",
+        "--levels",
+        "2",
+        "--cache",
+        cache.to_str().unwrap(),
+        "--mode",
+        "full",
+        "--size",
+        "120x90",
+        "--overlay",
+        "false",
+        "--script",
+        &script,
+    ]) else {
+        return;
+    };
+    let log = String::from_utf8_lossy(&out.stderr);
+    let line = log
+        .lines()
+        .find(|l| l.starts_with("drill-down:"))
+        .unwrap_or_else(|| panic!("no drill-down reported: {log}"));
+    eprintln!("{line}");
+    let n: usize = line
+        .split_whitespace()
+        .nth(1)
+        .and_then(|s| s.parse().ok())
+        .expect("landmark count");
+    assert!(n > 0);
+    let (before, down, up) = (
+        screenshot_pixels(&shot("before")),
+        screenshot_pixels(&shot("down")),
+        screenshot_pixels(&shot("up")),
+    );
+    let (pd, pu) = (psnr(&before, &down), psnr(&before, &up));
+    eprintln!(
+        "PSNR before vs drilled {pd:.1} dB, before vs back up {pu:.1} dB; magenta share \
+         drilled {:.3}",
+        magenta_share(&down)
+    );
+    assert!(
+        magenta_share(&down) > 0.005,
+        "the drilled landmarks lost the carried colour"
+    );
+    assert!(
+        pd < 40.0,
+        "the drill-down view shows the same as the level ({pd:.1} dB)"
+    );
+    assert!(
+        pu > 45.0,
+        "backing up did not restore the level's picture ({pu:.1} dB)"
+    );
+}

@@ -6,6 +6,7 @@
 //! [`RendererMode`] only.
 
 use crate::cli::preprocess::{load_or_embed, Loaded};
+use crate::dr::drill::DrillDown;
 use crate::dr::influence::DEFAULT_THRESHOLD;
 use crate::dr::tsne::TsneParams;
 use crate::mapping::{LevelMaps, PositionRule, DEFAULT_GRAPH_K};
@@ -64,6 +65,11 @@ pub trait LevelSource: Send + Sync {
     fn level_count(&self) -> usize;
     /// Level `level`'s data.
     fn level(&self, level: usize) -> Result<LevelData>;
+    /// The drill-down from landmarks `selected` of `level` into level `level − 1`.
+    fn drill_down(&self, level: usize, selected: &[u32]) -> Result<DrillDown> {
+        let _ = selected;
+        bail!("this level source cannot drill down from level {level}")
+    }
 }
 
 /// The level source, the levels built so far and those being built.
@@ -143,6 +149,16 @@ impl Levels {
         }
     }
 
+    /// Starts the drill-down from `selected` landmarks of `level` on a background task.
+    pub fn spawn_drill_down(
+        &self,
+        level: usize,
+        selected: Vec<u32>,
+    ) -> Option<Task<Result<DrillDown>>> {
+        let source = self.source.clone()?;
+        Some(AsyncComputeTaskPool::get().spawn(async move { source.drill_down(level, &selected) }))
+    }
+
     /// True while some level is being built.
     pub fn busy(&self) -> bool {
         !self.building.is_empty()
@@ -217,6 +233,17 @@ impl HierarchyLevels {
 impl LevelSource for HierarchyLevels {
     fn level_count(&self) -> usize {
         self.loaded.hierarchy.levels.len()
+    }
+
+    fn drill_down(&self, level: usize, selected: &[u32]) -> Result<DrillDown> {
+        Ok(crate::dr::drill::drill_down(
+            &self.loaded.hierarchy,
+            self.volume.attributes_slice(),
+            level,
+            selected,
+            &self.tsne,
+            &crate::dr::NoProgress,
+        )?)
     }
 
     fn level(&self, level: usize) -> Result<LevelData> {

@@ -9,6 +9,7 @@
 //! - [`tf::TfPlugin`] owns the TF widgets (entities) and the colours computed from them;
 //! - [`overlay::OverlayPlugin`] draws the egui overlay (pickers, scatter plot, widget editing);
 //! - [`compare::ComparePlugin`] records comparison grids;
+//! - [`drill::DrillPlugin`] opens drill-down views of the level below a selection;
 //! - [`script::ScriptPlugin`] runs `--script` steps (tests use it);
 //! - [`capture::CapturePlugin`] takes a screenshot at a given frame, logs the frame time and
 //!   exits (tests use it).
@@ -16,6 +17,7 @@
 pub mod camera;
 pub mod capture;
 pub mod compare;
+pub mod drill;
 pub mod level;
 pub mod material;
 pub mod overlay;
@@ -94,6 +96,7 @@ pub fn run(volume: Arc<Volume>, options: ViewerOptions) -> anyhow::Result<()> {
         bevy_egui::EguiPlugin::default(),
         overlay::OverlayPlugin,
         compare::ComparePlugin,
+        drill::DrillPlugin,
     ));
     app.insert_resource(overlay::OverlayVisible(options.overlay));
     if !options.script.is_empty() {

@@ -4,6 +4,7 @@
 //! profile of the voxels under the selected widget, and the comparison button.
 
 use super::compare::ComparisonRequest;
+use super::drill::{shown_points, DrillBack, DrillState};
 use super::level::{LevelState, Levels, RenderMode, RendererMode};
 use super::material::{MarchSettings, ShownRenderer};
 use super::tf::{set_widgets, TfBase, TfColours, TfHistory, TfWidget};
@@ -386,6 +387,7 @@ fn overlay(
     time: Res<Time<Real>>,
     mut widget_mut: Query<(Entity, &mut TfWidget)>,
     mut compare: ResMut<ComparisonRequest>,
+    (mut drill, mut drill_back): (ResMut<DrillState>, ResMut<DrillBack>),
 ) -> Result {
     let dt = time.delta_secs_f64() * 1e3;
     state.frame_ms = if state.frame_ms == 0.0 {
@@ -404,16 +406,20 @@ fn overlay(
     let level = renderer.level;
     // The widgets live on the TF's home level; elsewhere the level shows them carried.
     let home = base.home;
-    if home.is_some_and(|h| h != level) {
+    let drilled_here = drill.top().is_some_and(|v| v.level == level);
+    if home.is_some_and(|h| h != level) && !drilled_here {
         list.clear();
     }
     let current: Vec<Widget> = list.iter().map(|(_, w)| w.widget.clone()).collect();
     let data = levels.get(level);
     let mut replace: Option<Vec<Widget>> = None;
 
+    let height = (ctx.content_rect().height() - 24.0).max(200.0);
     egui::Window::new("hsne-volume")
         .default_pos([8.0, 8.0])
         .default_width(360.0)
+        .default_height(height)
+        .max_height(height)
         .vscroll(true)
         .show(ctx, |ui| {
             {
@@ -497,11 +503,41 @@ fn overlay(
                     ui.label("(the embedding appears once a level is shown)");
                     return;
                 };
-                let Ok(bounds) = Bounds::of_points(&data.embedding) else {
-                    ui.label("this level's embedding has no extent");
+                // The points shown: the level's landmarks, or a drill-down's.
+                let (ids, points) = shown_points(&drill, level, &data.embedding);
+                let drilled = drill.top().filter(|v| v.level == level).is_some();
+                // Per landmark of the level: its position in the plot (NaN when not shown).
+                let mut positions = vec![[f32::NAN; 2]; data.embedding.len()];
+                for (&l, &p) in ids.iter().zip(points) {
+                    positions[l as usize] = p;
+                }
+                let Ok(bounds) = Bounds::of_points(points) else {
+                    ui.label("this embedding has no extent");
                     return;
                 };
-                if let Some(h) = home.filter(|&h| h != level) {
+                ui.horizontal_wrapped(|ui| {
+                    let crumbs = drill.breadcrumb();
+                    if crumbs.is_empty() {
+                        ui.label(format!("embedding of level {level}"));
+                    } else {
+                        let mut text = format!("level {}", crumbs[0].0);
+                        for (_, l, n) in &crumbs {
+                            text += &format!(" › drill-down into level {l} ({n} landmarks)");
+                        }
+                        ui.label(text);
+                        if ui.button("back up").clicked() {
+                            drill_back.0 = true;
+                        }
+                    }
+                    if drill.busy() {
+                        ui.spinner();
+                        ui.label("drilling down…");
+                    }
+                });
+                if let Some(m) = &drill.message {
+                    ui.colored_label(egui::Color32::LIGHT_RED, m);
+                }
+                if let Some(h) = home.filter(|&h| h != level && !drilled) {
                     ui.label(format!(
                     "the TF is painted on level {h} and shown here carried; a new widget makes \
                      level {level} its home"
@@ -558,7 +594,8 @@ fn overlay(
                 let attrs = volume.0.attributes_slice();
                 let d = volume.0.channel_count();
                 let original = data.maps.landmarks.original_voxel();
-                for (l, &p) in data.embedding.iter().enumerate() {
+                for (&l, &p) in ids.iter().zip(points) {
+                    let l = l as usize;
                     let c = match state.point_colour {
                         PointColour::Tf => colours
                             .landmark_colours
@@ -696,7 +733,7 @@ fn overlay(
                             .and_then(|(a, b)| dragged_shape(tool, a, b)),
                     };
                     if let Some(shape) = shape {
-                        let mut next = if base.rehome(level, &colours) {
+                        let mut next = if !drilled && base.rehome(level, &colours) {
                             Vec::new()
                         } else {
                             current.clone()
@@ -735,6 +772,23 @@ fn overlay(
                         if c != w.widget.colour || o != w.widget.opacity {
                             w.widget.colour = c;
                             w.widget.opacity = o;
+                        }
+                        if level >= 2
+                            && !drill.busy()
+                            && ui.button("drill down into the selection").clicked()
+                        {
+                            let sel: Vec<u32> = ids
+                                .iter()
+                                .zip(points)
+                                .filter(|(_, p)| w.widget.shape.contains(**p))
+                                .map(|(&l, _)| l)
+                                .collect();
+                            let shown_colours = if colours.level == level {
+                                colours.landmark_colours.clone()
+                            } else {
+                                data.landmark_colours.clone()
+                            };
+                            drill.start(&levels, level, sel, shown_colours);
                         }
                         if ui.button("delete selected widget").clicked() {
                             history.push(level, current.clone());
@@ -807,12 +861,8 @@ fn overlay(
                         *pe != *e || *pw != w.widget || *pl != level
                     });
                     if stale {
-                        let (stats, n) = profile(
-                            &volume.0,
-                            &data.embedding,
-                            &data.maps.max_influence,
-                            &w.widget,
-                        );
+                        let (stats, n) =
+                            profile(&volume.0, &positions, &data.maps.max_influence, &w.widget);
                         state.profile = Some((*e, w.widget.clone(), level, stats, n));
                     }
                     if let Some((_, _, _, stats, n)) = &state.profile {

@@ -7,6 +7,7 @@
 //! - `widget rectangle|ellipse|lasso` — add a widget on the shown level's embedding, centred
 //!   on the visible landmark nearest the median, a tenth of the extent each way, magenta at
 //!   opacity 0.8;
+//! - `drill` — drill down into the landmarks under the top widget; `back` — back up;
 //! - `compare LEVELS MODES OUT.png` — record a comparison grid (e.g. `compare 1,2
 //!   full,position grid.png`);
 //! - `screenshot OUT.png` — save the window;
@@ -14,6 +15,7 @@
 //! - `exit` — quit.
 
 use super::compare::ComparisonRequest;
+use super::drill::{shown_points, DrillBack, DrillState};
 use super::level::{Levels, RenderMode, RendererMode};
 use super::material::ShownRenderer;
 use super::tf::{set_widgets, widget_list, TfBase, TfColours, TfHistory, TfWidget};
@@ -31,6 +33,10 @@ pub enum Step {
     Mode(RenderMode),
     /// Add a widget of this kind over the middle of the embedding.
     Widget(String),
+    /// Drill down into the landmarks under the top widget.
+    Drill,
+    /// Go back up from a drill-down.
+    Back,
     /// Record a comparison grid.
     Compare(Vec<usize>, Vec<RenderMode>, PathBuf),
     /// Save the window.
@@ -85,6 +91,8 @@ pub fn parse(script: &str) -> Result<Vec<Step>, String> {
                 "screenshot" => Step::Screenshot(PathBuf::from(arg(1)?)),
                 "wait" => Step::Wait(arg(1)?.parse().map_err(|e| format!("`{s}`: {e}"))?),
                 "exit" => Step::Exit,
+                "drill" => Step::Drill,
+                "back" => Step::Back,
                 other => return Err(format!("unknown script step `{other}`")),
             })
         })
@@ -132,10 +140,12 @@ fn run_script(
     mut base: ResMut<TfBase>,
     colours: Res<TfColours>,
     widgets: Query<(Entity, &TfWidget)>,
+    (mut drill, mut drill_back): (ResMut<DrillState>, ResMut<DrillBack>),
     mut exit: MessageWriter<AppExit>,
 ) {
     script.frames += 1;
     let settled = !levels.busy()
+        && !drill.busy()
         && !compare.running()
         && (renderer.mode == RenderMode::Channel || shown.0 == Some(*renderer));
     if !settled || script.frames < script.wait {
@@ -231,6 +241,35 @@ fn run_script(
             list.push(Widget::new(shape, [1.0, 0.0, 1.0], 0.8));
             set_widgets(&mut commands, widgets.iter().map(|(e, _)| e), &list);
         }
+        Step::Drill => {
+            let Some(data) = levels.get(renderer.level) else {
+                return;
+            };
+            let Some((_, top)) = widget_list(&widgets).pop() else {
+                error!("script: `drill` needs a widget");
+                exit.write(AppExit::error());
+                return;
+            };
+            let (ids, points) = shown_points(&drill, renderer.level, &data.embedding);
+            let selected: Vec<u32> = ids
+                .iter()
+                .zip(points)
+                .filter(|(_, p)| top.widget.shape.contains(**p))
+                .map(|(&l, _)| l)
+                .collect();
+            let shown_colours = if colours.level == renderer.level {
+                colours.landmark_colours.clone()
+            } else {
+                data.landmark_colours.clone()
+            };
+            drill.start(&levels, renderer.level, selected, shown_colours);
+            if let Some(m) = &drill.message {
+                error!("script: {m}");
+                exit.write(AppExit::error());
+                return;
+            }
+        }
+        Step::Back => drill_back.0 = true,
         Step::Compare(l, m, out) => {
             if let Err(e) = compare.start(l, m, out) {
                 error!("script: {e}");

@@ -184,14 +184,15 @@ fn recompute_colours(
     widgets: Query<(Entity, &TfWidget)>,
     changed: Query<(), Changed<TfWidget>>,
     mut removed: RemovedComponents<TfWidget>,
-    mut seen_base: Local<u64>,
+    drill: Res<super::drill::DrillState>,
+    mut seen_base: Local<(u64, u64)>,
 ) {
     let level = renderer.level;
     let Some(data) = levels.get(level) else {
         return;
     };
     let widget_change = !changed.is_empty() || removed.read().count() > 0;
-    let base_change = base.generation != *seen_base;
+    let base_change = (base.generation, drill.generation) != *seen_base;
     if colours.level == level && !widget_change && !base_change && colours.generation > 0 {
         return;
     }
@@ -202,7 +203,13 @@ fn recompute_colours(
             .collect(),
     );
     let home = base.home.unwrap_or(level);
-    let (landmark_colours, raster) = if home == level {
+    let drilled = drill.top().filter(|v| v.level == level);
+    let (landmark_colours, raster) = if let Some(view) = drilled {
+        let c = super::drill::drill_colours(view, data.embedding.len(), &tf);
+        let raster = LabelTf::raster(&data.embedding, &c, data.raster.width)
+            .unwrap_or_else(|_| data.raster.clone());
+        (c, raster)
+    } else if home == level {
         home_colours(&data, &base, level, &tf)
     } else {
         let Some(home_data) = levels.get(home) else {
@@ -225,7 +232,7 @@ fn recompute_colours(
             }
         }
     };
-    *seen_base = base.generation;
+    *seen_base = (base.generation, drill.generation);
     colours.landmark_colours = landmark_colours;
     colours.raster = Some(raster);
     colours.level = level;

@@ -1,0 +1,214 @@
+//! Drill-down in the viewer: the landmarks of the shown view under the selected widget open
+//! the landmarks of the level below that they influence ([`crate::dr::drill`]) as a new
+//! embedding, built on a background task. The renderer then shows that level with only the
+//! drilled landmarks coloured: each starts with the colour carried down from the view above
+//! (through original voxels) and can be repainted with widgets on the new embedding. A
+//! breadcrumb goes back up, restoring the widgets of the view above.
+
+use super::level::{Levels, RendererMode};
+use super::tf::{set_widgets, widget_list, TfWidget};
+use crate::dr::drill::DrillDown;
+use crate::tf::carry::{carry_colours, SourceMap};
+use crate::tf::{Rgba, Widget};
+use bevy::prelude::*;
+use bevy::tasks::{block_on, futures_lite::future, Task};
+
+/// One drill-down view.
+#[derive(Debug, Clone)]
+pub struct DrillView {
+    /// The level it was opened from.
+    pub from: usize,
+    /// The level whose landmarks it shows.
+    pub level: usize,
+    /// Those landmarks (indices in `level`).
+    pub landmarks: Vec<u32>,
+    /// Their own embedding.
+    pub embedding: Vec<[f32; 2]>,
+    /// Their colours carried down from the view above.
+    pub base: Vec<Rgba>,
+    /// The widgets of the view above, restored on the way back.
+    saved_widgets: Vec<Widget>,
+}
+
+/// The drill-down stack (empty: the level's own embedding is shown).
+#[derive(Resource, Default)]
+pub struct DrillState {
+    stack: Vec<DrillView>,
+    pending: Option<(Task<anyhow::Result<DrillDown>>, usize, Vec<Rgba>)>,
+    /// The last error or note, for the overlay.
+    pub message: Option<String>,
+    /// Bumped on every change of the stack.
+    pub generation: u64,
+}
+
+impl DrillState {
+    /// The view shown, when drilled down.
+    pub fn top(&self) -> Option<&DrillView> {
+        self.stack.last()
+    }
+
+    /// The breadcrumb: (from, level, landmarks) of every view, outermost first.
+    pub fn breadcrumb(&self) -> Vec<(usize, usize, usize)> {
+        self.stack
+            .iter()
+            .map(|v| (v.from, v.level, v.landmarks.len()))
+            .collect()
+    }
+
+    /// True while a drill-down is being computed.
+    pub fn busy(&self) -> bool {
+        self.pending.is_some()
+    }
+
+    /// Starts drilling down from `selected` landmarks of `level`, whose current colours are
+    /// `colours` (one per landmark of `level`).
+    pub fn start(&mut self, levels: &Levels, level: usize, selected: Vec<u32>, colours: Vec<Rgba>) {
+        if self.pending.is_some() {
+            return;
+        }
+        if selected.is_empty() {
+            self.message = Some("the selected widget covers no landmark".into());
+            return;
+        }
+        match levels.spawn_drill_down(level, selected) {
+            Some(task) => {
+                self.message = None;
+                self.pending = Some((task, level, colours));
+            }
+            None => self.message = Some("no hierarchy to drill into".into()),
+        }
+    }
+
+    /// Marks the top view to be left (see [`back`]).
+    fn pop(&mut self) -> Option<DrillView> {
+        let v = self.stack.pop();
+        self.generation += 1;
+        v
+    }
+}
+
+/// A request to go back up one view (set by the overlay and the script).
+#[derive(Resource, Default)]
+pub struct DrillBack(pub bool);
+
+/// Drives drill-downs.
+pub struct DrillPlugin;
+
+impl Plugin for DrillPlugin {
+    fn build(&self, app: &mut App) {
+        app.init_resource::<DrillState>()
+            .init_resource::<DrillBack>()
+            .add_systems(Update, (finish_drill, back));
+    }
+}
+
+fn finish_drill(
+    mut commands: Commands,
+    mut drill: ResMut<DrillState>,
+    mut renderer: ResMut<RendererMode>,
+    mut levels: ResMut<Levels>,
+    widgets: Query<(Entity, &TfWidget)>,
+) {
+    let finished = drill
+        .pending
+        .as_ref()
+        .is_some_and(|(task, _, _)| task.is_finished());
+    if !finished {
+        return;
+    }
+    let (task, from, colours) = drill.pending.take().expect("checked above");
+    let result = block_on(future::poll_once(task)).expect("finished");
+    let Some(parent) = levels.get(from) else {
+        drill.message = Some(format!("level {from} is not built"));
+        return;
+    };
+    let d = match result {
+        Ok(d) => d,
+        Err(e) => {
+            drill.message = Some(format!("cannot drill down: {e:#}"));
+            return;
+        }
+    };
+    let base = match carry_colours(
+        &colours,
+        SourceMap::Landmarks(&parent.maps.max_influence),
+        &d.original_voxel,
+    ) {
+        Ok(b) => b,
+        Err(e) => {
+            drill.message = Some(format!("cannot carry the TF down: {e}"));
+            return;
+        }
+    };
+    eprintln!(
+        "drill-down: {} landmarks of level {} under the selection of level {from}",
+        d.landmarks.len(),
+        d.level
+    );
+    let saved_widgets = widget_list(&widgets)
+        .into_iter()
+        .map(|(_, w)| w.widget)
+        .collect();
+    set_widgets(&mut commands, widgets.iter().map(|(e, _)| e), &[]);
+    drill.stack.push(DrillView {
+        from,
+        level: d.level,
+        landmarks: d.landmarks,
+        embedding: d.embedding.positions,
+        base,
+        saved_widgets,
+    });
+    drill.generation += 1;
+    renderer.level = d.level;
+    levels.request(d.level);
+}
+
+fn back(
+    mut commands: Commands,
+    mut request: ResMut<DrillBack>,
+    mut drill: ResMut<DrillState>,
+    mut renderer: ResMut<RendererMode>,
+    widgets: Query<(Entity, &TfWidget)>,
+) {
+    if !std::mem::take(&mut request.0) {
+        return;
+    }
+    let Some(view) = drill.pop() else {
+        return;
+    };
+    set_widgets(
+        &mut commands,
+        widgets.iter().map(|(e, _)| e),
+        &view.saved_widgets,
+    );
+    renderer.level = view.from;
+}
+
+/// The colours of `level`'s landmarks in drill-down `view`: the drilled landmarks take the
+/// top widget's colour at their drill position, or their carried-down colour; the others are
+/// transparent.
+pub fn drill_colours(
+    view: &DrillView,
+    landmarks: usize,
+    tf: &crate::tf::TransferFunction,
+) -> Vec<Rgba> {
+    let mut out = vec![[0.0; 4]; landmarks];
+    for ((&l, &p), &b) in view.landmarks.iter().zip(&view.embedding).zip(&view.base) {
+        if let Some(o) = out.get_mut(l as usize) {
+            *o = tf.top_widget(p).map_or(b, Widget::rgba);
+        }
+    }
+    out
+}
+
+/// The landmarks (of the shown level) and positions the overlay's scatter plot shows.
+pub fn shown_points<'a>(
+    drill: &'a DrillState,
+    level: usize,
+    level_embedding: &'a [[f32; 2]],
+) -> (Vec<u32>, &'a [[f32; 2]]) {
+    match drill.top() {
+        Some(v) if v.level == level => (v.landmarks.clone(), &v.embedding),
+        _ => ((0..level_embedding.len() as u32).collect(), level_embedding),
+    }
+}
