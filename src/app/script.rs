@@ -4,9 +4,10 @@
 //!
 //! - `level L` — show level L;
 //! - `mode full|position|channel` — switch the renderer;
-//! - `widget rectangle|ellipse|lasso` — add a widget on the shown level's embedding, centred
-//!   on the visible landmark nearest the median, a tenth of the extent each way, magenta at
-//!   opacity 0.8;
+//! - `widget rectangle|ellipse|lasso [FX,FY]` — add a widget on the shown level's embedding
+//!   (centred at fractions FX, FY of its bounding box when given), otherwise centred
+//!   in the most common visible colour's landmarks, a tenth of the extent each way, magenta
+//!   at opacity 0.8;
 //! - `drill` — drill down into the landmarks under the top widget; `back` — back up;
 //! - `compare LEVELS MODES OUT.png` — record a comparison grid (e.g. `compare 1,2
 //!   full,position grid.png`);
@@ -31,8 +32,9 @@ pub enum Step {
     Level(usize),
     /// Switch the renderer.
     Mode(RenderMode),
-    /// Add a widget of this kind over the middle of the embedding.
-    Widget(String),
+    /// Add a widget of this kind, optionally centred at these fractions of the embedding's
+    /// bounding box.
+    Widget(String, Option<[f32; 2]>),
     /// Drill down into the landmarks under the top widget.
     Drill,
     /// Go back up from a drill-down.
@@ -74,7 +76,16 @@ pub fn parse(script: &str) -> Result<Vec<Step>, String> {
                 "level" => Step::Level(arg(1)?.parse().map_err(|e| format!("`{s}`: {e}"))?),
                 "mode" => Step::Mode(parse_mode(arg(1)?)?),
                 "widget" => match arg(1)? {
-                    k @ ("rectangle" | "ellipse" | "lasso") => Step::Widget(k.into()),
+                    k @ ("rectangle" | "ellipse" | "lasso") => Step::Widget(
+                        k.into(),
+                        match words.get(2) {
+                            Some(at) => Some(
+                                crate::cli::parse_floats::<2>(at)
+                                    .map_err(|e| format!("`{s}`: {e}"))?,
+                            ),
+                            None => None,
+                        },
+                    ),
                     k => return Err(format!("unknown widget `{k}`")),
                 },
                 "compare" => Step::Compare(
@@ -172,7 +183,7 @@ fn run_script(
             levels.request(l);
         }
         Step::Mode(m) => renderer.mode = m,
-        Step::Widget(kind) => {
+        Step::Widget(kind, at) => {
             let Some(data) = levels.get(renderer.level) else {
                 error!("script: no level shown to paint a widget on");
                 exit.write(AppExit::error());
@@ -181,16 +192,29 @@ fn run_script(
             let Ok(b) = Bounds::of_points(&data.embedding) else {
                 return;
             };
-            // Centred on a visible landmark (the one nearest the coordinate-wise median of the
-            // landmarks the TF shows now), so that the widget recolours something visible: the
+            // Centred on the most common visible colour's landmarks (the member nearest their
+            // coordinate-wise median), so that the widget recolours something visible: the
             // middle of an embedding's box is often empty, and the largest class is often
             // the transparent background.
-            let shows = |l: usize| {
-                colours.level == renderer.level
-                    && colours.landmark_colours.get(l).is_some_and(|c| c[3] > 0.0)
+            let key = |l: usize| {
+                (colours.level == renderer.level)
+                    .then(|| colours.landmark_colours.get(l))
+                    .flatten()
+                    .filter(|c| c[3] > 0.0)
+                    .map(|c| c.map(f32::to_bits))
             };
+            let mut counts: std::collections::BTreeMap<[u32; 4], usize> = Default::default();
+            for l in 0..data.embedding.len() {
+                if let Some(k) = key(l) {
+                    *counts.entry(k).or_default() += 1;
+                }
+            }
+            let common = counts
+                .iter()
+                .max_by_key(|(k, n)| (**n, **k))
+                .map(|(k, _)| *k);
             let mut pts: Vec<[f32; 2]> = (0..data.embedding.len())
-                .filter(|&l| shows(l))
+                .filter(|&l| common.is_some() && key(l) == common)
                 .map(|l| data.embedding[l])
                 .collect();
             if pts.is_empty() {
@@ -210,6 +234,13 @@ fn run_script(
                     d(p).total_cmp(&d(q))
                 })
                 .unwrap_or(m);
+            let c = match at {
+                Some(f) => [
+                    b.min[0] + f[0] * (b.max[0] - b.min[0]),
+                    b.min[1] + f[1] * (b.max[1] - b.min[1]),
+                ],
+                None => c,
+            };
             let [w, h] = b.size();
             let (rx, ry) = (w / 10.0, h / 10.0);
             let shape = match kind.as_str() {
