@@ -4,7 +4,7 @@
 //! the same level, same camera and TF). The single images are written beside the grid.
 //! References and the grid are made on a background task, so the window stays responsive.
 
-use super::level::{Levels, RenderMode, RendererMode};
+use super::level::{LevelState, Levels, RenderMode, RendererMode};
 use super::material::{MarchSettings, ShownRenderer};
 use super::overlay::OverlayVisible;
 use super::tf::TfColours;
@@ -191,6 +191,16 @@ fn record(
         levels.request(level);
     }
     visible.0 = false;
+    if let LevelState::Failed(e) = levels.state(level) {
+        request.message = Some(format!("comparison failed: level {level}: {e}"));
+        request.configs.clear();
+        request.next = 0;
+        visible.0 = true;
+        if let Some(r) = request.restore.take() {
+            *renderer = r;
+        }
+        return;
+    }
     let ready = shown.0 == Some(target) && !levels.busy() && colours.level == level;
     if !ready {
         return;

@@ -6,7 +6,7 @@
 use super::compare::ComparisonRequest;
 use super::drill::{shown_points, DrillBack, DrillState};
 use super::level::{LevelState, Levels, RenderMode, RendererMode};
-use super::material::{MarchSettings, ShownRenderer};
+use super::material::{MarchSettings, NnSettings, ShownRenderer};
 use super::tf::{set_widgets, TfBase, TfColours, TfHistory, TfWidget};
 use super::volume::LoadedVolume;
 use crate::tf::preset::Preset;
@@ -387,7 +387,11 @@ fn overlay(
     time: Res<Time<Real>>,
     mut widget_mut: Query<(Entity, &mut TfWidget)>,
     mut compare: ResMut<ComparisonRequest>,
-    (mut drill, mut drill_back): (ResMut<DrillState>, ResMut<DrillBack>),
+    (mut drill, mut drill_back, mut nn): (
+        ResMut<DrillState>,
+        ResMut<DrillBack>,
+        ResMut<NnSettings>,
+    ),
 ) -> Result {
     let dt = time.delta_secs_f64() * 1e3;
     state.frame_ms = if state.frame_ms == 0.0 {
@@ -470,7 +474,23 @@ fn overlay(
                             LevelState::Absent => {}
                         }
                     });
-                    ui.label("NN search (full data): cell, list of 8, 32-neighbour graph");
+                    ui.horizontal(|ui| {
+                        ui.label("NN search (GPU: cell)");
+                        let mut p = nn.0;
+                        let mut beam = p.beam as u32;
+                        ui.add(egui::Slider::new(&mut beam, 1..=16).text("list"));
+                        p.beam = beam as usize;
+                        ui.checkbox(&mut p.uniform_shortcut, "uniform cells")
+                            .on_hover_text(
+                                "answer cells whose corners share one landmark without a search",
+                            );
+                        ui.checkbox(&mut p.ray_candidate, "previous sample")
+                            .on_hover_text("start from the previous sample's landmark on the ray");
+                        if p != nn.0 {
+                            nn.0 = p;
+                        }
+                    });
+                    ui.label("(exact and hnsw backends: `hsne-volume render` / `compare`)");
                 }
                 let mut step = march.step;
                 ui.add(

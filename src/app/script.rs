@@ -5,9 +5,9 @@
 //! - `level L` — show level L;
 //! - `mode full|position|channel` — switch the renderer;
 //! - `widget rectangle|ellipse|lasso [FX,FY]` — add a widget on the shown level's embedding
-//!   (centred at fractions FX, FY of its bounding box when given), otherwise centred
-//!   in the most common visible colour's landmarks, a tenth of the extent each way, magenta
-//!   at opacity 0.8;
+//!   (centred at fractions FX, FY of its bounding box, a tenth of its extent each way, when
+//!   given; otherwise on the most common visible colour's landmarks, as large as it can be
+//!   without covering a landmark of another colour), magenta at opacity 0.8;
 //! - `drill` — drill down into the landmarks under the top widget; `back` — back up;
 //! - `compare LEVELS MODES OUT.png` — record a comparison grid (e.g. `compare 1,2
 //!   full,position grid.png`);
@@ -220,29 +220,47 @@ fn run_script(
             if pts.is_empty() {
                 pts = data.embedding.clone();
             }
-            let median = |axis: usize| {
-                let mut v: Vec<f32> = pts.iter().map(|p| p[axis]).collect();
-                v.sort_by(f32::total_cmp);
-                v[v.len() / 2]
-            };
-            let m = [median(0), median(1)];
-            let c = pts
-                .iter()
-                .copied()
-                .min_by(|p, q| {
-                    let d = |a: &[f32; 2]| (a[0] - m[0]).powi(2) + (a[1] - m[1]).powi(2);
-                    d(p).total_cmp(&d(q))
-                })
-                .unwrap_or(m);
-            let c = match at {
-                Some(f) => [
-                    b.min[0] + f[0] * (b.max[0] - b.min[0]),
-                    b.min[1] + f[1] * (b.max[1] - b.min[1]),
-                ],
-                None => c,
-            };
             let [w, h] = b.size();
-            let (rx, ry) = (w / 10.0, h / 10.0);
+            let (c, rx, ry) = match at {
+                Some(f) => (
+                    [b.min[0] + f[0] * w, b.min[1] + f[1] * h],
+                    w / 10.0,
+                    h / 10.0,
+                ),
+                None => {
+                    // The member farthest from every landmark of another colour, and a
+                    // circle that reaches no such landmark: the widget recolours that class
+                    // only.
+                    let others: Vec<[f32; 2]> = (0..data.embedding.len())
+                        .filter(|&l| common.is_none() || key(l) != common)
+                        .map(|l| data.embedding[l])
+                        .collect();
+                    let clearance = |p: &[f32; 2]| {
+                        others
+                            .iter()
+                            .map(|q| (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2))
+                            .fold(f32::INFINITY, f32::min)
+                            .sqrt()
+                    };
+                    let (c, r) = pts
+                        .iter()
+                        .map(|p| (*p, clearance(p)))
+                        .max_by(|a, b| a.1.total_cmp(&b.1))
+                        .unwrap_or(([0.0; 2], 0.0));
+                    let r = if r > 0.0 && r.is_finite() {
+                        (0.9 * r).min(w.max(h) / 10.0)
+                    } else {
+                        w.max(h) / 10.0
+                    };
+                    // A rectangle inscribed in the circle.
+                    let r = if kind == "ellipse" {
+                        r
+                    } else {
+                        r / std::f32::consts::SQRT_2
+                    };
+                    (c, r, r)
+                }
+            };
             let shape = match kind.as_str() {
                 "rectangle" => Shape::Rectangle {
                     min: [c[0] - rx, c[1] - ry],

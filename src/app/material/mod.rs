@@ -161,6 +161,11 @@ pub struct MarchSettings {
     pub background: [f32; 3],
 }
 
+/// Settings of the GPU's nearest-landmark search in full-data mode (the cell backend, see
+/// [`CellParams`]): candidate list length, uniform-cell shortcut, previous sample's landmark.
+#[derive(Resource, Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct NnSettings(pub CellParams);
+
 /// What the material shows now (`None` until the first upload): a renderer change takes effect
 /// only once its level is built.
 #[derive(Resource, Debug, Clone, Copy, Default, PartialEq)]
@@ -184,6 +189,7 @@ impl Plugin for VolumeMaterialPlugin {
         app.add_plugins(MaterialPlugin::<VolumeMaterial>::default())
             .add_systems(Startup, spawn_volume_box)
             .init_resource::<ShownRenderer>()
+            .init_resource::<NnSettings>()
             .add_systems(Update, rebuild_volume_material);
     }
 }
@@ -408,11 +414,11 @@ pub fn rebuild_volume_material(
     boxes: Query<&MeshMaterial3d<VolumeMaterial>>,
     mut buffers: ResMut<Assets<ShaderBuffer>>,
     mut materials: ResMut<Assets<VolumeMaterial>>,
-    mut shown: Local<Option<(RendererMode, usize, MarchSettings)>>,
+    mut shown: Local<Option<(RendererMode, usize, MarchSettings, NnSettings)>>,
     mut shown_tf: Local<u64>,
-    mut shown_state: ResMut<ShownRenderer>,
+    (mut shown_state, nn): (ResMut<ShownRenderer>, Res<NnSettings>),
 ) {
-    let now = (*renderer, channel.0, *march);
+    let now = (*renderer, channel.0, *march, *nn);
     if shown.is_some_and(|s| s == now) {
         // Same data: at most the TF changed.
         if renderer.mode != RenderMode::Channel
@@ -432,7 +438,10 @@ pub fn rebuild_volume_material(
         return;
     }
     let vol = &volume.0;
-    let cell = CellParams::default();
+    let cell = CellParams {
+        beam: nn.0.beam.clamp(1, crate::mapping::MAX_BEAM),
+        ..nn.0
+    };
     let built = match renderer.mode {
         RenderMode::Channel => Ok(Upload::channel(vol, channel.0)),
         mode => match levels.request(renderer.level) {
