@@ -323,7 +323,8 @@ fn scripted_session_records_a_comparison_grid() {
     }
 }
 
-/// Drill-down, scripted: paint a widget on level 2, drill into the level-1 landmarks under it
+/// Drill-down, scripted, from the channel preview (whose hierarchy loads on demand): paint a
+/// widget on level 2, drill into the level-1 landmarks under it
 /// (only they stay coloured, with the widget's colour carried down), then back up: the picture
 /// before the drill-down returns.
 #[test]
@@ -332,7 +333,7 @@ fn scripted_drill_down_and_back() {
     let cache = dir.path().join("cache");
     let shot = |n: &str| dir.path().join(format!("{n}.png"));
     let script = format!(
-        "level 2; widget ellipse; wait 3; screenshot {}; drill; wait 3; screenshot {}; back; \
+        "mode full; level 2; widget ellipse; wait 3; screenshot {}; drill; wait 3; screenshot {}; back; \
          wait 3; screenshot {}; wait 2; exit",
         shot("before").display(),
         shot("down").display(),
@@ -347,8 +348,9 @@ fn scripted_drill_down_and_back() {
         "2",
         "--cache",
         cache.to_str().unwrap(),
+        // Starts on the channel preview: the hierarchy is loaded when `mode full` asks.
         "--mode",
-        "full",
+        "channel",
         "--size",
         "120x90",
         "--overlay",

@@ -278,6 +278,74 @@ impl LevelSource for HierarchyLevels {
     }
 }
 
+/// A loader of the cached hierarchy (or its build), run on first use.
+pub type HierarchyLoader = Box<dyn Fn() -> Result<Loaded> + Send + Sync>;
+
+/// [`HierarchyLevels`] whose hierarchy is loaded or built the first time a level is asked
+/// for, on the level task: the viewer opens at once on the channel preview, and picking full
+/// or position mode in the overlay starts the hierarchy.
+pub struct LazyHierarchyLevels {
+    volume: Arc<Volume>,
+    load: HierarchyLoader,
+    tsne: TsneParams,
+    raster_side: usize,
+    expected_levels: usize,
+    inner: std::sync::OnceLock<std::result::Result<HierarchyLevels, String>>,
+}
+
+impl LazyHierarchyLevels {
+    /// Levels of the hierarchy `load` returns; `expected_levels` (what was asked for) stands
+    /// for the level count until it is loaded.
+    pub fn new(
+        volume: Arc<Volume>,
+        load: HierarchyLoader,
+        tsne: TsneParams,
+        raster_side: usize,
+        expected_levels: usize,
+    ) -> Self {
+        Self {
+            volume,
+            load,
+            tsne,
+            raster_side,
+            expected_levels,
+            inner: std::sync::OnceLock::new(),
+        }
+    }
+
+    fn levels(&self) -> Result<&HierarchyLevels> {
+        let inner = self.inner.get_or_init(|| {
+            (self.load)()
+                .and_then(|loaded| {
+                    HierarchyLevels::new(self.volume.clone(), loaded, self.tsne, self.raster_side)
+                })
+                .map_err(|e| format!("{e:#}"))
+        });
+        match inner {
+            Ok(h) => Ok(h),
+            Err(e) => bail!("{e}"),
+        }
+    }
+}
+
+impl LevelSource for LazyHierarchyLevels {
+    fn level_count(&self) -> usize {
+        match self.inner.get() {
+            Some(Ok(h)) => h.level_count(),
+            Some(Err(_)) => 0,
+            None => self.expected_levels,
+        }
+    }
+
+    fn level(&self, level: usize) -> Result<LevelData> {
+        self.levels()?.level(level)
+    }
+
+    fn drill_down(&self, level: usize, selected: &[u32]) -> Result<DrillDown> {
+        self.levels()?.drill_down(level, selected)
+    }
+}
+
 /// Owns [`RendererMode`] and [`Levels`]; keys: `C` channel preview, `F` full-data mode, `P`
 /// 2D-position mode, `PageUp`/`PageDown` a coarser/finer level.
 pub struct RendererPlugin {

@@ -466,7 +466,9 @@ fn overlay(
                             }
                             LevelState::Building(s) => {
                                 ui.spinner();
-                                ui.label(format!("building maps… {s:.0} s"));
+                                ui.label(format!(
+                                    "loading the level (hierarchy, embedding, maps)… {s:.0} s"
+                                ));
                             }
                             LevelState::Failed(e) => {
                                 ui.colored_label(egui::Color32::LIGHT_RED, e);

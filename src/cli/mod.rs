@@ -338,8 +338,17 @@ fn view(args: ViewArgs) -> Result<()> {
         ViewModeArg::Full => RenderMode::Full,
         ViewModeArg::Position => RenderMode::Position,
     };
-    let levels: Option<Arc<dyn LevelSource>> = if mode == RenderMode::Channel && script.is_empty() {
-        None
+    let seed = args.hierarchy.hsne_seed.unwrap_or(args.data.seed);
+    let levels: Option<Arc<dyn LevelSource>> = if mode == RenderMode::Channel {
+        // The preview needs no hierarchy: it is loaded (or built) when a level is first shown.
+        let (v, h, data_seed) = (volume.clone(), args.hierarchy.clone(), args.data.seed);
+        Some(Arc::new(crate::app::level::LazyHierarchyLevels::new(
+            volume.clone(),
+            Box::new(move || preprocess::load_or_build(&v, &h, data_seed)),
+            args.tsne.params(seed),
+            crate::tf::raster::DEFAULT_RESOLUTION,
+            args.hierarchy.levels,
+        )))
     } else {
         // The hierarchy and embeddings come from the same cache as `render`'s, so both see
         // the same level.
@@ -350,7 +359,6 @@ fn view(args: ViewArgs) -> Result<()> {
             args.level,
             loaded.hierarchy.levels.len()
         );
-        let seed = args.hierarchy.hsne_seed.unwrap_or(args.data.seed);
         Some(Arc::new(HierarchyLevels::new(
             volume.clone(),
             loaded,
