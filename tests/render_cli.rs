@@ -150,3 +150,89 @@ fn bad_requests_fail_clearly() {
     common::assert_clean_failure(&render(&cache, &["--step", "0", "--out", &out]), "step");
     assert!(!std::path::Path::new(&out).exists());
 }
+
+fn compare(cache: &str, extra: &[&str]) -> std::process::Output {
+    let mut args = vec![
+        "compare",
+        "phantom",
+        "--dims",
+        "14,14,14",
+        "--levels",
+        "2",
+        "--cache",
+        cache,
+        "--size",
+        "40x32",
+        "--tsne-iterations",
+        "100",
+        "--exaggeration-iterations",
+        "50",
+    ];
+    args.extend_from_slice(extra);
+    common::run(&args)
+}
+
+/// `compare`: a labelled grid of levels × modes with single images beside it, the JSON per
+/// cell, and clear errors for bad requests.
+#[test]
+fn compare_writes_a_grid_and_refuses_bad_requests() {
+    let dir = common::tempdir();
+    let cache = dir.path().join("cache").to_string_lossy().to_string();
+    let grid = dir.path().join("g.png");
+    let g = grid.to_string_lossy().to_string();
+    let out = json(&compare(
+        &cache,
+        &[
+            "--compare-levels",
+            "1,2",
+            "--nn",
+            "exact",
+            "--json",
+            "--out",
+            &g,
+        ],
+    ));
+    let cells = out["cells"].as_array().unwrap();
+    assert_eq!(cells.len(), 4);
+    for c in cells {
+        let path = c["image"].as_str().unwrap();
+        let img = image::open(path).unwrap().to_rgb8();
+        assert_eq!(img.dimensions(), (40, 32));
+        if c["mode"] == "full" {
+            // Exact against exact: the same frame.
+            assert_eq!(c["identical_to_exact"], true, "{c}");
+        } else {
+            assert!(
+                c["differing_pixel_share_vs_exact"].as_f64().unwrap() > 0.0,
+                "{c}"
+            );
+        }
+    }
+    let g = image::open(&grid).unwrap().to_rgb8();
+    assert!(g.width() >= 80 && g.height() >= 64, "{:?}", g.dimensions());
+
+    common::assert_clean_failure(
+        &compare(
+            &cache,
+            &[
+                "--compare-levels",
+                "7",
+                "--out",
+                &dir.path().join("x.png").to_string_lossy(),
+            ],
+        ),
+        "does not exist",
+    );
+    common::assert_clean_failure(
+        &compare(
+            &cache,
+            &[
+                "--tf",
+                "/no/such/tf.json",
+                "--out",
+                &dir.path().join("y.png").to_string_lossy(),
+            ],
+        ),
+        "tf.json",
+    );
+}

@@ -27,13 +27,9 @@ pub struct CompareArgs {
     hierarchy: HierarchyArgs,
     #[command(flatten)]
     tsne: EmbeddingArgs,
-    /// Landmark levels to compare, comma-separated (1 = finest).
-    #[arg(
-        long = "compare-levels",
-        value_delimiter = ',',
-        default_value = "1,2,3"
-    )]
-    compare_levels: Vec<usize>,
+    /// Landmark levels to compare, comma-separated (1 = finest); default: every level.
+    #[arg(long = "compare-levels", value_delimiter = ',')]
+    compare_levels: Option<Vec<usize>>,
     /// Renderer modes to compare, comma-separated.
     #[arg(
         long,
@@ -50,7 +46,7 @@ pub struct CompareArgs {
     /// original voxels.
     #[arg(long, default_value = "labels")]
     tf: String,
-    /// Level the --tf preset was painted on (default: the first of --compare-levels).
+    /// Level the --tf preset was painted on (default: the first compared level).
     #[arg(long)]
     tf_level: Option<usize>,
     /// Size of each render, WIDTHxHEIGHT.
@@ -90,14 +86,18 @@ pub fn cell_path(grid: &Path, level: usize, mode: &str) -> PathBuf {
 
 /// Runs `compare`.
 pub fn run(args: &CompareArgs) -> Result<()> {
-    if args.compare_levels.is_empty() || args.modes.is_empty() {
+    if args.compare_levels.as_ref().is_some_and(Vec::is_empty) || args.modes.is_empty() {
         bail!("--compare-levels and --modes each need at least one value");
     }
     let volume = args.data.load_normalised()?;
     let seed = args.hierarchy.hsne_seed.unwrap_or(args.data.seed);
     let loaded = load_or_build(&volume, &args.hierarchy, args.data.seed)?;
     let levels = &loaded.hierarchy.levels;
-    for &l in &args.compare_levels {
+    let compare_levels: Vec<usize> = args
+        .compare_levels
+        .clone()
+        .unwrap_or_else(|| (1..=levels.len()).collect());
+    for &l in &compare_levels {
         if l == 0 || l > levels.len() {
             bail!(
                 "--compare-levels: level {l} does not exist; the hierarchy has landmark levels 1 \
@@ -124,7 +124,7 @@ pub fn run(args: &CompareArgs) -> Result<()> {
         file => {
             let tf = Preset::load(Path::new(file))?.transfer_function();
             tf.validate()?;
-            let level = args.tf_level.unwrap_or(args.compare_levels[0]);
+            let level = args.tf_level.unwrap_or(compare_levels[0]);
             if level == 0 || level > levels.len() {
                 bail!("--tf-level {level} does not exist");
             }
@@ -140,7 +140,7 @@ pub fn run(args: &CompareArgs) -> Result<()> {
 
     let mut cells = Vec::new();
     let mut summary = Vec::new();
-    for &level in &args.compare_levels {
+    for &level in &compare_levels {
         let embedding = load_or_embed(&volume, &loaded, level, &tsne)?
             .embedding
             .positions;
