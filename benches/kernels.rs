@@ -68,6 +68,40 @@ fn kernels(c: &mut Criterion) {
         .collect();
     let exact = maps.exact();
     let cell = maps.cell(CellParams::default()).unwrap();
+    // What a full-data sample costs the cell search along rays (consecutive samples 0.5
+    // voxels apart, the previous sample's landmark as a candidate): the GPU budget's inputs.
+    let mut ray_samples = Vec::new();
+    let mut ray_ctxs = Vec::new();
+    let mut total = hsne_volume::mapping::SearchCost::default();
+    for _ in 0..64 {
+        let o: [f32; 3] = std::array::from_fn(|_| rng.random_range(2.0f32..29.0));
+        let dir: [f32; 3] = std::array::from_fn(|_| rng.random_range(-1.0f32..1.0));
+        let len = dir.iter().map(|x| x * x).sum::<f32>().sqrt().max(1e-3);
+        ray_samples.clear();
+        ray_ctxs.clear();
+        for k in 0..60 {
+            let p: [f32; 3] =
+                std::array::from_fn(|a| (o[a] + dir[a] / len * 0.5 * k as f32).clamp(0.0, 31.0));
+            let ctx = grid.context(p);
+            let mut s = vec![0.0f32; stride];
+            interpolate(volume.attributes_slice(), d, &ctx, &mut s);
+            ray_samples.extend(s);
+            ray_ctxs.push(ctx);
+        }
+        let (_, cost) = cell.search_cost(&ray_samples, &ray_ctxs);
+        total.searches += cost.searches;
+        total.shortcut += cost.shortcut;
+        total.distances += cost.distances;
+        total.expansions += cost.expansions;
+    }
+    eprintln!(
+        "cell search along 64 rays × 60 samples ({} landmarks, D = {d}): {:.1} % shortcut, \
+         {:.1} distances and {:.1} expansions per searched sample",
+        maps.landmarks.len(),
+        100.0 * total.shortcut as f64 / total.searches as f64,
+        total.distances_per_search(),
+        total.expansions_per_search()
+    );
     let hnsw = HnswBackend::build(&maps.landmarks, HnswParams::default()).unwrap();
     for (name, backend) in [
         ("nn_query/exact", &exact as &dyn NearestLandmark),

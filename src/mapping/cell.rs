@@ -179,6 +179,53 @@ fn with_stamps<R>(landmarks: usize, f: impl FnOnce(&mut Stamps) -> R) -> R {
     })
 }
 
+/// What searches cost: the work the GPU budget is made of (see the README's "GPU time budget").
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+pub struct SearchCost {
+    /// Searches run.
+    pub searches: u64,
+    /// Of them, answered by the uniform-cell shortcut.
+    pub shortcut: u64,
+    /// Landmark distances measured.
+    pub distances: u64,
+    /// Candidate-list entries expanded (each reads one graph row).
+    pub expansions: u64,
+}
+
+impl SearchCost {
+    /// Distances per search that ran the descent.
+    pub fn distances_per_search(&self) -> f64 {
+        self.distances as f64 / (self.searches - self.shortcut).max(1) as f64
+    }
+
+    /// Expansions per search that ran the descent.
+    pub fn expansions_per_search(&self) -> f64 {
+        self.expansions as f64 / (self.searches - self.shortcut).max(1) as f64
+    }
+}
+
+/// Counts a search's work; the plain search counts nothing at no cost.
+trait Tally {
+    fn shortcut(&mut self) {}
+    fn distance(&mut self) {}
+    fn expansion(&mut self) {}
+}
+
+struct NoTally;
+impl Tally for NoTally {}
+
+impl Tally for SearchCost {
+    fn shortcut(&mut self) {
+        self.shortcut += 1;
+    }
+    fn distance(&mut self) {
+        self.distances += 1;
+    }
+    fn expansion(&mut self) {
+        self.expansions += 1;
+    }
+}
+
 /// Nearest landmark by corner candidates and a short best-first search on a landmark graph.
 #[derive(Debug, Clone, Copy)]
 pub struct CellBackend<'a> {
@@ -260,8 +307,42 @@ impl<'a> CellBackend<'a> {
         previous: Option<u32>,
         seen: &mut Visited<'_>,
     ) -> u32 {
+        self.search_tallied(sample, ctx, previous, seen, &mut NoTally)
+    }
+
+    /// The answers for consecutive samples of one ray (`samples` padded, back to back), and
+    /// what the searches cost.
+    pub fn search_cost(&self, samples: &[f32], ctxs: &[CellContext]) -> (Vec<u32>, SearchCost) {
+        let stride = self.landmarks.stride();
+        let mut cost = SearchCost::default();
+        let mut previous = None;
+        let ids = with_stamps(self.landmarks.len(), |stamps| {
+            samples
+                .chunks_exact(stride)
+                .zip(ctxs)
+                .map(|(s, ctx)| {
+                    cost.searches += 1;
+                    let id = self.search_tallied(s, ctx, previous, &mut stamps.fresh(), &mut cost);
+                    previous = Some(id);
+                    id
+                })
+                .collect()
+        });
+        (ids, cost)
+    }
+
+    #[inline(always)]
+    fn search_tallied(
+        &self,
+        sample: &[f32],
+        ctx: &CellContext,
+        previous: Option<u32>,
+        seen: &mut Visited<'_>,
+        tally: &mut impl Tally,
+    ) -> u32 {
         if self.params.uniform_shortcut {
             if let Some(l) = self.uniform(ctx) {
+                tally.shortcut();
                 return l;
             }
         }
@@ -278,6 +359,7 @@ impl<'a> CellBackend<'a> {
         for cand in starts.chain(extra).flatten() {
             // Neighbouring corners usually share candidates: measure each once.
             if seen.insert(cand) {
+                tally.distance();
                 pool.offer(sq_dist(self.landmarks.row(cand as usize), sample), cand);
             }
         }
@@ -285,8 +367,10 @@ impl<'a> CellBackend<'a> {
         // `beam` is 1): expand the best unexpanded entry until all are expanded. Every
         // comparison orders by (distance, index), and the list only ever improves, so it ends.
         while let Some(at) = pool.next_unexpanded() {
+            tally.expansion();
             for &nb in self.graph.neighbours(at as usize) {
                 if seen.insert(nb) {
+                    tally.distance();
                     pool.offer(sq_dist(self.landmarks.row(nb as usize), sample), nb);
                 }
             }

@@ -20,7 +20,7 @@ mod exact;
 mod hnsw;
 mod maps;
 
-pub use cell::{CellBackend, CellParams, MAX_BEAM};
+pub use cell::{CellBackend, CellParams, SearchCost, MAX_BEAM};
 pub use cell_list::{CellListBackend, CellLists};
 pub use error::MappingError;
 pub use exact::ExactBackend;
