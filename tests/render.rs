@@ -430,6 +430,39 @@ fn cell_is_exact_at_voxel_centres() {
     }
 }
 
+/// The counted search answers as the plain one does, and its counts add up.
+#[test]
+fn cell_search_cost_counts_the_same_search() {
+    let (volume, maps) = phantom_level();
+    let cell = maps.cell(CellParams::default()).unwrap();
+    let grid = hsne_volume::mapping::VoxelGrid::new(volume.dims());
+    let (stride, d) = (maps.landmarks.stride(), volume.channel_count());
+    // One ray through the middle, 0.5 voxels per sample.
+    let dims = volume.dims().map(|x| x as f32 - 1.0);
+    let (mut samples, mut ctxs) = (Vec::new(), Vec::new());
+    for k in 0..40 {
+        let t = k as f32 / 39.0;
+        let p = [dims[0] * t, dims[1] * 0.5 + 0.3, dims[2] * (1.0 - t) + 0.2];
+        let ctx = grid.context(p);
+        let mut q = vec![0.0; stride];
+        hsne_volume::mapping::interpolate(volume.attributes_slice(), d, &ctx, &mut q);
+        samples.extend(q);
+        ctxs.push(ctx);
+    }
+    let (ids, cost) = cell.search_cost(&samples, &ctxs);
+    let mut plain = vec![0u32; ctxs.len()];
+    cell.nearest_batch(&samples, &ctxs, &mut plain, None);
+    assert_eq!(ids, plain);
+    assert_eq!(cost.searches, 40);
+    assert!(cost.shortcut <= cost.searches);
+    let searched = cost.searches - cost.shortcut;
+    // Each searched sample measures at least one candidate and expands at least one entry.
+    assert!(
+        cost.distances >= searched && cost.expansions >= searched,
+        "{cost:?}"
+    );
+}
+
 fn phantom_frame(
     volume: &Volume,
     backend: &dyn NearestLandmark,
