@@ -290,14 +290,14 @@ fn finish_grid(
             RenderMode::Position => "position",
             RenderMode::Channel => "channel",
         };
-        let single = crate::cli::compare::cell_path(out, shot.level, name);
+        let single = crate::render::grid::cell_path(out, shot.level, name);
         save_png(&image, &single).map_err(|e| e.to_string())?;
         // On stderr, not the log, so that scripts and tests can read it whatever the filter.
         eprintln!(
             "comparison: level {} {name}: {:.1} ms/frame (GPU), PSNR vs CPU exact {}",
             shot.level,
             shot.frame_ms,
-            crate::cli::compare::format_db(p)
+            crate::render::grid::format_db(p)
         );
         cells.push(GridCell {
             image,
@@ -305,7 +305,7 @@ fn finish_grid(
                 format!("level {} ({} landmarks)", shot.level, shot.colours.len()),
                 format!("{name} (GPU)"),
                 format!("{:.1} ms/frame", shot.frame_ms),
-                format!("PSNR vs CPU exact {}", crate::cli::compare::format_db(p)),
+                format!("PSNR vs CPU exact {}", crate::render::grid::format_db(p)),
             ],
         });
     }

@@ -201,14 +201,48 @@ pub fn drill_colours(
     out
 }
 
-/// The landmarks (of the shown level) and positions the overlay's scatter plot shows.
+/// The points the overlay's scatter plot shows: the level's landmarks at their embedding
+/// positions, or a drill-down's landmarks at theirs.
+pub struct ShownPoints<'a> {
+    /// Landmark ids of the level (`None`: point i is landmark i).
+    ids: Option<&'a [u32]>,
+    /// Their positions.
+    pub points: &'a [[f32; 2]],
+}
+
+impl ShownPoints<'_> {
+    /// (landmark id, position) of every point.
+    pub fn iter(&self) -> impl Iterator<Item = (u32, [f32; 2])> + '_ {
+        self.points
+            .iter()
+            .enumerate()
+            .map(|(i, &p)| (self.ids.map_or(i as u32, |ids| ids[i]), p))
+    }
+
+    /// The landmarks whose point lies in `shape`.
+    pub fn inside(&self, shape: &crate::tf::Shape) -> Vec<u32> {
+        self.iter()
+            .filter(|(_, p)| shape.contains(*p))
+            .map(|(l, _)| l)
+            .collect()
+    }
+}
+
+/// The points shown for `level`: the top drill-down's when it is of this level, else the
+/// level's own embedding.
 pub fn shown_points<'a>(
     drill: &'a DrillState,
     level: usize,
     level_embedding: &'a [[f32; 2]],
-) -> (Vec<u32>, &'a [[f32; 2]]) {
+) -> ShownPoints<'a> {
     match drill.top() {
-        Some(v) if v.level == level => (v.landmarks.clone(), &v.embedding),
-        _ => ((0..level_embedding.len() as u32).collect(), level_embedding),
+        Some(v) if v.level == level => ShownPoints {
+            ids: Some(&v.landmarks),
+            points: &v.embedding,
+        },
+        _ => ShownPoints {
+            ids: None,
+            points: level_embedding,
+        },
     }
 }

@@ -4,7 +4,7 @@
 //! profile of the voxels under the selected widget, and the comparison button.
 
 use super::compare::ComparisonRequest;
-use super::drill::{shown_points, DrillBack, DrillState};
+use super::drill::{shown_points, DrillBack, DrillState, ShownPoints};
 use super::level::{LevelState, Levels, RenderMode, RendererMode};
 use super::material::{MarchSettings, NnSettings, ShownRenderer};
 use super::tf::{set_widgets, TfBase, TfColours, TfHistory, TfWidget};
@@ -333,17 +333,19 @@ fn draw_shape(painter: &egui::Painter, frame: &PlotFrame, w: &Widget, selected: 
 }
 
 /// The attribute profile (mean, sd per channel) of the voxels whose max-influence landmark
-/// lies under `widget`, and their count.
+/// lies under `widget` in the plot (`shown`, points of a level of `landmarks`), and their
+/// count.
 fn profile(
     volume: &crate::volume::Volume,
-    embedding: &[[f32; 2]],
+    shown: &ShownPoints<'_>,
+    landmarks: usize,
     max_influence: &[u32],
     widget: &Widget,
 ) -> (Vec<(f64, f64)>, usize) {
-    let inside: Vec<bool> = embedding
-        .iter()
-        .map(|&p| widget.shape.contains(p))
-        .collect();
+    let mut inside = vec![false; landmarks];
+    for l in shown.inside(&widget.shape) {
+        inside[l as usize] = true;
+    }
     let d = volume.channel_count();
     let attrs = volume.attributes_slice();
     let mut sum = vec![0.0f64; d];
@@ -417,6 +419,8 @@ fn overlay(
     let current: Vec<Widget> = list.iter().map(|(_, w)| w.widget.clone()).collect();
     let data = levels.get(level);
     let mut replace: Option<Vec<Widget>> = None;
+    // Started after the window is drawn (the plot borrows the drill-down state).
+    let mut start_drill: Option<(Vec<u32>, Vec<crate::tf::Rgba>)> = None;
 
     let height = (ctx.content_rect().height() - 24.0).max(200.0);
     egui::Window::new("hsne-volume")
@@ -526,14 +530,9 @@ fn overlay(
                     return;
                 };
                 // The points shown: the level's landmarks, or a drill-down's.
-                let (ids, points) = shown_points(&drill, level, &data.embedding);
+                let shown = shown_points(&drill, level, &data.embedding);
                 let drilled = drill.top().filter(|v| v.level == level).is_some();
-                // Per landmark of the level: its position in the plot (NaN when not shown).
-                let mut positions = vec![[f32::NAN; 2]; data.embedding.len()];
-                for (&l, &p) in ids.iter().zip(points) {
-                    positions[l as usize] = p;
-                }
-                let Ok(bounds) = Bounds::of_points(points) else {
+                let Ok(bounds) = Bounds::of_points(shown.points) else {
                     ui.label("this embedding has no extent");
                     return;
                 };
@@ -616,7 +615,7 @@ fn overlay(
                 let attrs = volume.0.attributes_slice();
                 let d = volume.0.channel_count();
                 let original = data.maps.landmarks.original_voxel();
-                for (&l, &p) in ids.iter().zip(points) {
+                for (l, p) in shown.iter() {
                     let l = l as usize;
                     let c = match state.point_colour {
                         PointColour::Tf => colours
@@ -799,18 +798,13 @@ fn overlay(
                             && !drill.busy()
                             && ui.button("drill down into the selection").clicked()
                         {
-                            let sel: Vec<u32> = ids
-                                .iter()
-                                .zip(points)
-                                .filter(|(_, p)| w.widget.shape.contains(**p))
-                                .map(|(&l, _)| l)
-                                .collect();
+                            let sel = shown.inside(&w.widget.shape);
                             let shown_colours = if colours.level == level {
                                 colours.landmark_colours.clone()
                             } else {
                                 data.landmark_colours.clone()
                             };
-                            drill.start(&levels, level, sel, shown_colours);
+                            start_drill = Some((sel, shown_colours));
                         }
                         if ui.button("delete selected widget").clicked() {
                             history.push(level, current.clone());
@@ -883,8 +877,13 @@ fn overlay(
                         *pe != *e || *pw != w.widget || *pl != level
                     });
                     if stale {
-                        let (stats, n) =
-                            profile(&volume.0, &positions, &data.maps.max_influence, &w.widget);
+                        let (stats, n) = profile(
+                            &volume.0,
+                            &shown,
+                            data.embedding.len(),
+                            &data.maps.max_influence,
+                            &w.widget,
+                        );
                         state.profile = Some((*e, w.widget.clone(), level, stats, n));
                     }
                     if let Some((_, _, _, stats, n)) = &state.profile {
@@ -970,6 +969,9 @@ fn overlay(
                 }
             }
         });
+    if let Some((selected, shown_colours)) = start_drill {
+        drill.start(&levels, level, selected, shown_colours);
+    }
     if let Some(next) = replace {
         set_widgets(&mut commands, all_entities, &next);
         state.selected = None;

@@ -299,13 +299,8 @@ fn run_script(
                 exit.write(AppExit::error());
                 return;
             };
-            let (ids, points) = shown_points(&drill, renderer.level, &data.embedding);
-            let selected: Vec<u32> = ids
-                .iter()
-                .zip(points)
-                .filter(|(_, p)| top.widget.shape.contains(**p))
-                .map(|(&l, _)| l)
-                .collect();
+            let selected =
+                shown_points(&drill, renderer.level, &data.embedding).inside(&top.widget.shape);
             let shown_colours = if colours.level == renderer.level {
                 colours.landmark_colours.clone()
             } else {

@@ -11,7 +11,7 @@
 //! colours become its base and the old widgets (in the old embedding's coordinates) move to
 //! the undo history.
 
-use super::level::{Levels, RendererMode};
+use super::level::{LevelData, Levels, RendererMode};
 use crate::tf::carry::{carry_colours, SourceMap};
 use crate::tf::labels::LabelTf;
 use crate::tf::{Rgba, TfRaster, TransferFunction, Widget};
@@ -155,23 +155,24 @@ impl Plugin for TfPlugin {
     }
 }
 
-/// The home level's colours: its widgets over its base.
-fn home_colours(
-    data: &super::level::LevelData,
-    base: &TfBase,
-    level: usize,
-    tf: &TransferFunction,
-) -> (Vec<Rgba>, TfRaster) {
+/// The position-mode raster of per-landmark `colours` on `data`'s embedding (the level's own
+/// raster if it cannot be made).
+fn raster_of(data: &LevelData, colours: &[Rgba]) -> TfRaster {
+    LabelTf::raster(&data.embedding, colours, data.raster.width)
+        .unwrap_or_else(|_| data.raster.clone())
+}
+
+/// The home level's per-landmark colours: its widgets over its base.
+fn home_colours(data: &LevelData, base: &TfBase, level: usize, tf: &TransferFunction) -> Vec<Rgba> {
+    let base_colours = base.carried.get(&level).unwrap_or(&data.landmark_colours);
+    tf.colours_over(&data.embedding, base_colours)
+}
+
+/// The home level's raster: its widgets painted over its base raster.
+fn home_raster(data: &LevelData, base: &TfBase, level: usize, tf: &TransferFunction) -> TfRaster {
     match base.carried.get(&level) {
-        Some(c) => {
-            let raster = LabelTf::raster(&data.embedding, c, data.raster.width)
-                .unwrap_or_else(|_| data.raster.clone());
-            (tf.colours_over(&data.embedding, c), tf.raster_over(&raster))
-        }
-        None => (
-            tf.colours_over(&data.embedding, &data.landmark_colours),
-            tf.raster_over(&data.raster),
-        ),
+        Some(c) => tf.raster_over(&raster_of(data, c)),
+        None => tf.raster_over(&data.raster),
     }
 }
 
@@ -206,24 +207,24 @@ fn recompute_colours(
     let drilled = drill.top().filter(|v| v.level == level);
     let (landmark_colours, raster) = if let Some(view) = drilled {
         let c = super::drill::drill_colours(view, data.embedding.len(), &tf);
-        let raster = LabelTf::raster(&data.embedding, &c, data.raster.width)
-            .unwrap_or_else(|_| data.raster.clone());
+        let raster = raster_of(&data, &c);
         (c, raster)
     } else if home == level {
-        home_colours(&data, &base, level, &tf)
+        (
+            home_colours(&data, &base, level, &tf),
+            home_raster(&data, &base, level, &tf),
+        )
     } else {
         let Some(home_data) = levels.get(home) else {
             return;
         };
-        let (home_c, _) = home_colours(&home_data, &base, home, &tf);
         match carry_colours(
-            &home_c,
+            &home_colours(&home_data, &base, home, &tf),
             SourceMap::Landmarks(&home_data.maps.max_influence),
             data.maps.landmarks.original_voxel(),
         ) {
             Ok(c) => {
-                let raster = LabelTf::raster(&data.embedding, &c, data.raster.width)
-                    .unwrap_or_else(|_| data.raster.clone());
+                let raster = raster_of(&data, &c);
                 (c, raster)
             }
             Err(e) => {

@@ -8,7 +8,7 @@ use super::DataArgs;
 use crate::dr::influence::DEFAULT_THRESHOLD;
 use crate::mapping::{CellParams, HnswBackend, HnswParams, LevelMaps, NearestLandmark};
 use crate::mapping::{PositionRule, DEFAULT_GRAPH_K};
-use crate::render::grid::{compose, GridCell};
+use crate::render::grid::{cell_path, compose, format_db, GridCell};
 use crate::render::metrics::{differing_pixel_share, psnr, save_png};
 use crate::render::{render, Camera, Mode, RenderSettings};
 use crate::tf::carry::{carry_tf, SourceMap};
@@ -73,15 +73,6 @@ pub struct CompareArgs {
 struct Colouring {
     landmark_colours: Vec<Rgba>,
     raster: TfRaster,
-}
-
-/// Where a single render of the grid is written.
-pub fn cell_path(grid: &Path, level: usize, mode: &str) -> PathBuf {
-    let stem = grid
-        .file_stem()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "compare".into());
-    grid.with_file_name(format!("{stem}-level{level}-{mode}.png"))
 }
 
 /// Runs `compare`.
@@ -275,13 +266,4 @@ pub fn run(args: &CompareArgs) -> Result<()> {
         println!("{}", serde_json::to_string_pretty(&out)?);
     }
     Ok(())
-}
-
-/// A PSNR for a caption: "∞ dB" for identical images.
-pub fn format_db(p: f64) -> String {
-    if p.is_finite() {
-        format!("{p:.1} dB")
-    } else {
-        "∞ dB (identical)".into()
-    }
 }

@@ -115,6 +115,24 @@ pub fn compose(cells: &[GridCell], columns: usize) -> Result<RgbImage, RenderErr
     Ok(out)
 }
 
+/// Where a single render of the grid is written.
+pub fn cell_path(grid: &std::path::Path, level: usize, mode: &str) -> std::path::PathBuf {
+    let stem = grid
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "compare".into());
+    grid.with_file_name(format!("{stem}-level{level}-{mode}.png"))
+}
+
+/// A PSNR for a caption: "∞ dB" for identical images.
+pub fn format_db(p: f64) -> String {
+    if p.is_finite() {
+        format!("{p:.1} dB")
+    } else {
+        "∞ dB (identical)".into()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -19,6 +19,7 @@ use super::tf::TfColours;
 use super::volume::{DisplayedChannel, LoadedVolume};
 use crate::mapping::CellParams;
 use crate::render::cpu::corrected;
+use crate::tf::{Rgba, TfRaster};
 use crate::volume::Volume;
 use bevy::asset::{uuid_handle, RenderAssetUsages};
 use bevy::mesh::MeshVertexBufferLayoutRef;
@@ -263,7 +264,7 @@ impl Upload {
     fn full(
         volume: &Volume,
         level: &LevelData,
-        tf: &TfColours,
+        tf: Option<&TfColours>,
         step: f32,
         cell: CellParams,
     ) -> Self {
@@ -296,42 +297,38 @@ impl Upload {
         }
     }
 
-    /// The colour table of `mode`: the TF's per-landmark RGBA (full) or its raster
-    /// (position), opacity corrected for the step; the level's own colours until the TF has
-    /// been computed for it.
+    /// What colours `level`: the TF's per-landmark RGBA and raster when `tf` (computed for
+    /// this level) is given, the level's own colours until then.
+    fn colours<'a>(level: &'a LevelData, tf: Option<&'a TfColours>) -> (&'a [Rgba], &'a TfRaster) {
+        match tf {
+            Some(TfColours {
+                landmark_colours,
+                raster: Some(r),
+                ..
+            }) => (landmark_colours, r),
+            _ => (&level.landmark_colours, &level.raster),
+        }
+    }
+
+    /// The colour table of `mode`: per-landmark RGBA (full) or the raster's texels
+    /// (position), opacity corrected for the step.
     fn colour_table(
         mode: RenderMode,
         level: &LevelData,
-        tf: &TfColours,
+        tf: Option<&TfColours>,
         step: f32,
     ) -> ShaderBuffer {
-        let texels: Vec<[f32; 4]> = match mode {
-            RenderMode::Full if tf.landmark_colours.len() == level.embedding.len() => tf
-                .landmark_colours
-                .iter()
-                .map(|&c| corrected(c, step))
-                .collect(),
-            RenderMode::Full => level
-                .landmark_colours
-                .iter()
-                .map(|&c| corrected(c, step))
-                .collect(),
-            _ => {
-                let r = match &tf.raster {
-                    Some(r) if tf.landmark_colours.len() == level.embedding.len() => r,
-                    _ => &level.raster,
-                };
-                r.texels.iter().map(|&c| corrected(c, step)).collect()
-            }
+        let (landmarks, raster) = Self::colours(level, tf);
+        let source = match mode {
+            RenderMode::Full => landmarks,
+            _ => &raster.texels,
         };
+        let texels: Vec<[f32; 4]> = source.iter().map(|&c| corrected(c, step)).collect();
         buffer(&texels)
     }
 
-    fn position(level: &LevelData, tf: &TfColours, step: f32) -> Self {
-        let r = match &tf.raster {
-            Some(r) if tf.landmark_colours.len() == level.embedding.len() => r,
-            _ => &level.raster,
-        };
+    fn position(level: &LevelData, tf: Option<&TfColours>, step: f32) -> Self {
+        let (_, r) = Self::colours(level, tf);
         Self {
             voxel_data: buffer(&level.voxel_positions),
             colour_table: Self::colour_table(RenderMode::Position, level, tf, step),
@@ -426,7 +423,7 @@ pub fn rebuild_volume_material(
             && tf.level == renderer.level
         {
             if let Some(level) = levels.get(renderer.level) {
-                let table = Upload::colour_table(renderer.mode, &level, &tf, march.step);
+                let table = Upload::colour_table(renderer.mode, &level, Some(&tf), march.step);
                 for handle in &boxes {
                     if let Some(mut m) = materials.get_mut(&handle.0) {
                         m.colour_table = buffers.add(table.clone());
@@ -438,6 +435,8 @@ pub fn rebuild_volume_material(
         return;
     }
     let vol = &volume.0;
+    // The TF's colours, when they were computed for the level shown.
+    let tf_here = (tf.level == renderer.level).then_some(&*tf);
     let cell = CellParams {
         beam: nn.0.beam.clamp(1, crate::mapping::MAX_BEAM),
         ..nn.0
@@ -446,8 +445,8 @@ pub fn rebuild_volume_material(
         RenderMode::Channel => Ok(Upload::channel(vol, channel.0)),
         mode => match levels.request(renderer.level) {
             Some(level) => Ok(match mode {
-                RenderMode::Full => Upload::full(vol, &level, &tf, march.step, cell),
-                _ => Upload::position(&level, &tf, march.step),
+                RenderMode::Full => Upload::full(vol, &level, tf_here, march.step, cell),
+                _ => Upload::position(&level, tf_here, march.step),
             }),
             None => match levels.state(renderer.level) {
                 LevelState::Failed(e) => Err(anyhow::anyhow!(e)),
