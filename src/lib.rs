@@ -14,6 +14,7 @@ pub mod cli;
 pub mod dr;
 pub mod mapping;
 pub mod render;
+pub mod report;
 pub mod tf;
 pub mod volume;
 
