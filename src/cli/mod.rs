@@ -1,5 +1,6 @@
 //! The `hsne-volume` command line: each subcommand is a thin call into the core.
 
+pub mod bench;
 pub mod compare;
 mod data;
 mod info;
@@ -44,6 +45,9 @@ enum Command {
     Render(render::RenderArgs),
     /// Render the same view for several levels × modes (CPU, headless) into a labelled grid.
     Compare(compare::CompareArgs),
+    /// Measure everything the thesis measured (and the speed–accuracy trade) on the phantom,
+    /// and write a Markdown report, CSV tables and PNG charts.
+    Bench(bench::BenchArgs),
     /// Open the viewer (the default when no subcommand is given).
     View(ViewArgs),
 }
@@ -176,6 +180,7 @@ pub fn run() -> Result<()> {
         Some(Command::Preprocess(args)) => preprocess::run(&args),
         Some(Command::Render(args)) => render::run(&args),
         Some(Command::Compare(args)) => compare::run(&args),
+        Some(Command::Bench(args)) => bench::run(&args),
         Some(Command::View(args)) => view(args),
         None => view(cli.view),
     }

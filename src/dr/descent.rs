@@ -49,7 +49,9 @@ pub struct DescentParams {
 }
 
 fn default_trees() -> usize {
-    2
+    // Measured on the 96³ × 26 phantom (k = 90, 2 cores): 4 trees 132 s at recall 0.968,
+    // 2 trees 142 s at 0.959; the better start saves more descent than the leaves cost.
+    4
 }
 
 fn default_leaf_size() -> usize {
@@ -316,6 +318,81 @@ fn tree_build(
     (out_nbr, out_dist, rounds)
 }
 
+/// The points one descent step has already seen: a small open-addressing hash set that is
+/// cleared by undoing its own insertions, so its cost does not grow with the input the way an
+/// n-sized mark array's cache misses do. Membership is all it answers, so results do not
+/// depend on it.
+struct SeenSet {
+    slots: Vec<u32>,
+    used: Vec<usize>,
+}
+
+impl SeenSet {
+    const EMPTY: u32 = u32::MAX;
+
+    fn new() -> Self {
+        Self {
+            slots: vec![Self::EMPTY; 1 << 12],
+            used: Vec::new(),
+        }
+    }
+
+    fn clear(&mut self) {
+        for &s in &self.used {
+            self.slots[s] = Self::EMPTY;
+        }
+        self.used.clear();
+    }
+
+    /// Inserts `x`; false when it was already there.
+    #[inline]
+    fn insert(&mut self, x: u32) -> bool {
+        if 2 * (self.used.len() + 1) > self.slots.len() {
+            self.grow();
+        }
+        let mask = self.slots.len() - 1;
+        let mut s = (x.wrapping_mul(0x9E37_79B1) as usize) & mask;
+        loop {
+            match self.slots[s] {
+                Self::EMPTY => {
+                    self.slots[s] = x;
+                    self.used.push(s);
+                    return true;
+                }
+                y if y == x => return false,
+                _ => s = (s + 1) & mask,
+            }
+        }
+    }
+
+    fn grow(&mut self) {
+        let keys: Vec<u32> = self.used.iter().map(|&s| self.slots[s]).collect();
+        self.slots = vec![Self::EMPTY; self.slots.len() * 2];
+        self.used.clear();
+        for x in keys {
+            self.insert(x);
+        }
+    }
+}
+
+/// Hints the CPU to fetch `data[at..]` into cache (no effect on results).
+#[inline(always)]
+fn prefetch(data: &[f32], at: usize) {
+    #[cfg(target_arch = "x86_64")]
+    if at < data.len() {
+        // SAFETY: the pointer is in bounds; prefetching never faults or writes.
+        unsafe {
+            use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
+            _mm_prefetch(data.as_ptr().add(at) as *const i8, _MM_HINT_T0);
+            if at + 16 < data.len() {
+                _mm_prefetch(data.as_ptr().add(at + 16) as *const i8, _MM_HINT_T0);
+            }
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = (data, at);
+}
+
 /// (squared distance, index) entries of one row.
 type Entries = Vec<(f32, u32)>;
 
@@ -390,13 +467,14 @@ fn rounds(
             .zip(next_fresh.par_chunks_mut(k))
             .enumerate()
             .map_init(
-                || (vec![u32::MAX; n], Vec::new(), Vec::new()),
-                |(stamp, cand, scored), (p, ((out_nbr, out_dist), out_fresh))| {
+                || (SeenSet::new(), Vec::new(), Vec::new()),
+                |(seen, cand, scored), (p, ((out_nbr, out_dist), out_fresh))| {
                     let own = &nbr_ref[p * k..(p + 1) * k];
                     let own_dist = &dist_ref[p * k..(p + 1) * k];
-                    stamp[p] = p as u32;
+                    seen.clear();
+                    seen.insert(p as u32);
                     for &q in own {
-                        stamp[q as usize] = p as u32;
+                        seen.insert(q);
                     }
                     cand.clear();
                     // A point of p's own leaf that is not in p's row never can be: the row
@@ -411,11 +489,7 @@ fn rounds(
                         let row = &nbr_ref[q * k..q * k + sample];
                         let fr = &fresh_ref[q * k..q * k + sample];
                         for (&c, &f) in row.iter().zip(fr) {
-                            if (!only_fresh || f)
-                                && !(lo..hi).contains(&c)
-                                && stamp[c as usize] != p as u32
-                            {
-                                stamp[c as usize] = p as u32;
+                            if (!only_fresh || f) && !(lo..hi).contains(&c) && seen.insert(c) {
                                 cand.push(c);
                             }
                         }
@@ -432,11 +506,21 @@ fn rounds(
                     // Only candidates that beat the current k-th neighbour can enter the row.
                     let worst = (own_dist[k - 1], own[k - 1]);
                     scored.clear();
-                    scored.extend(
-                        cand.iter()
-                            .map(|&c| (sq_dist(point(p), point(c as usize)), c))
-                            .filter(|e| cmp(e, &worst).is_lt()),
-                    );
+                    // Candidates lie anywhere in memory: ask for rows a few ahead so their
+                    // loads overlap with the distances being computed.
+                    const AHEAD: usize = 8;
+                    for &c in cand.iter().take(AHEAD) {
+                        prefetch(data, c as usize * d);
+                    }
+                    for (i, &c) in cand.iter().enumerate() {
+                        if let Some(&next) = cand.get(i + AHEAD) {
+                            prefetch(data, next as usize * d);
+                        }
+                        let e = (sq_dist(point(p), point(c as usize)), c);
+                        if cmp(&e, &worst).is_lt() {
+                            scored.push(e);
+                        }
+                    }
                     scored.sort_unstable_by(cmp);
                     // Merge the sorted candidates into the sorted row, keeping k.
                     let (mut i, mut j, mut changed) = (0, 0, 0);

@@ -128,6 +128,9 @@ fn exact_row(data: &[f32], d: usize, n: usize, k: usize, i: usize) -> Vec<(f32, 
         all.truncate(k);
     }
     all.sort_unstable_by(by);
+    // The row is kept: give back the n − k entries it no longer needs (at N = 4096 the
+    // retained capacity was 134 MB, 40× the graph itself).
+    all.shrink_to_fit();
     all
 }
 

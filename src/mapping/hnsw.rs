@@ -81,6 +81,13 @@ impl<'a> HnswBackend<'a> {
     }
 }
 
+impl HnswBackend<'_> {
+    /// Sets the search beam width (at least 1), so one index serves several ef values.
+    pub fn set_ef(&mut self, ef: usize) {
+        self.ef = ef.max(1);
+    }
+}
+
 impl NearestLandmark for HnswBackend<'_> {
     fn name(&self) -> &'static str {
         "hnsw"

@@ -1,5 +1,78 @@
-//! Peak resident memory of this process, read from Linux's /proc. Elsewhere there is no
-//! reading and reports say so instead of inventing one.
+//! Memory of this process: heap bytes counted by [`CountingAllocator`] (exact, when the binary
+//! installs it), and resident memory read from Linux's /proc. Where neither is available there
+//! is no reading and reports say so instead of inventing one.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+static CURRENT: AtomicUsize = AtomicUsize::new(0);
+static PEAK: AtomicUsize = AtomicUsize::new(0);
+
+/// The system allocator, counting live heap bytes and their peak. Install it with
+/// `#[global_allocator]`; freed memory then counts as freed even where the C allocator keeps
+/// it resident, so stage peaks are the stage's own.
+pub struct CountingAllocator;
+
+fn grew(by: usize) {
+    let now = CURRENT.fetch_add(by, Ordering::Relaxed) + by;
+    PEAK.fetch_max(now, Ordering::Relaxed);
+}
+
+// SAFETY: every call is forwarded unchanged to `System`; only counters are added.
+unsafe impl GlobalAlloc for CountingAllocator {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        let p = unsafe { System.alloc(layout) };
+        if !p.is_null() {
+            grew(layout.size());
+        }
+        p
+    }
+
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        let p = unsafe { System.alloc_zeroed(layout) };
+        if !p.is_null() {
+            grew(layout.size());
+        }
+        p
+    }
+
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) };
+        CURRENT.fetch_sub(layout.size(), Ordering::Relaxed);
+    }
+
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        let p = unsafe { System.realloc(ptr, layout, new_size) };
+        if !p.is_null() {
+            if new_size >= layout.size() {
+                grew(new_size - layout.size());
+            } else {
+                CURRENT.fetch_sub(layout.size() - new_size, Ordering::Relaxed);
+            }
+        }
+        p
+    }
+}
+
+/// Live heap bytes; `None` unless [`CountingAllocator`] is the global allocator.
+pub fn heap_bytes() -> Option<u64> {
+    let peak = PEAK.load(Ordering::Relaxed);
+    (peak > 0).then(|| CURRENT.load(Ordering::Relaxed) as u64)
+}
+
+/// Peak live heap bytes since the start or the last [`reset_heap_peak`]; `None` unless
+/// [`CountingAllocator`] is the global allocator.
+pub fn heap_peak_bytes() -> Option<u64> {
+    let peak = PEAK.load(Ordering::Relaxed);
+    (peak > 0).then_some(peak as u64)
+}
+
+/// Starts a new heap peak from the live bytes now.
+pub fn reset_heap_peak() {
+    if PEAK.load(Ordering::Relaxed) > 0 {
+        PEAK.store(CURRENT.load(Ordering::Relaxed).max(1), Ordering::Relaxed);
+    }
+}
 
 /// Peak resident set size (VmHWM) in bytes since the process started or since the last
 /// [`reset_peak`]; `None` where /proc is unavailable.

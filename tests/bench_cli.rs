@@ -1,0 +1,149 @@
+//! `hsne-volume bench --size tiny`, CI's smoke run of the benchmark: every table, CSV and chart
+//! is written and holds measurements that make sense; bad options fail cleanly.
+
+mod common;
+
+use std::path::Path;
+
+fn csv(dir: &Path, name: &str) -> Vec<Vec<String>> {
+    let text = std::fs::read_to_string(dir.join(format!("{name}.csv")))
+        .unwrap_or_else(|e| panic!("{name}.csv: {e}"));
+    // The tables quote no cell that this test reads, so a plain split is enough for checks;
+    // the column count is checked on unquoted rows only.
+    let rows: Vec<Vec<String>> = text
+        .lines()
+        .map(|l| l.split(',').map(str::to_string).collect())
+        .collect();
+    assert!(rows.len() >= 2, "{name}.csv has no data rows");
+    let width = rows[0].len();
+    for r in &rows {
+        if !r.iter().any(|c| c.starts_with('"')) {
+            assert_eq!(r.len(), width, "{name}.csv row {r:?}");
+        }
+    }
+    rows
+}
+
+fn column(rows: &[Vec<String>], name: &str) -> usize {
+    rows[0]
+        .iter()
+        .position(|c| c == name)
+        .unwrap_or_else(|| panic!("no column {name:?} in {:?}", rows[0]))
+}
+
+/// The leading number of a cell such as "0.123 (1 run)".
+fn number(cell: &str) -> f64 {
+    cell.split_whitespace()
+        .next()
+        .and_then(|v| v.trim_end_matches('×').parse().ok())
+        .unwrap_or_else(|| panic!("no number in {cell:?}"))
+}
+
+#[test]
+fn tiny_benchmark_writes_a_complete_report() {
+    let dir = common::tempdir();
+    let out = dir.path().join("report");
+    let cache = dir.path().join("cache");
+    let run = common::run(&[
+        "bench",
+        "--size",
+        "tiny",
+        "--out",
+        out.to_str().unwrap(),
+        "--cache",
+        cache.to_str().unwrap(),
+    ]);
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(run.status.success(), "{stderr}");
+
+    let report = std::fs::read_to_string(out.join("report.md")).unwrap();
+    for heading in [
+        "Hierarchy build",
+        "Points per embedding",
+        "Index construction",
+        "Frame time per scale",
+        "Speed–accuracy trade",
+        "Preprocessing against voxel count",
+        "threads: ",
+        "machine: ",
+    ] {
+        assert!(report.contains(heading), "report lacks {heading:?}");
+    }
+    for chart in ["points", "index", "frames", "trade", "scaling"] {
+        let img = image::open(out.join(format!("{chart}.png")))
+            .unwrap_or_else(|e| panic!("{chart}.png: {e}"))
+            .to_rgb8();
+        let inked = img.pixels().filter(|p| p.0 != [255, 255, 255]).count();
+        assert!(inked > 2000, "{chart}.png is nearly blank ({inked} pixels)");
+        assert!(report.contains(&format!("({chart}.png)")));
+    }
+
+    // Hierarchy: positive stage times, a total, and a memory reading.
+    let h = csv(&out, "hierarchy");
+    let total = h.iter().find(|r| r[0] == "total").expect("total row");
+    assert!(number(&total[1]) > 0.0);
+    assert!(number(&total[2]) > 0.0, "peak memory {total:?}");
+
+    // Points: the flat baseline has every voxel (20³) and levels shrink.
+    let e = csv(&out, "embeddings");
+    let points: Vec<f64> = e[1..].iter().map(|r| number(&r[1])).collect();
+    assert_eq!(points[0], 8000.0, "{e:?}");
+    assert!(points.windows(2).all(|w| w[1] < w[0]), "{points:?}");
+
+    // Trade: exact is identical to itself; every full-data agreement is a share; the
+    // cell backend agrees with exact on most samples; position mode is fastest.
+    let t = csv(&out, "trade");
+    let (mode, backend, agree, vs_exact) = (
+        column(&t, "mode"),
+        column(&t, "backend"),
+        column(&t, "sample agreement vs exact"),
+        column(&t, "PSNR vs exact (dB)"),
+    );
+    let exact: Vec<&Vec<String>> = t.iter().filter(|r| r[backend] == "exact").collect();
+    assert_eq!(exact.len(), 3, "one exact row per level: {t:?}");
+    assert!(exact.iter().all(|r| r[vs_exact].starts_with('∞')));
+    for r in t[1..]
+        .iter()
+        .filter(|r| r[mode] == "full" && r[agree] != "—")
+    {
+        let a = number(&r[agree]);
+        assert!((0.0..=1.0).contains(&a), "{r:?}");
+    }
+    let cell: Vec<f64> = t
+        .iter()
+        .filter(|r| r[backend].starts_with("cell beam"))
+        .map(|r| number(&r[agree]))
+        .collect();
+    assert_eq!(cell.len(), 6, "beams 8 and 16 on three levels: {t:?}");
+    assert!(cell.iter().all(|&a| a > 0.9), "cell agreement {cell:?}");
+
+    // Scaling: three sizes and a fitted exponent per stage.
+    let s = csv(&out, "scaling");
+    assert_eq!(s.len(), 1 + 3 + 1, "{s:?}");
+    let fit = s.last().unwrap();
+    assert_eq!(fit[0], "fitted exponent");
+    assert!(fit[1].starts_with("e = "), "{fit:?}");
+}
+
+#[test]
+fn bad_benchmark_options_fail_cleanly() {
+    let dir = common::tempdir();
+    let out = dir.path().join("r");
+    let o = out.to_str().unwrap();
+    common::assert_clean_failure(
+        &common::run(&["bench", "--size", "tiny", "--runs", "0", "--out", o]),
+        "--runs must be at least 1",
+    );
+    common::assert_clean_failure(
+        &common::run(&["bench", "--size", "tiny", "--ef", "0", "--out", o]),
+        "--ef",
+    );
+    common::assert_clean_failure(
+        &common::run(&["bench", "--size", "tiny", "--cell-beam", "33", "--out", o]),
+        "--cell-beam values must lie in 1..=32",
+    );
+    common::assert_clean_failure(
+        &common::run(&["bench", "--size", "tiny", "--scaling", "big", "--out", o]),
+        "--scaling takes cube edges",
+    );
+}
