@@ -465,6 +465,8 @@ struct Config<'a> {
 }
 
 /// Runs `bench`.
+// Scales index the hierarchy, its levels and the embeddings alike.
+#[allow(clippy::needless_range_loop)]
 pub fn run(args: &BenchArgs) -> Result<()> {
     if let Some(t) = args.threads {
         rayon::ThreadPoolBuilder::new()
