@@ -8,20 +8,32 @@ use std::path::Path;
 fn csv(dir: &Path, name: &str) -> Vec<Vec<String>> {
     let text = std::fs::read_to_string(dir.join(format!("{name}.csv")))
         .unwrap_or_else(|e| panic!("{name}.csv: {e}"));
-    // The tables quote no cell that this test reads, so a plain split is enough for checks;
-    // the column count is checked on unquoted rows only.
-    let rows: Vec<Vec<String>> = text
-        .lines()
-        .map(|l| l.split(',').map(str::to_string).collect())
-        .collect();
+    let rows: Vec<Vec<String>> = text.lines().map(split_csv_line).collect();
     assert!(rows.len() >= 2, "{name}.csv has no data rows");
     let width = rows[0].len();
     for r in &rows {
-        if !r.iter().any(|c| c.starts_with('"')) {
-            assert_eq!(r.len(), width, "{name}.csv row {r:?}");
-        }
+        assert_eq!(r.len(), width, "{name}.csv row {r:?}");
     }
     rows
+}
+
+/// One CSV line (RFC 4180 quoting, no line breaks inside fields) into its fields.
+fn split_csv_line(line: &str) -> Vec<String> {
+    let (mut fields, mut field, mut quoted) = (Vec::new(), String::new(), false);
+    let mut chars = line.chars().peekable();
+    while let Some(c) = chars.next() {
+        match (c, quoted) {
+            ('"', true) if chars.peek() == Some(&'"') => {
+                field.push('"');
+                chars.next();
+            }
+            ('"', _) => quoted = !quoted,
+            (',', false) => fields.push(std::mem::take(&mut field)),
+            _ => field.push(c),
+        }
+    }
+    fields.push(field);
+    fields
 }
 
 fn column(rows: &[Vec<String>], name: &str) -> usize {
@@ -48,6 +60,8 @@ fn tiny_benchmark_writes_a_complete_report() {
         "bench",
         "--size",
         "tiny",
+        "--trade-image",
+        "40x36",
         "--out",
         out.to_str().unwrap(),
         "--cache",
@@ -89,6 +103,16 @@ fn tiny_benchmark_writes_a_complete_report() {
     let points: Vec<f64> = e[1..].iter().map(|r| number(&r[1])).collect();
     assert_eq!(points[0], 8000.0, "{e:?}");
     assert!(points.windows(2).all(|w| w[1] < w[0]), "{points:?}");
+
+    // Index: every level's maps say how they were searched (brute force at this size).
+    let i = csv(&out, "index");
+    let search = column(&i, "maps search");
+    assert_eq!(i[1][search], "—", "the flat baseline has no maps: {i:?}");
+    assert!(i[2..].iter().all(|r| r[search] == "exact"), "{i:?}");
+    assert!(
+        report.contains("40×36 pixels"),
+        "trade frames at --trade-image"
+    );
 
     // Trade: exact is identical to itself; every full-data agreement is a share; the
     // cell backend agrees with exact on most samples; position mode is fastest.

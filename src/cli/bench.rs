@@ -122,6 +122,11 @@ pub struct BenchArgs {
     /// Image size of every frame, WIDTHxHEIGHT (default 128x128, tiny 48x48).
     #[arg(long, value_parser = super::data::parse_size)]
     image: Option<(u32, u32)>,
+    /// Image size of the labels-TF trade frames and their exact reference, WIDTHxHEIGHT
+    /// (default: --image). The reference is brute force over every landmark per sample, so
+    /// at the thesis size a smaller trade image keeps it affordable.
+    #[arg(long, value_parser = super::data::parse_size)]
+    trade_image: Option<(u32, u32)>,
     /// Step between samples, in voxels.
     #[arg(long, default_value_t = crate::render::cpu::DEFAULT_STEP)]
     step: f32,
@@ -493,6 +498,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         bail!("--runs must be at least 1");
     }
     let (w, h) = args.image.unwrap_or(args.size.image());
+    let (tw, th) = args.trade_image.unwrap_or((w, h));
     let scaling: Vec<usize> = match &args.scaling {
         Some(v) if v.len() == 1 && v[0] == "none" => Vec::new(),
         Some(v) => v
@@ -716,6 +722,8 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         record_samples: false,
     };
     let tf_settings = RenderSettings {
+        width: tw,
+        height: th,
         early_termination: crate::render::cpu::DEFAULT_EARLY_TERMINATION,
         ..empty_settings
     };
@@ -727,14 +735,20 @@ pub fn run(args: &BenchArgs) -> Result<()> {
             "points",
             "HNSW over the points (s)",
             "cell backend maps (s)",
+            "maps search",
             THESIS_HARDWARE,
         ],
     );
     index_t.note = format!(
         "HNSW: hnsw_rs, M = 16, ef_construction = 200, parallel insert on {threads} threads, \
-         as the thesis's ANN index. Cell backend maps: the exact nearest landmark of every voxel \
-         and cell centre and the landmark search graph (brute force, parallel). Median \
-         (min–max, runs) of up to {runs} runs."
+         as the thesis's ANN index. Cell backend maps: the nearest landmark of every voxel \
+         and cell centre, the max-influence landmark and the landmark search graph: brute \
+         force (exact) up to {pairs:.0e} voxel × landmark pairs, beyond that an NN-descent graph \
+         over the landmarks and seeded graph searches, checked against brute force on {sample} \
+         evenly spaced voxels and cell centres (agreement given as voxels / cell centres). \
+         Median (min–max, runs) of up to {runs} runs.",
+        pairs = crate::mapping::EXACT_MAP_PAIRS,
+        sample = crate::mapping::MAP_VERIFY_SAMPLE,
     );
     let mut frame_t = Table::new(
         "frames",
@@ -773,7 +787,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     );
     trade_t.note = format!(
         "The labels TF (one colour per ground-truth class of each landmark's own voxel), \
-         early ray termination at {}; {w}×{h} pixels. Exact is the full-data reference of its \
+         early ray termination at {}; {tw}×{th} pixels. Exact is the full-data reference of its \
          level (brute force over the landmarks); ground truth colours every sample by the true \
          label of its nearest voxel. Sample agreement: share of samples given the same \
          landmark as exact.",
@@ -828,9 +842,17 @@ pub fn run(args: &BenchArgs) -> Result<()> {
             points.to_string(),
             hnsw_s.describe(3, ""),
             maps.as_ref().map_or(
-                "— (needs a brute-force map over all voxels)".into(),
+                "— (the flat baseline has no landmark maps)".into(),
                 |(s, _)| s.describe(3, ""),
             ),
+            maps.as_ref()
+                .map_or("—".into(), |(_, m)| match &m.verification {
+                    None => "exact".into(),
+                    Some(v) => format!(
+                        "graph: {:.4} / {:.4} (landmark graph recall {:.3})",
+                        v.voxel_agreement, v.cell_agreement, v.graph_recall
+                    ),
+                }),
             opt(thesis_index_seconds(scale), |s| format!("{s:.1}")),
         ]);
         index_bars.push((format!("{name} HNSW"), hnsw_s.median));

@@ -379,6 +379,8 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         "rays_terminated_early": st.terminated_early,
         "ns_per_sample_cpu": st.ns_per_sample(),
         "cell_list_mean_len": cell_lists.as_ref().map(CellLists::mean_len),
+        "level_maps_search": maps.as_ref().map(|m| m.search),
+        "level_maps_verification": maps.as_ref().and_then(|m| m.verification),
         "sample_agreement": reference.get("sample_agreement"),
         "psnr_vs_exact_db": reference.get("psnr_vs_exact_db"),
         "differing_pixel_share_vs_exact": reference.get("differing_pixel_share"),

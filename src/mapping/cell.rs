@@ -35,7 +35,9 @@
 //! voxel centre its answer is exact: the sample then equals that voxel's attributes, whose
 //! exact nearest landmark is a candidate, and every comparison orders by (distance, index)
 //! exactly as the exact backend does; extra candidates and a longer search only add
-//! candidates, so this holds for every setting.
+//! candidates, so this holds for every setting, as long as the per-voxel map is exact (brute
+//! force; searched maps of very large levels miss on a small measured share of voxels,
+//! [`super::MapVerification`]).
 //!
 //! The uniform-cell shortcut: a Voronoi cell of the landmarks is convex, and a trilinear
 //! sample is a convex combination of the corners with non-zero weight, so when all those
@@ -224,6 +226,39 @@ impl Tally for SearchCost {
     fn expansion(&mut self) {
         self.expansions += 1;
     }
+}
+
+/// The nearest landmark of `sample` (padded) that a best-first search with a list of `beam`
+/// entries finds on `graph`, starting from `seeds`; `None` without a seed in range. The level
+/// maps use it where brute force over every landmark would take hours.
+pub fn seeded_search(
+    landmarks: &LandmarkSet,
+    graph: &LandmarkGraph,
+    sample: &[f32],
+    seeds: impl IntoIterator<Item = u32>,
+    beam: usize,
+) -> Option<u32> {
+    let l = landmarks.len();
+    with_stamps(l, |stamps| {
+        let mut seen = stamps.fresh();
+        let mut pool = Pool::new(beam);
+        for cand in seeds.into_iter().filter(|&c| (c as usize) < l) {
+            if seen.insert(cand) {
+                pool.offer(sq_dist(landmarks.row(cand as usize), sample), cand);
+            }
+        }
+        if pool.len == 0 {
+            return None;
+        }
+        while let Some(at) = pool.next_unexpanded() {
+            for &nb in graph.neighbours(at as usize) {
+                if seen.insert(nb) {
+                    pool.offer(sq_dist(landmarks.row(nb as usize), sample), nb);
+                }
+            }
+        }
+        Some(pool.best())
+    })
 }
 
 /// Nearest landmark by corner candidates and a short best-first search on a landmark graph.

@@ -1,12 +1,17 @@
 //! The per-level maps (METHOD.md section 4): nearest landmark of every voxel, the landmark
 //! kNN graph, the max-influence landmark of every voxel and the 2D positions derived from it.
+//! Brute force while voxels × landmarks is affordable, a verified graph search beyond
+//! ([`MapSearch`]).
 
+use super::cell::seeded_search;
 use super::{
     interpolate, sq_dist, CellBackend, CellParams, ExactBackend, LandmarkSet, MappingError,
     VoxelGrid,
 };
 use crate::dr::hsne::LandmarkLevel;
 use crate::dr::influence::{influence_map, InfluenceMap};
+use crate::dr::knn::{self, KnnParams};
+use crate::dr::progress::NoProgress;
 use crate::volume::Volume;
 use rayon::prelude::*;
 use std::time::Instant;
@@ -97,25 +102,7 @@ impl LandmarkGraph {
             .into_par_iter()
             .flat_map_iter(|l| {
                 let near = landmarks.k_nearest(landmarks.row(l), candidates, Some(l as u32));
-                let mut kept: Vec<u32> = Vec::with_capacity(k);
-                let mut dropped: Vec<u32> = Vec::new();
-                for &c in &near {
-                    if kept.len() == k {
-                        break;
-                    }
-                    let dc = sq_dist(landmarks.row(l), landmarks.row(c as usize));
-                    let blocked = kept.iter().any(|&s| {
-                        sq_dist(landmarks.row(s as usize), landmarks.row(c as usize)) < dc
-                    });
-                    if blocked {
-                        dropped.push(c);
-                    } else {
-                        kept.push(c);
-                    }
-                }
-                let fill = k - kept.len();
-                kept.extend(dropped.into_iter().take(fill));
-                kept
+                diversify(landmarks, l, &near, k)
             })
             .collect();
         Self {
@@ -123,6 +110,40 @@ impl LandmarkGraph {
             rows: landmarks.len(),
             neighbours,
         }
+    }
+
+    /// The plain graph (`k` nearest) and the diversified one (`search_k` of the candidates)
+    /// from approximate candidate lists `candidates` (L × `c`, nearest first, self excluded),
+    /// for levels too large for brute force.
+    pub fn from_candidates(
+        landmarks: &LandmarkSet,
+        candidates: &[u32],
+        c: usize,
+        k: usize,
+        search_k: usize,
+    ) -> (Self, Self) {
+        let rows = landmarks.len();
+        let (k, search_k) = (k.min(c), search_k.min(c));
+        let plain = candidates
+            .chunks_exact(c.max(1))
+            .flat_map(|row| row[..k].iter().copied())
+            .collect();
+        let diverse = (0..rows)
+            .into_par_iter()
+            .flat_map_iter(|l| diversify(landmarks, l, &candidates[l * c..(l + 1) * c], search_k))
+            .collect();
+        (
+            Self {
+                k,
+                rows,
+                neighbours: plain,
+            },
+            Self {
+                k: search_k,
+                rows,
+                neighbours: diverse,
+            },
+        )
     }
 
     /// Neighbours per landmark.
@@ -152,6 +173,30 @@ impl LandmarkGraph {
     }
 }
 
+/// From `near` (landmark `l`'s nearest landmarks, nearest first) keep those not closer to an
+/// already kept one than to `l` itself, then fill the `k` slots with the nearest dropped ones.
+fn diversify(landmarks: &LandmarkSet, l: usize, near: &[u32], k: usize) -> Vec<u32> {
+    let mut kept: Vec<u32> = Vec::with_capacity(k);
+    let mut dropped: Vec<u32> = Vec::new();
+    for &c in near {
+        if kept.len() == k {
+            break;
+        }
+        let dc = sq_dist(landmarks.row(l), landmarks.row(c as usize));
+        let blocked = kept
+            .iter()
+            .any(|&s| sq_dist(landmarks.row(s as usize), landmarks.row(c as usize)) < dc);
+        if blocked {
+            dropped.push(c);
+        } else {
+            kept.push(c);
+        }
+    }
+    let fill = k - kept.len();
+    kept.extend(dropped.into_iter().take(fill));
+    kept
+}
+
 /// The max-influence landmark of every voxel; voxels whose influence row is empty fall back
 /// to their nearest landmark `nearest[v]`.
 pub fn max_influence_map(
@@ -171,6 +216,218 @@ pub fn max_influence_map(
         .zip(nearest)
         .map(|(m, &n)| m.unwrap_or(n))
         .collect())
+}
+
+/// The landmark graphs from an NN-descent over the landmarks' attributes ([`crate::dr::knn`],
+/// deterministic), and that graph's measured recall.
+fn approximate_graphs(
+    volume: &Volume,
+    landmarks: &LandmarkSet,
+    graph_k: usize,
+) -> (LandmarkGraph, LandmarkGraph, LandmarkGraph, f64) {
+    let d = volume.channel_count();
+    let attrs = volume.attributes_slice();
+    let data: Vec<f32> = landmarks
+        .original_voxel()
+        .iter()
+        .flat_map(|&v| attrs[v as usize * d..(v as usize + 1) * d].iter().copied())
+        .collect();
+    let params = KnnParams {
+        k: DEFAULT_SEARCH_CANDIDATES.max(graph_k),
+        ..KnnParams::default()
+    };
+    let (knn, report, _) = knn::build(&data, d, None, &params, &NoProgress);
+    let (graph, search_graph) = LandmarkGraph::from_candidates(
+        landmarks,
+        &knn.neighbours,
+        knn.k,
+        graph_k,
+        DEFAULT_SEARCH_K,
+    );
+    let wide = LandmarkGraph::from_candidates(landmarks, &knn.neighbours, knn.k, knn.k, 1).0;
+    (graph, search_graph, wide, report.recall)
+}
+
+/// Nearest landmark of every voxel by graph search. Each x-row of the grid is one sequential
+/// task (so the result does not depend on threads); a voxel's seeds are the landmark at that
+/// voxel, its max-influence landmark and the answer for the voxel before it in the row.
+fn searched_voxel_map(
+    volume: &Volume,
+    landmarks: &LandmarkSet,
+    graph: &LandmarkGraph,
+    max_influence: Option<Vec<Option<u32>>>,
+) -> Vec<u32> {
+    let n = volume.voxel_count();
+    let mut own = vec![u32::MAX; n];
+    for (l, &v) in landmarks.original_voxel().iter().enumerate() {
+        if own[v as usize] == u32::MAX {
+            own[v as usize] = l as u32;
+        }
+    }
+    let d = volume.channel_count();
+    let attrs = volume.attributes_slice();
+    let x = volume.dims()[0].max(1);
+    let mut out = vec![0u32; n];
+    out.par_chunks_mut(x).enumerate().for_each_init(
+        || vec![0.0f32; landmarks.stride()],
+        |q, (row, answers)| {
+            let mut previous = None;
+            for (i, a) in answers.iter_mut().enumerate() {
+                let v = row * x + i;
+                landmarks.pad_into(&attrs[v * d..(v + 1) * d], q);
+                let influence = max_influence.as_ref().and_then(|m| m[v]);
+                let seeds = [
+                    Some(own[v]),
+                    influence,
+                    previous,
+                    Some((v % landmarks.len()) as u32),
+                ];
+                let id = seeded_search(
+                    landmarks,
+                    graph,
+                    q,
+                    seeds.into_iter().flatten(),
+                    MAP_SEARCH_BEAM,
+                )
+                .unwrap_or(0);
+                *a = id;
+                previous = Some(id);
+            }
+        },
+    );
+    out
+}
+
+/// Most passes of [`refine_voxel_map`] after the first search.
+const MAP_REFINE_PASSES: usize = 3;
+
+/// One more search per voxel seeded by its own answer and those of its 26 grid neighbours in
+/// `previous` (read only, so the pass does not depend on threads), and how many answers
+/// changed. A voxel's true nearest landmark often sits across a class boundary that no graph
+/// edge crosses; a neighbour on the other side has found it.
+fn refine_voxel_map(
+    volume: &Volume,
+    landmarks: &LandmarkSet,
+    graph: &LandmarkGraph,
+    previous: &[u32],
+) -> (Vec<u32>, usize) {
+    let [x, y, z] = volume.dims();
+    let (attrs, d) = (volume.attributes_slice(), volume.channel_count());
+    let mut out = vec![0u32; previous.len()];
+    let changed = out
+        .par_chunks_mut(x.max(1))
+        .enumerate()
+        .map_init(
+            || (vec![0.0f32; landmarks.stride()], Vec::with_capacity(27)),
+            |(q, seeds), (row, answers)| {
+                let (j, k) = (row % y.max(1), row / y.max(1));
+                let mut changed = 0;
+                for (i, a) in answers.iter_mut().enumerate() {
+                    let v = row * x + i;
+                    landmarks.pad_into(&attrs[v * d..(v + 1) * d], q);
+                    seeds.clear();
+                    seeds.push(previous[v]);
+                    for kk in k.saturating_sub(1)..(k + 2).min(z) {
+                        for jj in j.saturating_sub(1)..(j + 2).min(y) {
+                            for ii in i.saturating_sub(1)..(i + 2).min(x) {
+                                seeds.push(previous[ii + x * (jj + y * kk)]);
+                            }
+                        }
+                    }
+                    let id =
+                        seeded_search(landmarks, graph, q, seeds.iter().copied(), MAP_SEARCH_BEAM)
+                            .unwrap_or(previous[v]);
+                    changed += (id != previous[v]) as usize;
+                    *a = id;
+                }
+                changed
+            },
+        )
+        .sum();
+    (out, changed)
+}
+
+/// Nearest landmark of every cell centre (as [`cell_centre_map`]) by graph search seeded by
+/// the eight corners' nearest landmarks and the previous cell's answer in the row.
+fn searched_cell_centre_map(
+    volume: &Volume,
+    landmarks: &LandmarkSet,
+    graph: &LandmarkGraph,
+    voxel_nearest: &[u32],
+) -> Vec<u32> {
+    let grid = VoxelGrid::new(volume.dims());
+    let [x, y, _] = volume.dims();
+    let (attrs, d) = (volume.attributes_slice(), volume.channel_count());
+    let mut out = vec![0u32; volume.voxel_count()];
+    out.par_chunks_mut(x.max(1)).enumerate().for_each_init(
+        || vec![0.0f32; landmarks.stride()],
+        |q, (row, answers)| {
+            let mut previous = None;
+            for (i, a) in answers.iter_mut().enumerate() {
+                let v = row * x + i;
+                let p = [(v % x) as f32, ((v / x) % y) as f32, (v / (x * y)) as f32];
+                let ctx = grid.context(p.map(|c| c + 0.5));
+                interpolate(attrs, d, &ctx, q);
+                let corners = ctx.corners.map(|c| voxel_nearest[c as usize]);
+                let seeds = corners.into_iter().chain(previous);
+                let id = seeded_search(landmarks, graph, q, seeds, MAP_SEARCH_BEAM).unwrap_or(0);
+                *a = id;
+                previous = Some(id);
+            }
+        },
+    );
+    out
+}
+
+/// Brute force on [`MAP_VERIFY_SAMPLE`] evenly spaced voxels and cell centres.
+fn verify(
+    volume: &Volume,
+    landmarks: &LandmarkSet,
+    nearest: &[u32],
+    cell_nearest: &[u32],
+    graph_recall: f64,
+) -> MapVerification {
+    let n = volume.voxel_count();
+    let sample = every_nth_voxel(n, n.div_ceil(MAP_VERIFY_SAMPLE));
+    let exact_voxels = nearest_landmark_map(
+        &sample
+            .iter()
+            .flat_map(|&v| {
+                let d = volume.channel_count();
+                volume.attributes_slice()[v as usize * d..(v as usize + 1) * d].to_vec()
+            })
+            .collect::<Vec<f32>>(),
+        landmarks,
+    );
+    let grid = VoxelGrid::new(volume.dims());
+    let [x, y, _] = volume.dims();
+    let (attrs, d) = (volume.attributes_slice(), volume.channel_count());
+    let exact_cells: Vec<u32> = sample
+        .par_iter()
+        .map_init(
+            || vec![0.0f32; landmarks.stride()],
+            |q, &v| {
+                let v = v as usize;
+                let p = [(v % x) as f32, ((v / x) % y) as f32, (v / (x * y)) as f32];
+                interpolate(attrs, d, &grid.context(p.map(|c| c + 0.5)), q);
+                landmarks.nearest(q).0
+            },
+        )
+        .collect();
+    let share = |exact: &[u32], found: &[u32]| {
+        let same = sample
+            .iter()
+            .zip(exact)
+            .filter(|(&v, &e)| found[v as usize] == e)
+            .count();
+        same as f64 / sample.len().max(1) as f64
+    };
+    MapVerification {
+        sampled: sample.len(),
+        voxel_agreement: share(&exact_voxels, nearest),
+        cell_agreement: share(&exact_cells, cell_nearest),
+        graph_recall,
+    }
 }
 
 /// How a voxel gets its 2D position for the 2D-position renderer.
@@ -258,6 +515,53 @@ pub fn every_nth_voxel(voxels: usize, step: usize) -> Vec<u32> {
     (0..voxels).step_by(step.max(1)).map(|v| v as u32).collect()
 }
 
+/// How [`LevelMaps`] finds nearest landmarks and builds its landmark graphs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum MapSearch {
+    /// Brute force: exact, but voxels × landmarks distances twice (per voxel and per cell
+    /// centre) plus landmarks² for the graphs.
+    Exact,
+    /// An NN-descent graph over the landmarks, then a best-first search per voxel and per cell
+    /// centre seeded by its own landmark, its max-influence landmark and its row neighbour's
+    /// answer; checked against brute force on a sample ([`MapVerification`]).
+    Graph,
+}
+
+/// Up to this many voxel × landmark pairs [`MapSearch::auto`] picks brute force: about 70 s
+/// on 2 cores at the measured 3.35 ns per 26-D distance (both maps).
+pub const EXACT_MAP_PAIRS: f64 = 2.0e10;
+
+/// Entries of the search list when the maps search the landmark graph.
+pub const MAP_SEARCH_BEAM: usize = 16;
+
+/// Voxels (and as many cell centres) checked against brute force after a graph search.
+pub const MAP_VERIFY_SAMPLE: usize = 2000;
+
+impl MapSearch {
+    /// Brute force while `voxels × landmarks` ≤ [`EXACT_MAP_PAIRS`], the graph beyond.
+    pub fn auto(voxels: usize, landmarks: usize) -> Self {
+        if voxels as f64 * landmarks as f64 <= EXACT_MAP_PAIRS {
+            Self::Exact
+        } else {
+            Self::Graph
+        }
+    }
+}
+
+/// How far graph-searched maps are from brute force, measured on evenly spaced samples.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct MapVerification {
+    /// Voxels checked (and as many cell centres).
+    pub sampled: usize,
+    /// Share of the sampled voxels whose nearest landmark equals brute force's.
+    pub voxel_agreement: f64,
+    /// The same for the cell centres.
+    pub cell_agreement: f64,
+    /// Recall of the approximate landmark kNN graph the searches ran on.
+    pub graph_recall: f64,
+}
+
 /// Seconds spent building each map.
 #[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct MapSeconds {
@@ -274,11 +578,11 @@ pub struct MapSeconds {
 pub struct LevelMaps {
     /// The level's landmark rows.
     pub landmarks: LandmarkSet,
-    /// Nearest landmark (attribute space) of every voxel.
+    /// Nearest landmark (attribute space) of every voxel: exact, or searched ([`Self::search`]).
     pub nearest: Vec<u32>,
-    /// Nearest landmark of every trilinear cell's centre ([`cell_centre_map`]).
+    /// Nearest landmark of every trilinear cell's centre ([`cell_centre_map`]), likewise.
     pub cell_nearest: Vec<u32>,
-    /// Exact landmark kNN graph (`graph_k` neighbours).
+    /// Landmark kNN graph (`graph_k` neighbours; exact, or from the approximate graph).
     pub graph: LandmarkGraph,
     /// The cell backend's search graph: [`LandmarkGraph::diversified`] with
     /// [`DEFAULT_SEARCH_K`] neighbours from [`DEFAULT_SEARCH_CANDIDATES`].
@@ -292,6 +596,10 @@ pub struct LevelMaps {
     pub influence: Option<InfluenceMap>,
     /// Build time of each part.
     pub seconds: MapSeconds,
+    /// How the nearest landmarks and graphs were found.
+    pub search: MapSearch,
+    /// For [`MapSearch::Graph`]: agreement with brute force on a sample.
+    pub verification: Option<MapVerification>,
 }
 
 impl LevelMaps {
@@ -320,31 +628,84 @@ impl LevelMaps {
         let clock = Instant::now();
         let influence = influence_map(levels, level, threshold);
         let seconds = clock.elapsed().as_secs_f64();
-        let mut maps = Self::build(volume, &levels[level - 1].original_voxel, None, graph_k)?;
-        maps.attach_influence(influence)?;
+        let original_voxel = &levels[level - 1].original_voxel;
+        let search = MapSearch::auto(volume.voxel_count(), original_voxel.len());
+        let mut maps = Self::build_with(volume, original_voxel, Some(influence), graph_k, search)?;
         maps.seconds.influence += seconds;
         Ok(maps)
     }
 
     /// The maps of the landmarks whose voxels are `original_voxel`; without `influence` the
-    /// max-influence map is the nearest-landmark map.
+    /// max-influence map is the nearest-landmark map. Brute force or graph search by
+    /// [`MapSearch::auto`].
     pub fn build(
         volume: &Volume,
         original_voxel: &[u32],
         influence: Option<InfluenceMap>,
         graph_k: usize,
     ) -> Result<Self, MappingError> {
+        let search = MapSearch::auto(volume.voxel_count(), original_voxel.len());
+        Self::build_with(volume, original_voxel, influence, graph_k, search)
+    }
+
+    /// [`Self::build`] with the search chosen by the caller.
+    pub fn build_with(
+        volume: &Volume,
+        original_voxel: &[u32],
+        influence: Option<InfluenceMap>,
+        graph_k: usize,
+        search: MapSearch,
+    ) -> Result<Self, MappingError> {
         let mut seconds = MapSeconds::default();
         let clock = Instant::now();
         let landmarks = LandmarkSet::from_volume(volume, original_voxel)?;
-        let nearest = nearest_landmark_map(volume.attributes_slice(), &landmarks);
-        let cell_nearest = cell_centre_map(volume, &landmarks);
-        seconds.nearest = clock.elapsed().as_secs_f64();
-        let clock = Instant::now();
-        let graph = LandmarkGraph::exact(&landmarks, graph_k);
-        let search_graph =
-            LandmarkGraph::diversified(&landmarks, DEFAULT_SEARCH_K, DEFAULT_SEARCH_CANDIDATES);
-        seconds.graph = clock.elapsed().as_secs_f64();
+        // One landmark has no graph to search.
+        let search = if landmarks.len() < 2 {
+            MapSearch::Exact
+        } else {
+            search
+        };
+        let (nearest, cell_nearest, graph, search_graph, verification) = match search {
+            MapSearch::Exact => {
+                let nearest = nearest_landmark_map(volume.attributes_slice(), &landmarks);
+                let cell_nearest = cell_centre_map(volume, &landmarks);
+                seconds.nearest = clock.elapsed().as_secs_f64();
+                let clock = Instant::now();
+                let graph = LandmarkGraph::exact(&landmarks, graph_k);
+                let search_graph = LandmarkGraph::diversified(
+                    &landmarks,
+                    DEFAULT_SEARCH_K,
+                    DEFAULT_SEARCH_CANDIDATES,
+                );
+                seconds.graph = clock.elapsed().as_secs_f64();
+                (nearest, cell_nearest, graph, search_graph, None)
+            }
+            MapSearch::Graph => {
+                let (graph, search_graph, wide, recall) =
+                    approximate_graphs(volume, &landmarks, graph_k);
+                seconds.graph = clock.elapsed().as_secs_f64();
+                let clock = Instant::now();
+                let seeds = influence.as_ref().map(|inf| inf.max_influence());
+                let mut nearest = searched_voxel_map(volume, &landmarks, &wide, seeds);
+                for _ in 0..MAP_REFINE_PASSES {
+                    let (next, changed) = refine_voxel_map(volume, &landmarks, &wide, &nearest);
+                    nearest = next;
+                    if changed == 0 {
+                        break;
+                    }
+                }
+                let cell_nearest = searched_cell_centre_map(volume, &landmarks, &wide, &nearest);
+                let verification = verify(volume, &landmarks, &nearest, &cell_nearest, recall);
+                seconds.nearest = clock.elapsed().as_secs_f64();
+                (
+                    nearest,
+                    cell_nearest,
+                    graph,
+                    search_graph,
+                    Some(verification),
+                )
+            }
+        };
         let max_influence = nearest.clone();
         let mut maps = Self {
             landmarks,
@@ -356,6 +717,8 @@ impl LevelMaps {
             fallback_voxels: 0,
             influence: None,
             seconds,
+            search,
+            verification,
         };
         if let Some(inf) = influence {
             maps.attach_influence(inf)?;

@@ -20,15 +20,16 @@ mod exact;
 mod hnsw;
 mod maps;
 
-pub use cell::{CellBackend, CellParams, SearchCost, MAX_BEAM};
+pub use cell::{seeded_search, CellBackend, CellParams, SearchCost, MAX_BEAM};
 pub use cell_list::{CellListBackend, CellLists};
 pub use error::MappingError;
 pub use exact::ExactBackend;
 pub use hnsw::{HnswBackend, HnswParams};
 pub use maps::{
     cell_centre_map, every_nth_voxel, max_influence_map, nearest_landmark_map, voxel_positions,
-    weighted_positions, LandmarkGraph, LevelMaps, MapSeconds, PositionRule, DEFAULT_GRAPH_K,
-    DEFAULT_SEARCH_CANDIDATES, DEFAULT_SEARCH_K,
+    weighted_positions, LandmarkGraph, LevelMaps, MapSearch, MapSeconds, MapVerification,
+    PositionRule, DEFAULT_GRAPH_K, DEFAULT_SEARCH_CANDIDATES, DEFAULT_SEARCH_K, EXACT_MAP_PAIRS,
+    MAP_SEARCH_BEAM, MAP_VERIFY_SAMPLE,
 };
 
 use crate::volume::Volume;

@@ -1,0 +1,127 @@
+//! Level maps by graph search (the path for levels too large for brute force) against the
+//! brute-force maps: agreement, the sampled verification, determinism and the small extremes.
+
+use hsne_volume::dr::{build_hierarchy, NoProgress};
+use hsne_volume::mapping::{every_nth_voxel, LevelMaps, MapSearch, EXACT_MAP_PAIRS};
+use hsne_volume::volume::phantom::{generate, PhantomParams};
+use hsne_volume::volume::Volume;
+
+fn phantom(dims: [usize; 3], channels: usize) -> Volume {
+    generate(&PhantomParams {
+        dims,
+        channels,
+        seed: 5,
+    })
+    .unwrap()
+}
+
+fn share_equal(a: &[u32], b: &[u32]) -> f64 {
+    a.iter().zip(b).filter(|(x, y)| x == y).count() as f64 / a.len() as f64
+}
+
+#[test]
+fn graph_searched_maps_agree_with_brute_force_and_say_how_well() {
+    let volume = phantom([24, 20, 18], 26);
+    let landmarks = every_nth_voxel(volume.voxel_count(), 9);
+    let exact = LevelMaps::build_with(&volume, &landmarks, None, 12, MapSearch::Exact).unwrap();
+    let graph = LevelMaps::build_with(&volume, &landmarks, None, 12, MapSearch::Graph).unwrap();
+    assert_eq!(exact.search, MapSearch::Exact);
+    assert!(exact.verification.is_none());
+    let check = graph.verification.expect("graph maps carry a verification");
+    let voxels = share_equal(&graph.nearest, &exact.nearest);
+    let cells = share_equal(&graph.cell_nearest, &exact.cell_nearest);
+    println!("voxels {voxels:.4} cells {cells:.4} sampled {check:?}");
+    assert!(voxels > 0.97, "voxel agreement {voxels}");
+    assert!(cells > 0.95, "cell-centre agreement {cells}");
+    // The sampled check estimates the whole-volume agreement (2,000 of 8,640 voxels).
+    assert!(check.sampled >= 1500 && check.sampled <= 2000, "{check:?}");
+    assert!(
+        (check.voxel_agreement - voxels).abs() < 0.03,
+        "{check:?} vs {voxels}"
+    );
+    assert!(
+        (check.cell_agreement - cells).abs() < 0.03,
+        "{check:?} vs {cells}"
+    );
+    assert!(check.graph_recall > 0.9, "{check:?}");
+    // A landmark's own voxel maps to it (distance 0).
+    for (l, &v) in landmarks.iter().enumerate() {
+        assert_eq!(graph.nearest[v as usize], l as u32);
+    }
+    // Graphs have the requested shape and stay in range.
+    assert_eq!(graph.graph.k(), 12);
+    assert_eq!(graph.search_graph.len(), landmarks.len());
+    assert!(graph
+        .search_graph
+        .as_slice()
+        .iter()
+        .all(|&n| (n as usize) < landmarks.len()));
+}
+
+#[test]
+fn graph_searched_maps_do_not_depend_on_threads() {
+    let volume = phantom([16, 14, 12], 10);
+    let landmarks = every_nth_voxel(volume.voxel_count(), 5);
+    let on = |threads: usize| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(|| {
+                LevelMaps::build_with(&volume, &landmarks, None, 8, MapSearch::Graph).unwrap()
+            })
+    };
+    let (one, two) = (on(1), on(2));
+    assert_eq!(one.nearest, two.nearest);
+    assert_eq!(one.cell_nearest, two.cell_nearest);
+    assert_eq!(one.search_graph.as_slice(), two.search_graph.as_slice());
+    assert_eq!(one.verification, two.verification);
+}
+
+#[test]
+fn graph_search_of_a_hierarchy_level_uses_influence_and_handles_extremes() {
+    let dims = [12, 12, 10];
+    let volume = phantom(dims, 6);
+    let (h, _) = build_hierarchy(
+        volume.attributes_slice(),
+        6,
+        Some(dims),
+        &Default::default(),
+        &NoProgress,
+    )
+    .unwrap();
+    let level = &h.levels[0];
+    let influence = hsne_volume::dr::influence::influence_map(&h.levels, 1, 0.05);
+    let exact =
+        LevelMaps::build_with(&volume, &level.original_voxel, None, 8, MapSearch::Exact).unwrap();
+    let graph = LevelMaps::build_with(
+        &volume,
+        &level.original_voxel,
+        Some(influence),
+        8,
+        MapSearch::Graph,
+    )
+    .unwrap();
+    let agreement = share_equal(&graph.nearest, &exact.nearest);
+    assert!(agreement > 0.97, "{agreement}");
+    assert!(graph.influence.is_some());
+    // One landmark: nothing to search, brute force is used whatever was asked.
+    let one = LevelMaps::build_with(&volume, &[3], None, 8, MapSearch::Graph).unwrap();
+    assert_eq!(one.search, MapSearch::Exact);
+    assert!(one.nearest.iter().all(|&n| n == 0));
+    // Two landmarks, 1×N×M volume.
+    let flat = phantom([1, 9, 7], 4);
+    let two = LevelMaps::build_with(&flat, &[0, 40], None, 8, MapSearch::Graph).unwrap();
+    let two_exact = LevelMaps::build_with(&flat, &[0, 40], None, 8, MapSearch::Exact).unwrap();
+    assert_eq!(two.nearest, two_exact.nearest);
+    assert_eq!(two.cell_nearest, two_exact.cell_nearest);
+}
+
+#[test]
+fn auto_search_switches_at_the_pair_budget() {
+    let at = (EXACT_MAP_PAIRS / 1000.0) as usize;
+    assert_eq!(MapSearch::auto(1000, at), MapSearch::Exact);
+    assert_eq!(MapSearch::auto(1000, at + 1), MapSearch::Graph);
+    assert_eq!(MapSearch::auto(5_941_250, 30_624), MapSearch::Graph);
+    assert_eq!(MapSearch::auto(262_144, 8_000), MapSearch::Exact);
+}
