@@ -2,7 +2,9 @@
 //! brute-force maps: agreement, the sampled verification, determinism and the small extremes.
 
 use hsne_volume::dr::{build_hierarchy, NoProgress};
-use hsne_volume::mapping::{every_nth_voxel, LevelMaps, MapSearch, EXACT_MAP_PAIRS};
+use hsne_volume::mapping::{
+    every_nth_voxel, LevelMaps, MapSearch, EXACT_MAP_PAIRS, GRAPH_FROM_LANDMARKS,
+};
 use hsne_volume::volume::phantom::{generate, PhantomParams};
 use hsne_volume::volume::Volume;
 
@@ -119,9 +121,14 @@ fn graph_search_of_a_hierarchy_level_uses_influence_and_handles_extremes() {
 
 #[test]
 fn auto_search_switches_at_the_pair_budget() {
-    let at = (EXACT_MAP_PAIRS / 1000.0) as usize;
-    assert_eq!(MapSearch::auto(1000, at), MapSearch::Exact);
-    assert_eq!(MapSearch::auto(1000, at + 1), MapSearch::Graph);
+    let at = (EXACT_MAP_PAIRS / 1_000_000.0) as usize;
+    assert_eq!(MapSearch::auto(1_000_000, at), MapSearch::Exact);
+    assert_eq!(MapSearch::auto(1_000_000, at + 1), MapSearch::Graph);
+    // The thesis-size phantom's levels 1–3 (893,815 / 155,436 / 30,624 landmarks) search.
     assert_eq!(MapSearch::auto(5_941_250, 30_624), MapSearch::Graph);
-    assert_eq!(MapSearch::auto(262_144, 8_000), MapSearch::Exact);
+    // Few landmarks in a huge volume: brute force is the cheaper.
+    let few = GRAPH_FROM_LANDMARKS - 1;
+    assert_eq!(MapSearch::auto(100_000_000, few), MapSearch::Exact);
+    // Every level of the 64³ phantom stays exact.
+    assert_eq!(MapSearch::auto(262_144, 42_281), MapSearch::Exact);
 }

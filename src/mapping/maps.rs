@@ -256,6 +256,7 @@ fn searched_voxel_map(
     landmarks: &LandmarkSet,
     graph: &LandmarkGraph,
     max_influence: Option<Vec<Option<u32>>>,
+    beam: usize,
 ) -> Vec<u32> {
     let n = volume.voxel_count();
     let mut own = vec![u32::MAX; n];
@@ -282,14 +283,8 @@ fn searched_voxel_map(
                     previous,
                     Some((v % landmarks.len()) as u32),
                 ];
-                let id = seeded_search(
-                    landmarks,
-                    graph,
-                    q,
-                    seeds.into_iter().flatten(),
-                    MAP_SEARCH_BEAM,
-                )
-                .unwrap_or(0);
+                let id = seeded_search(landmarks, graph, q, seeds.into_iter().flatten(), beam)
+                    .unwrap_or(0);
                 *a = id;
                 previous = Some(id);
             }
@@ -310,6 +305,7 @@ fn refine_voxel_map(
     landmarks: &LandmarkSet,
     graph: &LandmarkGraph,
     previous: &[u32],
+    beam: usize,
 ) -> (Vec<u32>, usize) {
     let [x, y, z] = volume.dims();
     let (attrs, d) = (volume.attributes_slice(), volume.channel_count());
@@ -334,9 +330,8 @@ fn refine_voxel_map(
                             }
                         }
                     }
-                    let id =
-                        seeded_search(landmarks, graph, q, seeds.iter().copied(), MAP_SEARCH_BEAM)
-                            .unwrap_or(previous[v]);
+                    let id = seeded_search(landmarks, graph, q, seeds.iter().copied(), beam)
+                        .unwrap_or(previous[v]);
                     changed += (id != previous[v]) as usize;
                     *a = id;
                 }
@@ -354,6 +349,7 @@ fn searched_cell_centre_map(
     landmarks: &LandmarkSet,
     graph: &LandmarkGraph,
     voxel_nearest: &[u32],
+    beam: usize,
 ) -> Vec<u32> {
     let grid = VoxelGrid::new(volume.dims());
     let [x, y, _] = volume.dims();
@@ -370,7 +366,7 @@ fn searched_cell_centre_map(
                 interpolate(attrs, d, &ctx, q);
                 let corners = ctx.corners.map(|c| voxel_nearest[c as usize]);
                 let seeds = corners.into_iter().chain(previous);
-                let id = seeded_search(landmarks, graph, q, seeds, MAP_SEARCH_BEAM).unwrap_or(0);
+                let id = seeded_search(landmarks, graph, q, seeds, beam).unwrap_or(0);
                 *a = id;
                 previous = Some(id);
             }
@@ -532,16 +528,27 @@ pub enum MapSearch {
 /// on 2 cores at the measured 3.35 ns per 26-D distance (both maps).
 pub const EXACT_MAP_PAIRS: f64 = 2.0e10;
 
-/// Entries of the search list when the maps search the landmark graph.
+/// Below this many landmarks [`MapSearch::auto`] keeps brute force whatever the volume: a
+/// searched voxel costs about as much as 2 × 15,000 landmark distances (measured with the
+/// `maps_probe` example on the 64³ phantom: 12.8 s of searches for 262,144 voxels on 2 cores).
+pub const GRAPH_FROM_LANDMARKS: usize = 15_000;
+
+/// Entries of the search list of a voxel's first search and of a cell centre's search.
 pub const MAP_SEARCH_BEAM: usize = 16;
+
+/// Entries of the search list in the refinement passes, which start from good seeds: on the
+/// 64³ phantom (`maps_probe`, 37,450 landmarks) a list of 4 gave the same answers on the
+/// 2,000-point check as 16, in 12.8 s of searches instead of 20.0 s.
+pub const MAP_REFINE_BEAM: usize = 4;
 
 /// Voxels (and as many cell centres) checked against brute force after a graph search.
 pub const MAP_VERIFY_SAMPLE: usize = 2000;
 
 impl MapSearch {
-    /// Brute force while `voxels × landmarks` ≤ [`EXACT_MAP_PAIRS`], the graph beyond.
+    /// Brute force while `voxels × landmarks` ≤ [`EXACT_MAP_PAIRS`] or there are fewer than
+    /// [`GRAPH_FROM_LANDMARKS`] landmarks (then it is also the cheaper), the graph beyond.
     pub fn auto(voxels: usize, landmarks: usize) -> Self {
-        if voxels as f64 * landmarks as f64 <= EXACT_MAP_PAIRS {
+        if voxels as f64 * landmarks as f64 <= EXACT_MAP_PAIRS || landmarks < GRAPH_FROM_LANDMARKS {
             Self::Exact
         } else {
             Self::Graph
@@ -686,15 +693,18 @@ impl LevelMaps {
                 seconds.graph = clock.elapsed().as_secs_f64();
                 let clock = Instant::now();
                 let seeds = influence.as_ref().map(|inf| inf.max_influence());
-                let mut nearest = searched_voxel_map(volume, &landmarks, &wide, seeds);
+                let mut nearest =
+                    searched_voxel_map(volume, &landmarks, &wide, seeds, MAP_SEARCH_BEAM);
                 for _ in 0..MAP_REFINE_PASSES {
-                    let (next, changed) = refine_voxel_map(volume, &landmarks, &wide, &nearest);
+                    let (next, changed) =
+                        refine_voxel_map(volume, &landmarks, &wide, &nearest, MAP_REFINE_BEAM);
                     nearest = next;
                     if changed == 0 {
                         break;
                     }
                 }
-                let cell_nearest = searched_cell_centre_map(volume, &landmarks, &wide, &nearest);
+                let cell_nearest =
+                    searched_cell_centre_map(volume, &landmarks, &wide, &nearest, MAP_SEARCH_BEAM);
                 let verification = verify(volume, &landmarks, &nearest, &cell_nearest, recall);
                 seconds.nearest = clock.elapsed().as_secs_f64();
                 (
