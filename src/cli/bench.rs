@@ -743,11 +743,13 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         "HNSW: hnsw_rs, M = 16, ef_construction = 200, parallel insert on {threads} threads, \
          as the thesis's ANN index. Cell backend maps: the nearest landmark of every voxel \
          and cell centre, the max-influence landmark and the landmark search graph: brute \
-         force (exact) up to {pairs:.0e} voxel × landmark pairs, beyond that an NN-descent graph \
+         force (exact) up to {pairs:.0e} voxel × landmark pairs or below {floor} landmarks, beyond \
+         that an NN-descent graph \
          over the landmarks and seeded graph searches, checked against brute force on {sample} \
          evenly spaced voxels and cell centres (agreement given as voxels / cell centres). \
          Median (min–max, runs) of up to {runs} runs.",
         pairs = crate::mapping::EXACT_MAP_PAIRS,
+        floor = crate::mapping::GRAPH_FROM_LANDMARKS,
         sample = crate::mapping::MAP_VERIFY_SAMPLE,
     );
     let mut frame_t = Table::new(
