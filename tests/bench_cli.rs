@@ -138,7 +138,7 @@ fn tiny_benchmark_writes_a_complete_report() {
         .filter(|r| r[backend].starts_with("cell beam"))
         .map(|r| number(&r[agree]))
         .collect();
-    assert_eq!(cell.len(), 6, "beams 8 and 16 on three levels: {t:?}");
+    assert_eq!(cell.len(), 6, "beams 8 and 24 on three levels: {t:?}");
     assert!(cell.iter().all(|&a| a > 0.9), "cell agreement {cell:?}");
 
     // Scaling: three sizes and a fitted exponent per stage.

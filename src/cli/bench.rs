@@ -134,7 +134,7 @@ pub struct BenchArgs {
     #[arg(long, value_delimiter = ',', default_value = "8,32,128")]
     ef: Vec<usize>,
     /// Candidate-list lengths of the cell backend to measure (1..=32).
-    #[arg(long, value_delimiter = ',', default_value = "8,16")]
+    #[arg(long, value_delimiter = ',', default_value = "8,24")]
     cell_beam: Vec<usize>,
     /// Cube edges of the scaling study, comma-separated (the benchmark's own grid is always
     /// the last point); `none` skips it.

@@ -22,7 +22,10 @@
 //! | exact kNN, k = 16 | 72 / 89 / 95 % | 0.9–1.1 / 3.0 / 6.0 |
 //! | diversified, k = 16 of 48 | 73 / 92 / 97 % | 0.8 / 2.7 / 4.8 |
 //! | diversified, k = 24 of 64 | 80 / 95 / 98.6 % | 1.3 / 3.6 / 6.7 |
-//! | diversified, k = 32 of 96 (default) | 85 / 97 / 99.1 % | 1.9 / 4.6 / 8.4 |
+//! | diversified, k = 32 of 96 | 85 / 97 / 99.1 % | 1.9 / 4.6 / 8.4 |
+//!
+//! On a real level, harder than that synthetic one, the default is now 48 of 128
+//! ([`super::DEFAULT_SEARCH_K`] has the measurement).
 //!
 //! hnsw_rs with ef = 16 reaches 99.7 % at ≈ 85 µs per sample on the same machine. (The
 //! search times were taken with a capped hash set for "visited"; the per-thread stamps used

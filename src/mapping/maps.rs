@@ -19,11 +19,17 @@ use std::time::Instant;
 /// Neighbours per landmark in the exact landmark kNN graph ([`LevelMaps::graph`]).
 pub const DEFAULT_GRAPH_K: usize = 16;
 /// Neighbours per landmark in the cell backend's search graph
-/// ([`LevelMaps::search_graph`]): with a candidate list of 8 the smallest that reaches 99 %
-/// sample agreement on the 64³ phantom (measurements in the cell backend's documentation).
-pub const DEFAULT_SEARCH_K: usize = 32;
+/// ([`LevelMaps::search_graph`]). Measured on the 64³ × 26 phantom's own level 1 (42,281
+/// landmarks, 64² rays, labels TF, `bench --cell-beam`): 32 of 96 reached 0.9632 / 0.9818 /
+/// 0.9895 sample agreement with lists of 16 / 24 / 32; 48 of 128 reaches 0.9811 / 0.9906 with
+/// 16 / 24, at about the same time per agreement point, and is the first to pass 99 %.
+pub const DEFAULT_SEARCH_K: usize = 48;
 /// Exact nearest neighbours the search graph's lists are chosen from.
-pub const DEFAULT_SEARCH_CANDIDATES: usize = 96;
+pub const DEFAULT_SEARCH_CANDIDATES: usize = 128;
+
+/// Neighbours per landmark of the graph the searched level maps run on (the first of the
+/// approximate candidate lists).
+pub const MAP_SEARCH_K: usize = 96;
 
 /// The exact nearest landmark (Euclidean in attribute space, ties to the lower index) of every
 /// voxel of the N × `channels` block `attributes`, by parallel brute force.
@@ -244,7 +250,8 @@ fn approximate_graphs(
         graph_k,
         DEFAULT_SEARCH_K,
     );
-    let wide = LandmarkGraph::from_candidates(landmarks, &knn.neighbours, knn.k, knn.k, 1).0;
+    let wide_k = MAP_SEARCH_K.min(knn.k);
+    let wide = LandmarkGraph::from_candidates(landmarks, &knn.neighbours, knn.k, wide_k, 1).0;
     (graph, search_graph, wide, report.recall)
 }
 

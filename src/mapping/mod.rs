@@ -29,7 +29,7 @@ pub use maps::{
     cell_centre_map, every_nth_voxel, max_influence_map, nearest_landmark_map, voxel_positions,
     weighted_positions, LandmarkGraph, LevelMaps, MapSearch, MapSeconds, MapVerification,
     PositionRule, DEFAULT_GRAPH_K, DEFAULT_SEARCH_CANDIDATES, DEFAULT_SEARCH_K, EXACT_MAP_PAIRS,
-    GRAPH_FROM_LANDMARKS, MAP_REFINE_BEAM, MAP_SEARCH_BEAM, MAP_VERIFY_SAMPLE,
+    GRAPH_FROM_LANDMARKS, MAP_REFINE_BEAM, MAP_SEARCH_BEAM, MAP_SEARCH_K, MAP_VERIFY_SAMPLE,
 };
 
 use crate::volume::Volume;
