@@ -245,23 +245,49 @@ pub fn seeded_search(
     with_stamps(l, |stamps| {
         let mut seen = stamps.fresh();
         let mut pool = Pool::new(beam);
-        for cand in seeds.into_iter().filter(|&c| (c as usize) < l) {
-            if seen.insert(cand) {
-                pool.offer(sq_dist(landmarks.row(cand as usize), sample), cand);
-            }
-        }
-        if pool.len == 0 {
-            return None;
-        }
-        while let Some(at) = pool.next_unexpanded() {
-            for &nb in graph.neighbours(at as usize) {
-                if seen.insert(nb) {
-                    pool.offer(sq_dist(landmarks.row(nb as usize), sample), nb);
-                }
-            }
-        }
-        Some(pool.best())
+        let seeds = seeds.into_iter().filter(|&c| (c as usize) < l);
+        best_first(
+            landmarks,
+            graph,
+            sample,
+            seeds,
+            &mut pool,
+            &mut seen,
+            &mut NoTally,
+        );
+        (pool.len > 0).then(|| pool.best())
     })
+}
+
+/// Measures the `seeds` (each once), then runs a best-first search on `graph` with `pool`'s
+/// list: expand the best unexpanded entry until all are expanded. Every comparison orders by
+/// (distance, index), and the list only ever improves, so it ends.
+#[inline(always)]
+fn best_first(
+    landmarks: &LandmarkSet,
+    graph: &LandmarkGraph,
+    sample: &[f32],
+    seeds: impl Iterator<Item = u32>,
+    pool: &mut Pool,
+    seen: &mut Visited<'_>,
+    tally: &mut impl Tally,
+) {
+    for cand in seeds {
+        // Neighbouring corners usually share candidates: measure each once.
+        if seen.insert(cand) {
+            tally.distance();
+            pool.offer(sq_dist(landmarks.row(cand as usize), sample), cand);
+        }
+    }
+    while let Some(at) = pool.next_unexpanded() {
+        tally.expansion();
+        for &nb in graph.neighbours(at as usize) {
+            if seen.insert(nb) {
+                tally.distance();
+                pool.offer(sq_dist(landmarks.row(nb as usize), sample), nb);
+            }
+        }
+    }
 }
 
 /// Nearest landmark by corner candidates and a short best-first search on a landmark graph.
@@ -394,25 +420,16 @@ impl<'a> CellBackend<'a> {
                 .map(|cells| cells[ctx.corners[0] as usize]),
             previous.filter(|&p| self.params.ray_candidate && (p as usize) < self.landmarks.len()),
         ];
-        for cand in starts.chain(extra).flatten() {
-            // Neighbouring corners usually share candidates: measure each once.
-            if seen.insert(cand) {
-                tally.distance();
-                pool.offer(sq_dist(self.landmarks.row(cand as usize), sample), cand);
-            }
-        }
-        // Best-first search with a candidate list of `beam` entries (greedy descent when
-        // `beam` is 1): expand the best unexpanded entry until all are expanded. Every
-        // comparison orders by (distance, index), and the list only ever improves, so it ends.
-        while let Some(at) = pool.next_unexpanded() {
-            tally.expansion();
-            for &nb in self.graph.neighbours(at as usize) {
-                if seen.insert(nb) {
-                    tally.distance();
-                    pool.offer(sq_dist(self.landmarks.row(nb as usize), sample), nb);
-                }
-            }
-        }
+        // A list of `beam` entries; greedy descent when `beam` is 1.
+        best_first(
+            self.landmarks,
+            self.graph,
+            sample,
+            starts.chain(extra).flatten(),
+            &mut pool,
+            seen,
+            tally,
+        );
         pool.best()
     }
 

@@ -5,8 +5,8 @@
 
 use super::cell::seeded_search;
 use super::{
-    interpolate, sq_dist, CellBackend, CellParams, ExactBackend, LandmarkSet, MappingError,
-    VoxelGrid,
+    interpolate, sq_dist, CellBackend, CellContext, CellParams, ExactBackend, LandmarkSet,
+    MappingError, VoxelGrid,
 };
 use crate::dr::hsne::LandmarkLevel;
 use crate::dr::influence::{influence_map, InfluenceMap};
@@ -55,20 +55,25 @@ pub fn nearest_landmark_map(attributes: &[f32], landmarks: &LandmarkSet) -> Vec<
 /// local mean, which the centre's nearest landmark stands for.
 pub fn cell_centre_map(volume: &Volume, landmarks: &LandmarkSet) -> Vec<u32> {
     let grid = VoxelGrid::new(volume.dims());
-    let [x, y, _] = volume.dims();
     let (attrs, d) = (volume.attributes_slice(), volume.channel_count());
     (0..volume.voxel_count())
         .into_par_iter()
         .map_init(
             || vec![0.0f32; landmarks.stride()],
             |q, v| {
-                let p = [(v % x) as f32, ((v / x) % y) as f32, (v / (x * y)) as f32];
-                let ctx = grid.context(p.map(|c| c + 0.5));
-                interpolate(attrs, d, &ctx, q);
+                interpolate(attrs, d, &cell_centre_context(&grid, v), q);
                 landmarks.nearest(q).0
             },
         )
         .collect()
+}
+
+/// The trilinear context of the centre of the cell whose first corner is voxel `v`.
+#[inline]
+fn cell_centre_context(grid: &VoxelGrid, v: usize) -> CellContext {
+    let [x, y, _] = grid.dims();
+    let p = [(v % x) as f32, ((v / x) % y) as f32, (v / (x * y)) as f32];
+    grid.context(p.map(|c| c + 0.5))
 }
 
 /// Exact k-nearest-neighbour lists between landmarks (self excluded, nearest first).
@@ -129,27 +134,33 @@ impl LandmarkGraph {
         search_k: usize,
     ) -> (Self, Self) {
         let rows = landmarks.len();
-        let (k, search_k) = (k.min(c), search_k.min(c));
-        let plain = candidates
-            .chunks_exact(c.max(1))
-            .flat_map(|row| row[..k].iter().copied())
-            .collect();
+        let search_k = search_k.min(c);
         let diverse = (0..rows)
             .into_par_iter()
             .flat_map_iter(|l| diversify(landmarks, l, &candidates[l * c..(l + 1) * c], search_k))
             .collect();
         (
-            Self {
-                k,
-                rows,
-                neighbours: plain,
-            },
+            Self::nearest_of(candidates, c, k),
             Self {
                 k: search_k,
                 rows,
                 neighbours: diverse,
             },
         )
+    }
+
+    /// The first `k` of each of the candidate lists `candidates` (rows of `c`, nearest first).
+    pub fn nearest_of(candidates: &[u32], c: usize, k: usize) -> Self {
+        let k = k.min(c);
+        let c = c.max(1);
+        Self {
+            k,
+            rows: candidates.len() / c,
+            neighbours: candidates
+                .chunks_exact(c)
+                .flat_map(|row| row[..k].iter().copied())
+                .collect(),
+        }
     }
 
     /// Neighbours per landmark.
@@ -209,15 +220,19 @@ pub fn max_influence_map(
     influence: &InfluenceMap,
     nearest: &[u32],
 ) -> Result<Vec<u32>, MappingError> {
-    if influence.rows.nrows() != nearest.len() {
+    fill_max_influence(influence.max_influence(), nearest)
+}
+
+/// `best[v]`, or `nearest[v]` where the voxel's influence row is empty.
+fn fill_max_influence(best: Vec<Option<u32>>, nearest: &[u32]) -> Result<Vec<u32>, MappingError> {
+    if best.len() != nearest.len() {
         return Err(MappingError::LengthMismatch {
             what: "influence rows vs voxels",
             expected: nearest.len(),
-            found: influence.rows.nrows(),
+            found: best.len(),
         });
     }
-    Ok(influence
-        .max_influence()
+    Ok(best
         .into_iter()
         .zip(nearest)
         .map(|(m, &n)| m.unwrap_or(n))
@@ -250,8 +265,7 @@ fn approximate_graphs(
         graph_k,
         DEFAULT_SEARCH_K,
     );
-    let wide_k = MAP_SEARCH_K.min(knn.k);
-    let wide = LandmarkGraph::from_candidates(landmarks, &knn.neighbours, knn.k, wide_k, 1).0;
+    let wide = LandmarkGraph::nearest_of(&knn.neighbours, knn.k, MAP_SEARCH_K);
     (graph, search_graph, wide, report.recall)
 }
 
@@ -262,7 +276,7 @@ fn searched_voxel_map(
     volume: &Volume,
     landmarks: &LandmarkSet,
     graph: &LandmarkGraph,
-    max_influence: Option<Vec<Option<u32>>>,
+    max_influence: Option<&[Option<u32>]>,
     beam: usize,
 ) -> Vec<u32> {
     let n = volume.voxel_count();
@@ -283,7 +297,7 @@ fn searched_voxel_map(
             for (i, a) in answers.iter_mut().enumerate() {
                 let v = row * x + i;
                 landmarks.pad_into(&attrs[v * d..(v + 1) * d], q);
-                let influence = max_influence.as_ref().and_then(|m| m[v]);
+                let influence = max_influence.and_then(|m| m[v]);
                 let seeds = [
                     Some(own[v]),
                     influence,
@@ -359,7 +373,7 @@ fn searched_cell_centre_map(
     beam: usize,
 ) -> Vec<u32> {
     let grid = VoxelGrid::new(volume.dims());
-    let [x, y, _] = volume.dims();
+    let x = volume.dims()[0];
     let (attrs, d) = (volume.attributes_slice(), volume.channel_count());
     let mut out = vec![0u32; volume.voxel_count()];
     out.par_chunks_mut(x.max(1)).enumerate().for_each_init(
@@ -368,8 +382,7 @@ fn searched_cell_centre_map(
             let mut previous = None;
             for (i, a) in answers.iter_mut().enumerate() {
                 let v = row * x + i;
-                let p = [(v % x) as f32, ((v / x) % y) as f32, (v / (x * y)) as f32];
-                let ctx = grid.context(p.map(|c| c + 0.5));
+                let ctx = cell_centre_context(&grid, v);
                 interpolate(attrs, d, &ctx, q);
                 let corners = ctx.corners.map(|c| voxel_nearest[c as usize]);
                 let seeds = corners.into_iter().chain(previous);
@@ -392,31 +405,21 @@ fn verify(
 ) -> MapVerification {
     let n = volume.voxel_count();
     let sample = every_nth_voxel(n, n.div_ceil(MAP_VERIFY_SAMPLE));
-    let exact_voxels = nearest_landmark_map(
-        &sample
-            .iter()
-            .flat_map(|&v| {
-                let d = volume.channel_count();
-                volume.attributes_slice()[v as usize * d..(v as usize + 1) * d].to_vec()
-            })
-            .collect::<Vec<f32>>(),
-        landmarks,
-    );
     let grid = VoxelGrid::new(volume.dims());
-    let [x, y, _] = volume.dims();
     let (attrs, d) = (volume.attributes_slice(), volume.channel_count());
-    let exact_cells: Vec<u32> = sample
+    let (exact_voxels, exact_cells): (Vec<u32>, Vec<u32>) = sample
         .par_iter()
         .map_init(
             || vec![0.0f32; landmarks.stride()],
             |q, &v| {
                 let v = v as usize;
-                let p = [(v % x) as f32, ((v / x) % y) as f32, (v / (x * y)) as f32];
-                interpolate(attrs, d, &grid.context(p.map(|c| c + 0.5)), q);
-                landmarks.nearest(q).0
+                landmarks.pad_into(&attrs[v * d..(v + 1) * d], q);
+                let voxel = landmarks.nearest(q).0;
+                interpolate(attrs, d, &cell_centre_context(&grid, v), q);
+                (voxel, landmarks.nearest(q).0)
             },
         )
-        .collect();
+        .unzip();
     let share = |exact: &[u32], found: &[u32]| {
         let same = sample
             .iter()
@@ -673,6 +676,8 @@ impl LevelMaps {
         let mut seconds = MapSeconds::default();
         let clock = Instant::now();
         let landmarks = LandmarkSet::from_volume(volume, original_voxel)?;
+        // Seeds of the graph search and the max-influence map alike.
+        let best_influence = influence.as_ref().map(InfluenceMap::max_influence);
         // One landmark has no graph to search.
         let search = if landmarks.len() < 2 {
             MapSearch::Exact
@@ -699,9 +704,13 @@ impl LevelMaps {
                     approximate_graphs(volume, &landmarks, graph_k);
                 seconds.graph = clock.elapsed().as_secs_f64();
                 let clock = Instant::now();
-                let seeds = influence.as_ref().map(|inf| inf.max_influence());
-                let mut nearest =
-                    searched_voxel_map(volume, &landmarks, &wide, seeds, MAP_SEARCH_BEAM);
+                let mut nearest = searched_voxel_map(
+                    volume,
+                    &landmarks,
+                    &wide,
+                    best_influence.as_deref(),
+                    MAP_SEARCH_BEAM,
+                );
                 for _ in 0..MAP_REFINE_PASSES {
                     let (next, changed) =
                         refine_voxel_map(volume, &landmarks, &wide, &nearest, MAP_REFINE_BEAM);
@@ -737,14 +746,19 @@ impl LevelMaps {
             search,
             verification,
         };
-        if let Some(inf) = influence {
-            maps.attach_influence(inf)?;
+        if let (Some(inf), Some(best)) = (influence, best_influence) {
+            maps.attach_influence(inf, best)?;
         }
         Ok(maps)
     }
 
-    /// Sets the max-influence map (and the kept influence map) from `influence`.
-    fn attach_influence(&mut self, influence: InfluenceMap) -> Result<(), MappingError> {
+    /// Sets the max-influence map (and the kept influence map) from `influence` and its
+    /// per-voxel strongest landmarks `best` ([`InfluenceMap::max_influence`]).
+    fn attach_influence(
+        &mut self,
+        influence: InfluenceMap,
+        best: Vec<Option<u32>>,
+    ) -> Result<(), MappingError> {
         let clock = Instant::now();
         if influence.rows.ncols != self.landmarks.len() {
             return Err(MappingError::LengthMismatch {
@@ -753,7 +767,7 @@ impl LevelMaps {
                 found: influence.rows.ncols,
             });
         }
-        self.max_influence = max_influence_map(&influence, &self.nearest)?;
+        self.max_influence = fill_max_influence(best, &self.nearest)?;
         let rows = &influence.rows.row_ptr;
         self.fallback_voxels = rows.windows(2).filter(|w| w[0] == w[1]).count();
         self.influence = Some(influence);
