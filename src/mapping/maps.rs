@@ -540,7 +540,8 @@ pub const EXACT_MAP_PAIRS: f64 = 2.0e10;
 
 /// Below this many landmarks [`MapSearch::auto`] keeps brute force whatever the volume: a
 /// searched voxel costs about as much as 2 × 15,000 landmark distances (measured with the
-/// `maps_probe` example on the 64³ phantom: 12.8 s of searches for 262,144 voxels on 2 cores).
+/// `maps_probe` example on the 64³ phantom: 12.8 s of searches for 262,144 voxels on 2 cores,
+/// with the earlier 96-candidate landmark graph).
 pub const GRAPH_FROM_LANDMARKS: usize = 15_000;
 
 /// Entries of the search list of a voxel's first search and of a cell centre's search.
@@ -548,7 +549,7 @@ pub const MAP_SEARCH_BEAM: usize = 16;
 
 /// Entries of the search list in the refinement passes, which start from good seeds: on the
 /// 64³ phantom (`maps_probe`, 37,450 landmarks) a list of 4 gave the same answers on the
-/// 2,000-point check as 16, in 12.8 s of searches instead of 20.0 s.
+/// 2,000-point check as 16, in 12.8 s of searches instead of 20.0 s (96-candidate graph).
 pub const MAP_REFINE_BEAM: usize = 4;
 
 /// Voxels (and as many cell centres) checked against brute force after a graph search.
