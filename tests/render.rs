@@ -851,6 +851,34 @@ fn maps_of_a_real_hierarchy_level() {
     assert!(maps
         .positions(&embedding[1..], PositionRule::MaxInfluence)
         .is_err());
+
+    // Without the kept influence map (the benchmark's memory-light path) every level gets the
+    // same max-influence landmarks, fallbacks and nearest landmarks; the chained levels (2 and
+    // up) are where the streamed argmax could differ from the stored rows' one.
+    use hsne_volume::dr::influence::{influence_map, max_influence_landmarks};
+    assert!(top >= 2, "the test needs a chained level; got {top} levels");
+    for level in 1..=top {
+        let kept = LevelMaps::for_level(&volume, &h.levels, level, 0.05, 8).unwrap();
+        let light = LevelMaps::for_level_with(&volume, &h.levels, level, 0.05, 8, false).unwrap();
+        assert!(kept.influence.is_some() && light.influence.is_none());
+        assert_eq!(light.max_influence, kept.max_influence, "level {level}");
+        assert_eq!(light.fallback_voxels, kept.fallback_voxels);
+        assert_eq!(light.nearest, kept.nearest);
+        assert_eq!(
+            max_influence_landmarks(&h.levels, level, 0.05),
+            influence_map(&h.levels, level, 0.05).max_influence()
+        );
+        // The weighted rule without the map is the max-influence rule, not an error.
+        let e = embedding_of(light.landmarks.len());
+        assert_eq!(
+            light.positions(&e, PositionRule::WeightedAverage).unwrap(),
+            light.positions(&e, PositionRule::MaxInfluence).unwrap()
+        );
+    }
+}
+
+fn embedding_of(landmarks: usize) -> Vec<[f32; 2]> {
+    (0..landmarks).map(|i| [i as f32, (i % 5) as f32]).collect()
 }
 
 #[test]

@@ -161,6 +161,12 @@ pub struct BenchArgs {
     /// Worker threads (default: all cores).
     #[arg(long)]
     threads: Option<usize>,
+    /// Load the benchmark's hierarchy from the cache when a valid one is there instead of
+    /// building it fresh: the hierarchy table then says it was not timed by this run. For
+    /// rerunning the other sections at the thesis size without its 40-minute build. Not with
+    /// the scaling section, whose last point is this build.
+    #[arg(long)]
+    reuse_hierarchy: bool,
     #[command(flatten)]
     hierarchy: HierarchyArgs,
     #[command(flatten)]
@@ -513,6 +519,12 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     } else {
         Vec::new()
     };
+    if args.reuse_hierarchy && !scaling.is_empty() {
+        bail!(
+            "--reuse-hierarchy skips the timed build that the scaling section's last point \
+             is: add --scaling none or drop scaling from --sections"
+        );
+    }
     let embed = args.sections.contains(&Section::Embeddings);
     let rendering = args.sections.contains(&Section::Rendering);
     std::fs::create_dir_all(&args.out)
@@ -544,12 +556,6 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     );
     let volume = phantom(dims, args.channels, args.seed)?;
     let voxels = volume.voxel_count();
-    eprintln!("bench: building the hierarchy of {voxels} voxels");
-    let mut main_build = timed_build(&volume, &params)?;
-    let hierarchy = main_build
-        .hierarchy
-        .take()
-        .expect("a fresh build has its hierarchy");
     let key = cache::key(
         volume.attributes_slice(),
         volume.dims(),
@@ -562,7 +568,31 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         .clone()
         .unwrap_or_else(cache::default_dir);
     let path = cache::path_for(&dir, key);
-    cache::save(&hierarchy, key, &path).context("saving the hierarchy")?;
+    let reused = if args.reuse_hierarchy && path.exists() {
+        eprintln!("bench: loading the hierarchy from {}", path.display());
+        match cache::load(&path, key) {
+            Ok(h) => Some(h),
+            Err(e) => {
+                eprintln!("bench: the cached hierarchy is not usable ({e}); building it");
+                None
+            }
+        }
+    } else {
+        None
+    };
+    let (hierarchy, main_build) = match reused {
+        Some(h) => (h, None),
+        None => {
+            eprintln!("bench: building the hierarchy of {voxels} voxels");
+            let mut build = timed_build(&volume, &params)?;
+            let h = build
+                .hierarchy
+                .take()
+                .expect("a fresh build has its hierarchy");
+            cache::save(&h, key, &path).context("saving the hierarchy")?;
+            (h, Some(build))
+        }
+    };
 
     let mut t = Table::new(
         "hierarchy",
@@ -587,42 +617,50 @@ pub fn run(args: &BenchArgs) -> Result<()> {
             ""
         }
     );
-    let ks = &main_build.seconds.knn_stages;
-    for (i, g) in GROUPS.iter().enumerate() {
-        t.push(vec![
-            g.to_string(),
-            secs(main_build.group_seconds[i]),
-            gib(main_build.group_peak[i]),
-        ]);
-        if i == 0 {
-            for (name, s) in [
-                ("  kNN: index / tree order and leaves", ks.insert),
-                ("  kNN: search / descent rounds", ks.search),
-                ("  kNN: recall check", ks.recall),
-            ] {
-                if s > 0.0 {
-                    t.push(vec![name.into(), secs(s), String::new()]);
+    if let Some(main_build) = &main_build {
+        let ks = &main_build.seconds.knn_stages;
+        for (i, g) in GROUPS.iter().enumerate() {
+            t.push(vec![
+                g.to_string(),
+                secs(main_build.group_seconds[i]),
+                gib(main_build.group_peak[i]),
+            ]);
+            if i == 0 {
+                for (name, s) in [
+                    ("  kNN: index / tree order and leaves", ks.insert),
+                    ("  kNN: search / descent rounds", ks.search),
+                    ("  kNN: recall check", ks.recall),
+                ] {
+                    if s > 0.0 {
+                        t.push(vec![name.into(), secs(s), String::new()]);
+                    }
                 }
             }
         }
-    }
-    for (i, l) in main_build.seconds.levels.iter().enumerate() {
+        for (i, l) in main_build.seconds.levels.iter().enumerate() {
+            t.push(vec![
+                format!("  level {}: walks / influence / transition", i + 1),
+                format!(
+                    "{} / {} / {}",
+                    secs(l.landmark_walks),
+                    secs(l.influence_walks),
+                    secs(l.transition)
+                ),
+                String::new(),
+            ]);
+        }
         t.push(vec![
-            format!("  level {}: walks / influence / transition", i + 1),
-            format!(
-                "{} / {} / {}",
-                secs(l.landmark_walks),
-                secs(l.influence_walks),
-                secs(l.transition)
-            ),
-            String::new(),
+            "total".into(),
+            secs(main_build.total_seconds),
+            gib(main_build.group_peak.iter().flatten().copied().max()),
         ]);
+    } else {
+        t.note.push_str(&format!(
+            " This run loaded the hierarchy from {} (--reuse-hierarchy): its build was not \
+             timed here.",
+            path.display()
+        ));
     }
-    t.push(vec![
-        "total".into(),
-        secs(main_build.total_seconds),
-        gib(main_build.group_peak.iter().flatten().copied().max()),
-    ]);
     if let Some(reason) = &hierarchy.stopped {
         t.note
             .push_str(&format!(" The hierarchy stopped early: {reason}."));
@@ -632,8 +670,8 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     let loaded = Loaded {
         hierarchy,
         path,
-        built: Some(main_build.seconds.clone()),
-        seconds: main_build.total_seconds,
+        built: main_build.as_ref().map(|b| b.seconds.clone()),
+        seconds: main_build.as_ref().map_or(0.0, |b| b.total_seconds),
         key,
         dir,
         rebuild: args.hierarchy.rebuild,
@@ -828,12 +866,14 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         } else {
             let (s, m) = repeat(runs, args.repeat_below_seconds, || {
                 timed(|| {
-                    Ok(LevelMaps::for_level(
+                    // The trade uses max-influence positions only: no influence map kept.
+                    Ok(LevelMaps::for_level_with(
                         &volume,
                         &hierarchy.levels,
                         scale,
                         DEFAULT_THRESHOLD,
                         DEFAULT_GRAPH_K,
+                        false,
                     )?)
                 })
             })?;
@@ -1121,7 +1161,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     // Scaling: fresh builds at smaller sizes, the benchmark's own build as the last point.
     if !scaling.is_empty() {
         let mut all: Vec<&TimedBuild> = builds.iter().collect();
-        all.push(&main_build);
+        all.extend(main_build.as_ref());
         all.sort_by_key(|b| b.voxels);
         let mut t = Table::new(
             "scaling",

@@ -216,12 +216,17 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         None
     } else {
         eprintln!("building the level {} maps…", args.level);
-        Some(LevelMaps::for_level(
+        // The chained influence map is kept only for the weighted rule (it is large on
+        // coarse levels of big volumes).
+        let keep_influence = args.mode == ModeArg::Position
+            && matches!(args.position_rule, PositionRuleArg::Weighted);
+        Some(LevelMaps::for_level_with(
             &volume,
             &h.levels,
             args.level,
             DEFAULT_THRESHOLD,
             DEFAULT_GRAPH_K,
+            keep_influence,
         )?)
     };
     let flat_landmarks = match &maps {

@@ -43,6 +43,35 @@ pub fn influence_map(levels: &[LandmarkLevel], level: usize, threshold: f32) -> 
     }
 }
 
+/// The max-influence landmark of every voxel on `level` (ties: the lower index), as
+/// [`InfluenceMap::max_influence`] gives, without keeping the chained rows: at the thesis
+/// size a level-2 influence map of 5.9 M voxels does not fit in 24 GiB beside the hierarchy.
+pub fn max_influence_landmarks(
+    levels: &[LandmarkLevel],
+    level: usize,
+    threshold: f32,
+) -> Vec<Option<u32>> {
+    assert!(
+        level >= 1 && level <= levels.len(),
+        "level {level} out of range"
+    );
+    let voxels = levels[0].influence.nrows();
+    (0..voxels)
+        .into_par_iter()
+        .map_init(Vec::new, |acc: &mut Vec<f32>, v| {
+            strongest(&chain_one(levels, level, threshold, v, acc))
+        })
+        .collect()
+}
+
+/// The entry of largest weight, the lower landmark index on ties.
+fn strongest(row: &[(u32, f32)]) -> Option<u32> {
+    row.iter()
+        .copied()
+        .min_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)))
+        .map(|e| e.0)
+}
+
 fn normalised(mut row: Vec<(u32, f32)>) -> Vec<(u32, f32)> {
     let sum: f64 = row.iter().map(|e| e.1 as f64).sum();
     if sum > 0.0 {
@@ -112,7 +141,11 @@ impl InfluenceMap {
     pub fn max_influence(&self) -> Vec<Option<u32>> {
         (0..self.rows.nrows())
             .into_par_iter()
-            .map(|v| self.top(v, 1).first().map(|e| e.0))
+            .map(|v| {
+                let (c, w) = self.rows.row(v);
+                let row: Vec<(u32, f32)> = c.iter().copied().zip(w.iter().copied()).collect();
+                strongest(&row)
+            })
             .collect()
     }
 }

@@ -9,7 +9,7 @@ use super::{
     MappingError, VoxelGrid,
 };
 use crate::dr::hsne::LandmarkLevel;
-use crate::dr::influence::{influence_map, InfluenceMap};
+use crate::dr::influence::{influence_map, max_influence_landmarks, InfluenceMap};
 use crate::dr::knn::{self, KnnParams};
 use crate::dr::progress::NoProgress;
 use crate::volume::Volume;
@@ -630,6 +630,22 @@ impl LevelMaps {
         threshold: f32,
         graph_k: usize,
     ) -> Result<Self, MappingError> {
+        Self::for_level_with(volume, levels, level, threshold, graph_k, true)
+    }
+
+    /// [`Self::for_level`], keeping the chained influence map only when `keep_influence` (it
+    /// is needed for [`PositionRule::WeightedAverage`] alone). Without it only the
+    /// max-influence landmark per voxel is kept: the chained rows of a coarse level grow with
+    /// every scale, and at the thesis size level 2's do not fit in 24 GiB beside the
+    /// hierarchy (measured: killed for memory).
+    pub fn for_level_with(
+        volume: &Volume,
+        levels: &[LandmarkLevel],
+        level: usize,
+        threshold: f32,
+        graph_k: usize,
+        keep_influence: bool,
+    ) -> Result<Self, MappingError> {
         if level == 0 || level > levels.len() {
             return Err(MappingError::NoSuchLevel {
                 level,
@@ -644,11 +660,23 @@ impl LevelMaps {
             });
         }
         let clock = Instant::now();
-        let influence = influence_map(levels, level, threshold);
+        let (best, influence) = if keep_influence {
+            let influence = influence_map(levels, level, threshold);
+            (influence.max_influence(), Some(influence))
+        } else {
+            (max_influence_landmarks(levels, level, threshold), None)
+        };
         let seconds = clock.elapsed().as_secs_f64();
         let original_voxel = &levels[level - 1].original_voxel;
         let search = MapSearch::auto(volume.voxel_count(), original_voxel.len());
-        let mut maps = Self::build_with(volume, original_voxel, Some(influence), graph_k, search)?;
+        let mut maps = Self::build_from(
+            volume,
+            original_voxel,
+            Some(best),
+            influence,
+            graph_k,
+            search,
+        )?;
         maps.seconds.influence += seconds;
         Ok(maps)
     }
@@ -674,11 +702,24 @@ impl LevelMaps {
         graph_k: usize,
         search: MapSearch,
     ) -> Result<Self, MappingError> {
+        let best = influence.as_ref().map(InfluenceMap::max_influence);
+        Self::build_from(volume, original_voxel, best, influence, graph_k, search)
+    }
+
+    /// [`Self::build_with`] from the per-voxel strongest landmarks `best_influence`
+    /// ([`InfluenceMap::max_influence`]), with the influence map kept only when given.
+    fn build_from(
+        volume: &Volume,
+        original_voxel: &[u32],
+        best_influence: Option<Vec<Option<u32>>>,
+        influence: Option<InfluenceMap>,
+        graph_k: usize,
+        search: MapSearch,
+    ) -> Result<Self, MappingError> {
         let mut seconds = MapSeconds::default();
         let clock = Instant::now();
         let landmarks = LandmarkSet::from_volume(volume, original_voxel)?;
-        // Seeds of the graph search and the max-influence map alike.
-        let best_influence = influence.as_ref().map(InfluenceMap::max_influence);
+        // best_influence seeds the graph search and gives the max-influence map alike.
         // One landmark has no graph to search.
         let search = if landmarks.len() < 2 {
             MapSearch::Exact
@@ -747,8 +788,8 @@ impl LevelMaps {
             search,
             verification,
         };
-        if let (Some(inf), Some(best)) = (influence, best_influence) {
-            maps.attach_influence(inf, best)?;
+        if let Some(best) = best_influence {
+            maps.attach_influence(influence, best)?;
         }
         Ok(maps)
     }
@@ -757,21 +798,34 @@ impl LevelMaps {
     /// per-voxel strongest landmarks `best` ([`InfluenceMap::max_influence`]).
     fn attach_influence(
         &mut self,
-        influence: InfluenceMap,
+        influence: Option<InfluenceMap>,
         best: Vec<Option<u32>>,
     ) -> Result<(), MappingError> {
         let clock = Instant::now();
-        if influence.rows.ncols != self.landmarks.len() {
+        if let Some(influence) = &influence {
+            if influence.rows.ncols != self.landmarks.len() {
+                return Err(MappingError::LengthMismatch {
+                    what: "influence columns vs landmarks",
+                    expected: self.landmarks.len(),
+                    found: influence.rows.ncols,
+                });
+            }
+        }
+        if let Some(&Some(beyond)) = best
+            .iter()
+            .find(|b| b.is_some_and(|l| l as usize >= self.landmarks.len()))
+        {
             return Err(MappingError::LengthMismatch {
-                what: "influence columns vs landmarks",
+                what: "max-influence landmark vs landmarks",
                 expected: self.landmarks.len(),
-                found: influence.rows.ncols,
+                found: beyond as usize,
             });
         }
+        // An empty chain (no walk reached the level) is exactly a voxel without a strongest
+        // landmark.
+        self.fallback_voxels = best.iter().filter(|b| b.is_none()).count();
         self.max_influence = fill_max_influence(best, &self.nearest)?;
-        let rows = &influence.rows.row_ptr;
-        self.fallback_voxels = rows.windows(2).filter(|w| w[0] == w[1]).count();
-        self.influence = Some(influence);
+        self.influence = influence;
         self.seconds.influence = clock.elapsed().as_secs_f64();
         Ok(())
     }
