@@ -20,17 +20,7 @@ pub struct InfluenceMap {
 
 /// Chains the areas of influence of `levels[0..level]` (level ≥ 1) for every voxel.
 pub fn influence_map(levels: &[LandmarkLevel], level: usize, threshold: f32) -> InfluenceMap {
-    assert!(
-        level >= 1 && level <= levels.len(),
-        "level {level} out of range"
-    );
-    let voxels = levels[0].influence.nrows();
-    let rows: Vec<Vec<(u32, f32)>> = (0..voxels)
-        .into_par_iter()
-        .map_init(Vec::new, |acc: &mut Vec<f32>, v| {
-            chain_one(levels, level, threshold, v, acc)
-        })
-        .collect();
+    let rows: Vec<Vec<(u32, f32)>> = chained(levels, level, threshold, |row| row);
     let fallback_voxels = rows
         .iter()
         .enumerate()
@@ -51,24 +41,31 @@ pub fn max_influence_landmarks(
     level: usize,
     threshold: f32,
 ) -> Vec<Option<u32>> {
+    chained(levels, level, threshold, |row| strongest(row.into_iter()))
+}
+
+/// `per_voxel` of every voxel's chained, normalised influence row on `level` (level ≥ 1).
+fn chained<R: Send>(
+    levels: &[LandmarkLevel],
+    level: usize,
+    threshold: f32,
+    per_voxel: impl Fn(Vec<(u32, f32)>) -> R + Sync,
+) -> Vec<R> {
     assert!(
         level >= 1 && level <= levels.len(),
         "level {level} out of range"
     );
-    let voxels = levels[0].influence.nrows();
-    (0..voxels)
+    (0..levels[0].influence.nrows())
         .into_par_iter()
         .map_init(Vec::new, |acc: &mut Vec<f32>, v| {
-            strongest(&chain_one(levels, level, threshold, v, acc))
+            per_voxel(chain_one(levels, level, threshold, v, acc))
         })
         .collect()
 }
 
 /// The entry of largest weight, the lower landmark index on ties.
-fn strongest(row: &[(u32, f32)]) -> Option<u32> {
-    row.iter()
-        .copied()
-        .min_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)))
+fn strongest(row: impl Iterator<Item = (u32, f32)>) -> Option<u32> {
+    row.min_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)))
         .map(|e| e.0)
 }
 
@@ -143,8 +140,7 @@ impl InfluenceMap {
             .into_par_iter()
             .map(|v| {
                 let (c, w) = self.rows.row(v);
-                let row: Vec<(u32, f32)> = c.iter().copied().zip(w.iter().copied()).collect();
-                strongest(&row)
+                strongest(c.iter().copied().zip(w.iter().copied()))
             })
             .collect()
     }
