@@ -62,6 +62,8 @@ fn tiny_benchmark_writes_a_complete_report() {
         "tiny",
         "--trade-image",
         "40x36",
+        "--headline-image",
+        "32x24",
         "--out",
         out.to_str().unwrap(),
         "--cache",
@@ -140,6 +142,34 @@ fn tiny_benchmark_writes_a_complete_report() {
         .collect();
     assert_eq!(cell.len(), 6, "beams 8 and 24 on three levels: {t:?}");
     assert!(cell.iter().all(|&a| a > 0.9), "cell agreement {cell:?}");
+    // cell-list alone and with descents of 1 and 4 on three levels; a descent starts from
+    // the list, so it agrees at least as often.
+    let agreement_of = |name: &str| -> Vec<f64> {
+        t.iter()
+            .filter(|r| r[backend] == name)
+            .map(|r| number(&r[agree]))
+            .collect()
+    };
+    let (list, descent) = (
+        agreement_of("cell-list"),
+        agreement_of("cell-list descent 4"),
+    );
+    assert_eq!((list.len(), descent.len()), (3, 3), "{t:?}");
+    assert_eq!(agreement_of("cell-list descent 1").len(), 3, "{t:?}");
+    assert!(
+        list.iter().zip(&descent).all(|(l, d)| d >= l),
+        "list {list:?} vs descent {descent:?}"
+    );
+    let lists = column(&i, "cell lists (s, mean landmarks per list)");
+    assert!(i[2..].iter().all(|r| r[lists] != "—"), "{i:?}");
+
+    // The thesis's timing at --headline-image: the cell-list variants, cell at the first
+    // beam and position mode at every scale that has them (the flat one: position only).
+    let hl = csv(&out, "headline");
+    let (pixels, samples) = (column(&hl, "pixels"), column(&hl, "samples"));
+    assert_eq!(hl.len(), 1 + 1 + 3 * 5, "{hl:?}");
+    assert!(hl[1..].iter().all(|r| r[pixels] == "32×24"), "{hl:?}");
+    assert!(hl[1..].iter().all(|r| number(&r[samples]) > 0.0), "{hl:?}");
 
     // Scaling: three sizes and a fitted exponent per stage.
     let s = csv(&out, "scaling");
@@ -169,5 +199,21 @@ fn bad_benchmark_options_fail_cleanly() {
     common::assert_clean_failure(
         &common::run(&["bench", "--size", "tiny", "--scaling", "big", "--out", o]),
         "--scaling takes cube edges",
+    );
+    common::assert_clean_failure(
+        &common::run(&[
+            "bench",
+            "--size",
+            "tiny",
+            "--cell-list-beam",
+            "0,40",
+            "--out",
+            o,
+        ]),
+        "--cell-list-beam takes list lengths 0..=32",
+    );
+    common::assert_clean_failure(
+        &common::run(&["bench", "--size", "tiny", "--scales", "1,9", "--out", o]),
+        "--scales 9: the hierarchy is built with at most",
     );
 }

@@ -881,20 +881,26 @@ fn embedding_of(landmarks: usize) -> Vec<[f32; 2]> {
     (0..landmarks).map(|i| [i as f32, (i % 5) as f32]).collect()
 }
 
-#[test]
-fn cell_list_is_exact_at_voxel_centres_and_close_elsewhere() {
-    use hsne_volume::mapping::{interpolate, CellListBackend, CellLists, VoxelGrid};
-    let (volume, maps) = phantom_level();
-    let d = volume.channel_count();
+/// The per-cell candidate lists of `maps`, their lattice points answered by the default cell
+/// search.
+fn cell_lists_of(volume: &Volume, maps: &LevelMaps) -> hsne_volume::mapping::CellLists {
     let search = maps.cell(CellParams::default()).unwrap();
-    let lists = CellLists::build(
+    hsne_volume::mapping::CellLists::build(
         volume.attributes_slice(),
-        d,
+        volume.channel_count(),
         volume.dims(),
         &maps.nearest,
         &search,
     )
-    .unwrap();
+    .unwrap()
+}
+
+#[test]
+fn cell_list_is_exact_at_voxel_centres_and_close_elsewhere() {
+    use hsne_volume::mapping::{interpolate, CellListBackend, VoxelGrid};
+    let (volume, maps) = phantom_level();
+    let d = volume.channel_count();
+    let lists = cell_lists_of(&volume, &maps);
     assert!(lists.mean_len() >= 1.0);
     let backend = CellListBackend::new(&maps.landmarks, &lists).unwrap();
     let exact = maps.exact();
@@ -917,4 +923,63 @@ fn cell_list_is_exact_at_voxel_centres_and_close_elsewhere() {
         same * 3 > total,
         "agreement off voxel centres {same}/{total}"
     );
+}
+
+#[test]
+fn cell_list_descent_is_exact_at_voxel_centres_and_only_improves_on_the_list() {
+    use hsne_volume::mapping::{interpolate, CellListBackend, VoxelGrid};
+    let (volume, maps) = phantom_level();
+    let d = volume.channel_count();
+    let lists = cell_lists_of(&volume, &maps);
+    let list = CellListBackend::new(&maps.landmarks, &lists).unwrap();
+    let descent = list.with_descent(&maps.search_graph, 1).unwrap();
+    let wider = list.with_descent(&maps.search_graph, 8).unwrap();
+    let exact = maps.exact();
+    let grid = VoxelGrid::new(volume.dims());
+    let [gx, gy, _] = volume.dims();
+    let mut q = vec![0.0; maps.landmarks.stride()];
+    let dist = |q: &[f32], l: u32| hsne_volume::mapping::sq_dist(maps.landmarks.row(l as usize), q);
+    let (mut agree, mut agree_wider, mut total) = (0, 0, 0);
+    for v in 0..volume.voxel_count() {
+        let c = [v % gx, (v / gx) % gy, v / (gx * gy)].map(|i| i as f32);
+        let ctx = grid.context(c);
+        interpolate(volume.attributes_slice(), d, &ctx, &mut q);
+        assert_eq!(descent.nearest(&q, &ctx), maps.nearest[v], "voxel {v}");
+        let ctx = grid.context([c[0] + 0.37, c[1] + 0.61, c[2] + 0.5]);
+        interpolate(volume.attributes_slice(), d, &ctx, &mut q);
+        let (a, b, w) = (
+            list.nearest(&q, &ctx),
+            descent.nearest(&q, &ctx),
+            wider.nearest(&q, &ctx),
+        );
+        // The search starts from the whole list, so it never ends farther than the list's best.
+        assert!(
+            dist(&q, b) <= dist(&q, a),
+            "voxel {v}: descent worse than its list"
+        );
+        assert!(
+            dist(&q, w) <= dist(&q, a),
+            "voxel {v}: list 8 worse than its list"
+        );
+        let truth = exact.nearest(&q, &ctx);
+        agree += (b == truth) as usize;
+        agree_wider += (w == truth) as usize;
+        total += 1;
+    }
+    assert!(
+        agree_wider >= agree,
+        "list 8 {agree_wider} < list 1 {agree} of {total}"
+    );
+    assert!(agree * 2 > total, "descent agreement {agree}/{total}");
+}
+
+#[test]
+fn cell_list_descent_refuses_a_graph_of_another_level() {
+    use hsne_volume::mapping::{CellListBackend, LandmarkGraph};
+    let (volume, maps) = phantom_level();
+    let lists = cell_lists_of(&volume, &maps);
+    let list = CellListBackend::new(&maps.landmarks, &lists).unwrap();
+    let other = LandmarkGraph::nearest_of(&[0, 1, 1, 0], 2, 2);
+    let err = list.with_descent(&other, 1).unwrap_err().to_string();
+    assert!(err.contains("landmark graph"), "{err}");
 }

@@ -260,7 +260,16 @@ impl LevelSource for HierarchyLevels {
             .embedding
             .positions;
         info!("building the level {level} maps…");
-        let maps = LevelMaps::for_level(volume, levels, level, DEFAULT_THRESHOLD, DEFAULT_GRAPH_K)?;
+        // Max-influence positions only, so no chained influence map: at the thesis size
+        // level 2's does not fit in memory beside the hierarchy.
+        let maps = LevelMaps::for_level_with(
+            volume,
+            levels,
+            level,
+            DEFAULT_THRESHOLD,
+            DEFAULT_GRAPH_K,
+            false,
+        )?;
         let labels = volume.labels().context("labelled data")?;
         let landmark_colours =
             LabelTf::phantom().landmark_colours(labels, maps.landmarks.original_voxel())?;

@@ -12,8 +12,8 @@ use crate::dr::hierarchy::{build_hierarchy, BuildSeconds, Hierarchy, HierarchyPa
 use crate::dr::influence::DEFAULT_THRESHOLD;
 use crate::dr::Progress;
 use crate::mapping::{
-    CellParams, HnswBackend, HnswParams, LandmarkSet, LevelMaps, NearestLandmark, PositionRule,
-    DEFAULT_GRAPH_K,
+    CellListBackend, CellLists, CellParams, HnswBackend, HnswParams, LandmarkSet, LevelMaps,
+    NearestLandmark, PositionRule, DEFAULT_GRAPH_K,
 };
 use crate::render::metrics::{differing_pixel_share, ground_truth, psnr, sample_agreement};
 use crate::render::{render, Camera, Frame, Mode, RenderSettings};
@@ -136,6 +136,20 @@ pub struct BenchArgs {
     /// Candidate-list lengths of the cell backend to measure (1..=32).
     #[arg(long, value_delimiter = ',', default_value = "8,24")]
     cell_beam: Vec<usize>,
+    /// The cell-list backend (per-cell candidate lists, built once per level): 0 measures
+    /// the list alone, 1..=32 the list followed by a best-first search with that many
+    /// entries (`cell-list descent N`); `none` skips the backend and its build.
+    #[arg(long, value_delimiter = ',', default_value = "0,1,4")]
+    cell_list_beam: Vec<String>,
+    /// Scales to render, comma-separated (0 = the flat baseline, 1.. = levels; default all).
+    /// The hierarchy and embeddings are still built (or loaded) whole.
+    #[arg(long, value_delimiter = ',')]
+    scales: Option<Vec<usize>>,
+    /// Also time an empty-TF frame of this size, no early termination, with the fast
+    /// backends (cell-list, cell at the first --cell-beam, position mode): the size of the
+    /// thesis's timing (default 512x512 at --size thesis; none otherwise).
+    #[arg(long, value_parser = super::data::parse_size)]
+    headline_image: Option<(u32, u32)>,
     /// Cube edges of the scaling study, comma-separated (the benchmark's own grid is always
     /// the last point); `none` skips it.
     #[arg(long, value_delimiter = ',')]
@@ -389,6 +403,19 @@ fn repeat<T>(
     Ok((summary, last.expect("at least one run")))
 }
 
+/// The frame time of `f` by [`repeat`], and the samples of its frame.
+fn time_frame(
+    runs: usize,
+    repeat_below: f64,
+    f: &dyn Fn() -> Result<Frame>,
+) -> Result<(Summary, u64)> {
+    let (s, samples) = repeat(runs, repeat_below, || {
+        let frame = f()?;
+        Ok((frame.stats.wall_seconds, frame.stats.samples))
+    })?;
+    Ok((s, samples))
+}
+
 fn timed<T>(f: impl FnOnce() -> Result<T>) -> Result<(f64, T)> {
     let clock = Instant::now();
     let t = f()?;
@@ -488,16 +515,34 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     if args.ef.is_empty() || args.ef.contains(&0) {
         bail!("--ef needs at least one value, each at least 1");
     }
-    if args
-        .cell_beam
-        .iter()
-        .any(|&b| b == 0 || b > crate::mapping::MAX_BEAM)
+    if args.cell_beam.is_empty()
+        || args
+            .cell_beam
+            .iter()
+            .any(|&b| b == 0 || b > crate::mapping::MAX_BEAM)
     {
         bail!(
             "--cell-beam values must lie in 1..={}",
             crate::mapping::MAX_BEAM
         );
     }
+    let cell_list_beams: Vec<usize> = match args.cell_list_beam.as_slice() {
+        [none] if none == "none" => Vec::new(),
+        v => v
+            .iter()
+            .map(|b| match b.trim().parse::<usize>() {
+                Ok(b) if b <= crate::mapping::MAX_BEAM => Ok(b),
+                _ => bail!(
+                    "--cell-list-beam takes list lengths 0..={} (or `none`), got {b:?}",
+                    crate::mapping::MAX_BEAM
+                ),
+            })
+            .collect::<Result<_>>()?,
+    };
+    let headline = args.headline_image.or(match args.size {
+        BenchSize::Thesis => Some((512, 512)),
+        _ => None,
+    });
     let dims = args.dims.unwrap_or(args.size.dims());
     let runs = args.runs.unwrap_or(args.size.runs());
     if runs == 0 {
@@ -533,6 +578,14 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     let threads = rayon::current_num_threads();
     let params = args.hierarchy.params(args.seed);
     let tsne = args.tsne.params(args.seed);
+    // Before the build, against the levels asked for (the build may stop with fewer).
+    let most_levels = params.hsne.scales.saturating_sub(1);
+    if let Some(bad) = args.scales.iter().flatten().find(|&&s| s > most_levels) {
+        bail!(
+            "--scales {bad}: the hierarchy is built with at most {most_levels} levels (0 = the \
+             flat baseline)"
+        );
+    }
     let mut tables: Vec<Table> = Vec::new();
     let mut charts: Vec<(String, String)> = Vec::new();
 
@@ -683,6 +736,22 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         FlatArg::Off => false,
         FlatArg::Auto => voxels <= 300_000,
     };
+    if let Some(bad) = args
+        .scales
+        .iter()
+        .flatten()
+        .find(|&&s| s > levels || s == 0 && !flat)
+    {
+        bail!(
+            "--scales {bad}: this run renders {} (0 = the flat baseline, with --flat on or \
+             auto up to 300,000 voxels)",
+            if flat {
+                format!("scales 0 to {levels}")
+            } else {
+                format!("levels 1 to {levels}")
+            }
+        );
+    }
 
     // Embeddings (cached between runs of the benchmark; their time is reported when built).
     let mut t = Table::new(
@@ -774,6 +843,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
             "HNSW over the points (s)",
             "cell backend maps (s)",
             "maps search",
+            "cell lists (s, mean landmarks per list)",
             THESIS_HARDWARE,
         ],
     );
@@ -785,6 +855,8 @@ pub fn run(args: &BenchArgs) -> Result<()> {
          that an NN-descent graph \
          over the landmarks and seeded graph searches, checked against brute force on {sample} \
          evenly spaced voxels and cell centres (agreement given as voxels / cell centres). \
+         Cell lists: the cell-list backend's candidates per trilinear cell, the nearest \
+         landmarks of a 3×3×3 lattice over it (built on the maps). \
          Median (min–max, runs) of up to {runs} runs.",
         pairs = crate::mapping::EXACT_MAP_PAIRS,
         floor = crate::mapping::GRAPH_FROM_LANDMARKS,
@@ -809,6 +881,29 @@ pub fn run(args: &BenchArgs) -> Result<()> {
          The thesis rendered 512×512 (or its screen) on a GPU, so compare ratios between scales, \
          not absolute times.",
         args.step
+    );
+    let mut headline_t = Table::new(
+        "headline",
+        "The thesis's timing at its image size: empty TF, no early ray termination, fast backends",
+        &[
+            "scale",
+            "points",
+            "mode",
+            "backend",
+            "pixels",
+            "frame seconds",
+            "ns per sample",
+            "samples",
+            THESIS_HARDWARE,
+        ],
+    );
+    headline_t.note = format!(
+        "As the frame table, at the size the thesis timed (its figures: hnsw on a GPU, \
+         512×512 or its screen), with the backends cheap enough for it on {threads} threads: \
+         cell-list (alone and with its descent), cell at list {} and position mode. Sample \
+         agreement of each backend: the trade table. Median (min–max, runs) of up to {runs} \
+         runs.",
+        args.cell_beam[0]
     );
     let mut trade_t = Table::new(
         "trade",
@@ -845,6 +940,9 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         let Some(truth) = &truth else {
             break;
         };
+        if args.scales.as_ref().is_some_and(|s| !s.contains(&scale)) {
+            continue;
+        }
         let name = scale_name(scale);
         let points = hierarchy.points(scale);
         let original: Vec<u32> = if scale == 0 {
@@ -879,6 +977,24 @@ pub fn run(args: &BenchArgs) -> Result<()> {
             })?;
             Some((s, m))
         };
+        let lists = match &maps {
+            Some((_, m)) if !cell_list_beams.is_empty() => {
+                eprintln!("bench: {name}: per-cell candidate lists");
+                let search = m.cell(CellParams::default())?;
+                Some(repeat(runs, args.repeat_below_seconds, || {
+                    timed(|| {
+                        Ok(CellLists::build(
+                            volume.attributes_slice(),
+                            volume.channel_count(),
+                            dims,
+                            &m.nearest,
+                            &search,
+                        )?)
+                    })
+                })?)
+            }
+            _ => None,
+        };
         index_t.push(vec![
             name.clone(),
             points.to_string(),
@@ -895,11 +1011,17 @@ pub fn run(args: &BenchArgs) -> Result<()> {
                         v.voxel_agreement, v.cell_agreement, v.graph_recall
                     ),
                 }),
+            lists.as_ref().map_or("—".into(), |(s, l)| {
+                format!("{} ({:.1})", s.describe(3, ""), l.mean_len())
+            }),
             opt(thesis_index_seconds(scale), |s| format!("{s:.1}")),
         ]);
         index_bars.push((format!("{name} HNSW"), hnsw_s.median));
         if let Some((s, _)) = &maps {
             index_bars.push((format!("{name} cell maps"), s.median));
+        }
+        if let Some((s, _)) = &lists {
+            index_bars.push((format!("{name} cell lists"), s.median));
         }
         let maps = maps.map(|(_, m)| m);
         let cells = match &maps {
@@ -916,6 +1038,32 @@ pub fn run(args: &BenchArgs) -> Result<()> {
                 .collect::<Result<Vec<_>>>()?,
             None => Vec::new(),
         };
+        let list_backends = match (&maps, &lists) {
+            (Some(m), Some((_, l))) => cell_list_beams
+                .iter()
+                .map(|&beam| {
+                    let list = CellListBackend::new(&m.landmarks, l)?;
+                    Ok(match beam {
+                        0 => ("cell-list".to_string(), list),
+                        _ => (
+                            format!("cell-list descent {beam}"),
+                            list.with_descent(&m.search_graph, beam)?,
+                        ),
+                    })
+                })
+                .collect::<Result<Vec<_>>>()?,
+            _ => Vec::new(),
+        };
+        // Every approximate full-data backend but hnsw (whose ef is set per row).
+        let approximate: Vec<(&str, &dyn NearestLandmark)> = cells
+            .iter()
+            .map(|(l, c)| (l.as_str(), c as &dyn NearestLandmark))
+            .chain(
+                list_backends
+                    .iter()
+                    .map(|(l, c)| (l.as_str(), c as &dyn NearestLandmark)),
+            )
+            .collect();
         let exact = maps.as_ref().map(|m| m.exact());
         let embedding = embeddings[scale].as_deref();
         let positions = match (&maps, embedding) {
@@ -929,12 +1077,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         let mut frame_row =
             |mode: &str, backend: &str, f: &dyn Fn() -> Result<Frame>| -> Result<()> {
                 eprintln!("bench: {name}: empty-TF frame, {mode} {backend}");
-                let mut samples = 0;
-                let (s, _) = repeat(runs, args.repeat_below_seconds, || {
-                    let frame = f()?;
-                    samples = frame.stats.samples;
-                    Ok((frame.stats.wall_seconds, ()))
-                })?;
+                let (s, samples) = time_frame(runs, args.repeat_below_seconds, f)?;
                 frame_t.push(vec![
                     name.clone(),
                     points.to_string(),
@@ -976,10 +1119,8 @@ pub fn run(args: &BenchArgs) -> Result<()> {
                 })?;
             }
         }
-        for (label, cell) in &cells {
-            frame_row("full", label, &|| {
-                full(cell, &empty_colours, &empty_settings)
-            })?;
+        for &(label, nn) in &approximate {
+            frame_row("full", label, &|| full(nn, &empty_colours, &empty_settings))?;
         }
         for &ef in &args.ef {
             hnsw.set_ef(ef);
@@ -1001,19 +1142,63 @@ pub fn run(args: &BenchArgs) -> Result<()> {
                 .map_err(anyhow::Error::from)
             })
             .transpose()?;
+        let position = |p: &[[f32; 2]], raster: &TfRaster, s: &RenderSettings| {
+            let mode = Mode::Position {
+                positions: p,
+                raster,
+                filter: RasterFilter::Nearest,
+            };
+            Ok(render(&volume, &camera, &mode, s)?)
+        };
         if let (Some(p), Some(r)) = (&positions, &empty_raster) {
-            frame_row("position", "—", &|| {
-                Ok(render(
-                    &volume,
-                    &camera,
-                    &Mode::Position {
-                        positions: p,
-                        raster: r,
-                        filter: RasterFilter::Nearest,
-                    },
-                    &empty_settings,
-                )?)
-            })?;
+            frame_row("position", "—", &|| position(p, r, &empty_settings))?;
+        }
+
+        // The thesis's timing at its image size, for the backends cheap enough for it.
+        if let Some((hw, hh)) = headline {
+            let big = RenderSettings {
+                width: hw,
+                height: hh,
+                ..empty_settings
+            };
+            let mut headline_row =
+                |mode: &str, backend: &str, f: &dyn Fn() -> Result<Frame>| -> Result<()> {
+                    eprintln!("bench: {name}: {hw}×{hh} empty-TF frame, {mode} {backend}");
+                    let (s, samples) = time_frame(runs, args.repeat_below_seconds, f)?;
+                    headline_t.push(vec![
+                        name.clone(),
+                        points.to_string(),
+                        mode.into(),
+                        backend.into(),
+                        format!("{hw}×{hh}"),
+                        s.describe(3, ""),
+                        format!(
+                            "{:.0}",
+                            s.median * 1e9 * threads as f64 / samples.max(1) as f64
+                        ),
+                        samples.to_string(),
+                        if mode == "full" {
+                            opt(thesis_frame_seconds(scale), |s| format!("{s:.2} (hnsw)"))
+                        } else {
+                            "—".into()
+                        },
+                    ]);
+                    Ok(())
+                };
+            let fast = approximate
+                .iter()
+                .filter(|(l, _)| l.starts_with("cell-list"))
+                .chain(
+                    approximate
+                        .first()
+                        .filter(|(l, _)| !l.starts_with("cell-list")),
+                );
+            for &(label, nn) in fast {
+                headline_row("full", label, &|| full(nn, &empty_colours, &big))?;
+            }
+            if let (Some(p), Some(r)) = (&positions, &empty_raster) {
+                headline_row("position", "—", &|| position(p, r, &big))?;
+            }
         }
 
         // The trade, with the labels TF.
@@ -1038,11 +1223,11 @@ pub fn run(args: &BenchArgs) -> Result<()> {
             None => None,
         };
         let mut configs: Vec<Config> = Vec::new();
-        for (label, cell) in &cells {
+        for &(label, nn) in &approximate {
             configs.push(Config {
                 mode: "full",
-                backend: label.clone(),
-                nn: Some(cell),
+                backend: label.to_string(),
+                nn: Some(nn),
             });
         }
         let mut hnsw_rows = Vec::new();
@@ -1072,16 +1257,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
             eprintln!("bench: {name}: labels-TF frame, position");
             let raster = LabelTf::raster(e, &colours, crate::tf::raster::DEFAULT_RESOLUTION)?;
             let (s, f) = repeat(runs, args.repeat_below_seconds, || {
-                let f = render(
-                    &volume,
-                    &camera,
-                    &Mode::Position {
-                        positions: p,
-                        raster: &raster,
-                        filter: RasterFilter::Nearest,
-                    },
-                    &tf_settings,
-                )?;
+                let f = position(p, &raster, &tf_settings)?;
                 Ok((f.stats.wall_seconds, f))
             })?;
             rows.push(("position", "—".into(), s, f));
@@ -1155,6 +1331,9 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         ));
         tables.push(index_t);
         tables.push(frame_t);
+        if headline.is_some() {
+            tables.push(headline_t);
+        }
         tables.push(trade_t);
     }
 

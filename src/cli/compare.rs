@@ -185,7 +185,7 @@ pub fn run(args: &CompareArgs) -> Result<()> {
                             hnsw = HnswBackend::build(&maps.landmarks, HnswParams::default())?;
                             &hnsw
                         }
-                        NnArg::CellList => {
+                        NnArg::CellList | NnArg::CellListDescent => {
                             bail!("compare supports --nn exact, cell and hnsw")
                         }
                     };

@@ -41,6 +41,20 @@ pub enum NnArg {
     /// A precomputed candidate list per cell (nearest landmarks of a 3×3×3 lattice over the
     /// cell); a sample measures only its cell's list. Costs a per-level build.
     CellList,
+    /// `cell-list`, then a greedy descent on the cell backend's landmark graph from the
+    /// list's best.
+    CellListDescent,
+}
+
+/// A `--cell-beam` value: 1..=[`crate::mapping::MAX_BEAM`].
+fn parse_beam(text: &str) -> Result<usize, String> {
+    let max = crate::mapping::MAX_BEAM;
+    match text.parse::<usize>() {
+        Ok(b) if (1..=max).contains(&b) => Ok(b),
+        _ => Err(format!(
+            "expected a list length from 1 to {max}, got {text:?}"
+        )),
+    }
 }
 
 /// `--position-rule` values.
@@ -109,6 +123,10 @@ pub struct RenderArgs {
     /// Cell backend: answer cells whose corners share one landmark without interpolating.
     #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
     cell_shortcut: bool,
+    /// Entries of the best-first search's candidate list of --nn cell and cell-list-descent
+    /// (1 = plain greedy descent; more agrees more with exact, at more distances per sample).
+    #[arg(long, default_value_t = CellParams::default().beam, value_parser = parse_beam)]
+    cell_beam: usize,
     /// 2D positions of the voxels in position mode.
     #[arg(long, value_enum, default_value_t = PositionRuleArg::MaxInfluence)]
     position_rule: PositionRuleArg,
@@ -262,27 +280,37 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         _ => None,
     };
     let cell = match (&maps, args.mode, args.nn) {
-        (Some(m), ModeArg::Full, NnArg::Cell | NnArg::CellList) => Some(m.cell(CellParams {
+        (Some(m), ModeArg::Full, NnArg::Cell) => Some(m.cell(CellParams {
             uniform_shortcut: args.cell_shortcut,
+            beam: args.cell_beam,
             ..CellParams::default()
         })?),
         _ => None,
     };
-    let cell_lists = match (&maps, &cell, args.nn) {
-        (Some(m), Some(search), NnArg::CellList) => {
+    let cell_lists = match (&maps, args.mode, args.nn) {
+        (Some(m), ModeArg::Full, NnArg::CellList | NnArg::CellListDescent) => {
             eprintln!("building the per-cell candidate lists…");
+            // The lattice points are answered with the default cell search, whatever
+            // --cell-beam says about the per-sample one.
             Some(CellLists::build(
                 volume.attributes_slice(),
                 volume.channel_count(),
                 volume.dims(),
                 &m.nearest,
-                search,
+                &m.cell(CellParams::default())?,
             )?)
         }
         _ => None,
     };
     let cell_list = match (&maps, &cell_lists) {
-        (Some(m), Some(lists)) => Some(CellListBackend::new(&m.landmarks, lists)?),
+        (Some(m), Some(lists)) => {
+            let backend = CellListBackend::new(&m.landmarks, lists)?;
+            Some(if args.nn == NnArg::CellListDescent {
+                backend.with_descent(&m.search_graph, args.cell_beam)?
+            } else {
+                backend
+            })
+        }
         _ => None,
     };
     let exact = maps.as_ref().map(|m| m.exact());
@@ -327,7 +355,9 @@ pub fn run(args: &RenderArgs) -> Result<()> {
             NnArg::Exact => full(exact.as_ref().expect("maps exist above level 0"))?,
             NnArg::Hnsw => full(hnsw.as_ref().expect("built for hnsw"))?,
             NnArg::Cell => full(cell.as_ref().expect("built for cell"))?,
-            NnArg::CellList => full(cell_list.as_ref().expect("built for cell-list"))?,
+            NnArg::CellList | NnArg::CellListDescent => {
+                full(cell_list.as_ref().expect("built for cell-list"))?
+            }
         },
     };
     crate::render::metrics::save_png(&frame.image, &args.out)?;

@@ -12,8 +12,8 @@
 //! the corner's attributes bit for bit.
 
 use super::{
-    interpolate, padded_len, sq_dist, CellBackend, CellContext, LandmarkSet, MappingError,
-    NearestLandmark, VoxelGrid,
+    interpolate, padded_len, seeded_search, sq_dist, CellBackend, CellContext, LandmarkGraph,
+    LandmarkSet, MappingError, NearestLandmark, VoxelGrid,
 };
 use rayon::prelude::*;
 
@@ -103,11 +103,13 @@ impl CellLists {
     }
 }
 
-/// Nearest landmark among the sample's cell list (and the previous sample's landmark).
+/// Nearest landmark among the sample's cell list (and the previous sample's landmark),
+/// optionally refined by a greedy descent on a landmark graph.
 #[derive(Debug, Clone, Copy)]
 pub struct CellListBackend<'a> {
     landmarks: &'a LandmarkSet,
     lists: &'a CellLists,
+    descent: Option<(&'a LandmarkGraph, usize)>,
 }
 
 impl<'a> CellListBackend<'a> {
@@ -120,11 +122,38 @@ impl<'a> CellListBackend<'a> {
                 len: landmarks.len(),
             });
         }
-        Ok(Self { landmarks, lists })
+        Ok(Self {
+            landmarks,
+            lists,
+            descent: None,
+        })
+    }
+
+    /// The backend that, after measuring the list, runs the `cell` backend's best-first
+    /// search on `graph` from it with a list of `beam` entries (1: move to a closer neighbour
+    /// until none is closer). The list's best is usually next to the answer, so a short
+    /// list reads a few graph rows per sample where `cell` reads eight or more.
+    pub fn with_descent(self, graph: &'a LandmarkGraph, beam: usize) -> Result<Self, MappingError> {
+        if graph.len() != self.landmarks.len() {
+            return Err(MappingError::LengthMismatch {
+                what: "landmark graph rows vs landmarks",
+                expected: self.landmarks.len(),
+                found: graph.len(),
+            });
+        }
+        Ok(Self {
+            descent: Some((graph, beam)),
+            ..self
+        })
     }
 
     #[inline(always)]
     fn best(&self, sample: &[f32], ctx: &CellContext, previous: Option<u32>) -> u32 {
+        let list = self.lists.list(ctx.corners[0]);
+        if let Some((graph, beam)) = self.descent {
+            let seeds = list.iter().copied().chain(previous);
+            return seeded_search(self.landmarks, graph, sample, seeds, beam).unwrap_or(0);
+        }
         let mut best = (f32::INFINITY, u32::MAX);
         let mut consider = |l: u32| {
             let d = sq_dist(self.landmarks.row(l as usize), sample);
@@ -132,7 +161,7 @@ impl<'a> CellListBackend<'a> {
                 best = (d, l);
             }
         };
-        for &l in self.lists.list(ctx.corners[0]) {
+        for &l in list {
             consider(l);
         }
         if let Some(p) = previous.filter(|&p| (p as usize) < self.landmarks.len()) {
