@@ -2,6 +2,7 @@
 //! request, its agreement with the exact backend and with the ground truth.
 
 use super::preprocess::{load_or_build, load_or_embed, EmbeddingArgs, HierarchyArgs};
+use super::progress::spinner;
 use super::DataArgs;
 use crate::dr::influence::DEFAULT_THRESHOLD;
 use crate::mapping::{
@@ -238,14 +239,17 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         // coarse levels of big volumes).
         let keep_influence = args.mode == ModeArg::Position
             && matches!(args.position_rule, PositionRuleArg::Weighted);
-        Some(LevelMaps::for_level_with(
+        let bar = spinner(&format!("level {} maps", args.level));
+        let maps = LevelMaps::for_level_with(
             &volume,
             &h.levels,
             args.level,
             DEFAULT_THRESHOLD,
             DEFAULT_GRAPH_K,
             keep_influence,
-        )?)
+        );
+        bar.finish();
+        Some(maps?)
     };
     let flat_landmarks = match &maps {
         None if args.mode == ModeArg::Full => {
@@ -270,13 +274,18 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         .map(|m| &m.landmarks)
         .or(flat_landmarks.as_ref());
     let hnsw = match (args.mode, args.nn, landmarks) {
-        (ModeArg::Full, NnArg::Hnsw, Some(set)) => Some(HnswBackend::build(
-            set,
-            HnswParams {
-                ef: args.ef,
-                ..HnswParams::default()
-            },
-        )?),
+        (ModeArg::Full, NnArg::Hnsw, Some(set)) => {
+            let bar = spinner("HNSW index");
+            let index = HnswBackend::build(
+                set,
+                HnswParams {
+                    ef: args.ef,
+                    ..HnswParams::default()
+                },
+            );
+            bar.finish();
+            Some(index?)
+        }
         _ => None,
     };
     let cell = match (&maps, args.mode, args.nn) {
@@ -292,13 +301,16 @@ pub fn run(args: &RenderArgs) -> Result<()> {
             eprintln!("building the per-cell candidate lists…");
             // The lattice points are answered with the default cell search, whatever
             // --cell-beam says about the per-sample one.
-            Some(CellLists::build(
+            let bar = spinner("per-cell candidate lists");
+            let lists = CellLists::build(
                 volume.attributes_slice(),
                 volume.channel_count(),
                 volume.dims(),
                 &m.nearest,
                 &m.cell(CellParams::default())?,
-            )?)
+            );
+            bar.finish();
+            Some(lists?)
         }
         _ => None,
     };
