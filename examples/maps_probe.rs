@@ -1,6 +1,7 @@
 //! Level maps by brute force against graph search on the phantom, with a synthetic level of
 //! every `nth` voxel: build seconds of each and how often the searched maps agree.
 //! `cargo run --release --no-default-features --example maps_probe -- X Y Z [nth] [skip-exact]`
+use hsne_volume::dr::NoProgress;
 use hsne_volume::mapping::{every_nth_voxel, LevelMaps, MapSearch};
 use hsne_volume::volume::phantom::{generate, PhantomParams};
 use std::time::Instant;
@@ -26,7 +27,8 @@ fn main() {
         rayon::current_num_threads()
     );
     let clock = Instant::now();
-    let graph = LevelMaps::build_with(&volume, &landmarks, None, 16, MapSearch::Graph).unwrap();
+    let graph = LevelMaps::build_with(&volume, &landmarks, None, 16, MapSearch::Graph, &NoProgress)
+        .unwrap();
     println!(
         "graph search: {:.1} s (graph {:.1} s, searches and check {:.1} s), check {:?}",
         clock.elapsed().as_secs_f64(),
@@ -36,7 +38,9 @@ fn main() {
     );
     if get(4, 0) == 0 {
         let clock = Instant::now();
-        let exact = LevelMaps::build_with(&volume, &landmarks, None, 16, MapSearch::Exact).unwrap();
+        let exact =
+            LevelMaps::build_with(&volume, &landmarks, None, 16, MapSearch::Exact, &NoProgress)
+                .unwrap();
         let share = |a: &[u32], b: &[u32]| {
             a.iter().zip(b).filter(|(x, y)| x == y).count() as f64 / a.len() as f64
         };

@@ -193,8 +193,8 @@ fn bad_benchmark_options_fail_cleanly() {
         "--ef",
     );
     common::assert_clean_failure(
-        &common::run(&["bench", "--size", "tiny", "--cell-beam", "33", "--out", o]),
-        "--cell-beam values must lie in 1..=32",
+        &common::run(&["bench", "--size", "tiny", "--cell-beam", "65", "--out", o]),
+        "--cell-beam values must lie in 1..=64",
     );
     common::assert_clean_failure(
         &common::run(&["bench", "--size", "tiny", "--scaling", "big", "--out", o]),
@@ -206,14 +206,58 @@ fn bad_benchmark_options_fail_cleanly() {
             "--size",
             "tiny",
             "--cell-list-beam",
-            "0,40",
+            "0,70",
             "--out",
             o,
         ]),
-        "--cell-list-beam takes list lengths 0..=32",
+        "--cell-list-beam takes list lengths 0..=64",
     );
     common::assert_clean_failure(
         &common::run(&["bench", "--size", "tiny", "--scales", "1,9", "--out", o]),
         "--scales 9: the hierarchy is built with at most",
     );
+}
+
+#[test]
+fn flat_index_measures_the_baseline_without_its_embedding() {
+    let dir = common::tempdir();
+    let out = dir.path().join("report");
+    let cache = dir.path().join("cache");
+    let run = common::run(&[
+        "bench",
+        "--size",
+        "tiny",
+        "--flat",
+        "index",
+        "--scales",
+        "0",
+        "--scaling",
+        "none",
+        "--out",
+        out.to_str().unwrap(),
+        "--cache",
+        cache.to_str().unwrap(),
+    ]);
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(run.status.success(), "{stderr}");
+    assert!(!stderr.contains("embedding scale 0"), "{stderr}");
+
+    let e = csv(&out, "embeddings");
+    let flat = e.iter().find(|r| r[0].starts_with("0 ")).expect("flat row");
+    assert!(flat[3].contains("--flat index"), "{flat:?}");
+    // Its index is timed, and only the full-data hnsw frames render it.
+    let i = csv(&out, "index");
+    assert_eq!(i.len(), 2, "only the flat scale: {i:?}");
+    assert_eq!(i[1][0], "flat t-SNE");
+    assert!(number(&i[1][column(&i, "HNSW over the points (s)")]) > 0.0);
+    let f = csv(&out, "frames");
+    let (mode, backend) = (column(&f, "mode"), column(&f, "backend"));
+    assert!(f.len() > 1);
+    assert!(f[1..]
+        .iter()
+        .all(|r| r[0] == "flat t-SNE" && r[mode] == "full" && r[backend].starts_with("hnsw ef")));
+    // No level, so no exact reference: no trade chart, and the report does not link one.
+    let report = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(!out.join("trade.png").exists() && !report.contains("(trade.png)"));
+    assert!(report.contains("(frames.png)"));
 }

@@ -1,12 +1,14 @@
 //! Level maps by graph search (the path for levels too large for brute force) against the
 //! brute-force maps: agreement, the sampled verification, determinism and the small extremes.
 
-use hsne_volume::dr::{build_hierarchy, NoProgress};
+use hsne_volume::dr::{build_hierarchy, NoProgress, Progress};
 use hsne_volume::mapping::{
-    every_nth_voxel, LevelMaps, MapSearch, EXACT_MAP_PAIRS, GRAPH_FROM_LANDMARKS,
+    every_nth_voxel, CellLists, CellParams, LevelMaps, MapSearch, EXACT_MAP_PAIRS,
+    GRAPH_FROM_LANDMARKS,
 };
 use hsne_volume::volume::phantom::{generate, PhantomParams};
 use hsne_volume::volume::Volume;
+use std::sync::Mutex;
 
 fn phantom(dims: [usize; 3], channels: usize) -> Volume {
     generate(&PhantomParams {
@@ -25,8 +27,10 @@ fn share_equal(a: &[u32], b: &[u32]) -> f64 {
 fn graph_searched_maps_agree_with_brute_force_and_say_how_well() {
     let volume = phantom([24, 20, 18], 26);
     let landmarks = every_nth_voxel(volume.voxel_count(), 9);
-    let exact = LevelMaps::build_with(&volume, &landmarks, None, 12, MapSearch::Exact).unwrap();
-    let graph = LevelMaps::build_with(&volume, &landmarks, None, 12, MapSearch::Graph).unwrap();
+    let exact = LevelMaps::build_with(&volume, &landmarks, None, 12, MapSearch::Exact, &NoProgress)
+        .unwrap();
+    let graph = LevelMaps::build_with(&volume, &landmarks, None, 12, MapSearch::Graph, &NoProgress)
+        .unwrap();
     assert_eq!(exact.search, MapSearch::Exact);
     assert!(exact.verification.is_none());
     let check = graph.verification.expect("graph maps carry a verification");
@@ -70,7 +74,8 @@ fn graph_searched_maps_do_not_depend_on_threads() {
             .build()
             .unwrap()
             .install(|| {
-                LevelMaps::build_with(&volume, &landmarks, None, 8, MapSearch::Graph).unwrap()
+                LevelMaps::build_with(&volume, &landmarks, None, 8, MapSearch::Graph, &NoProgress)
+                    .unwrap()
             })
     };
     let (one, two) = (on(1), on(2));
@@ -94,27 +99,37 @@ fn graph_search_of_a_hierarchy_level_uses_influence_and_handles_extremes() {
     .unwrap();
     let level = &h.levels[0];
     let influence = hsne_volume::dr::influence::influence_map(&h.levels, 1, 0.05);
-    let exact =
-        LevelMaps::build_with(&volume, &level.original_voxel, None, 8, MapSearch::Exact).unwrap();
+    let exact = LevelMaps::build_with(
+        &volume,
+        &level.original_voxel,
+        None,
+        8,
+        MapSearch::Exact,
+        &NoProgress,
+    )
+    .unwrap();
     let graph = LevelMaps::build_with(
         &volume,
         &level.original_voxel,
         Some(influence),
         8,
         MapSearch::Graph,
+        &NoProgress,
     )
     .unwrap();
     let agreement = share_equal(&graph.nearest, &exact.nearest);
     assert!(agreement > 0.97, "{agreement}");
     assert!(graph.influence.is_some());
     // One landmark: nothing to search, brute force is used whatever was asked.
-    let one = LevelMaps::build_with(&volume, &[3], None, 8, MapSearch::Graph).unwrap();
+    let one = LevelMaps::build_with(&volume, &[3], None, 8, MapSearch::Graph, &NoProgress).unwrap();
     assert_eq!(one.search, MapSearch::Exact);
     assert!(one.nearest.iter().all(|&n| n == 0));
     // Two landmarks, 1×N×M volume.
     let flat = phantom([1, 9, 7], 4);
-    let two = LevelMaps::build_with(&flat, &[0, 40], None, 8, MapSearch::Graph).unwrap();
-    let two_exact = LevelMaps::build_with(&flat, &[0, 40], None, 8, MapSearch::Exact).unwrap();
+    let two =
+        LevelMaps::build_with(&flat, &[0, 40], None, 8, MapSearch::Graph, &NoProgress).unwrap();
+    let two_exact =
+        LevelMaps::build_with(&flat, &[0, 40], None, 8, MapSearch::Exact, &NoProgress).unwrap();
     assert_eq!(two.nearest, two_exact.nearest);
     assert_eq!(two.cell_nearest, two_exact.cell_nearest);
 }
@@ -131,4 +146,86 @@ fn auto_search_switches_at_the_pair_budget() {
     assert_eq!(MapSearch::auto(100_000_000, few), MapSearch::Exact);
     // Every level of the 64³ phantom stays exact.
     assert_eq!(MapSearch::auto(262_144, 42_281), MapSearch::Exact);
+}
+
+/// Records every stage with its announced total and the units reported for it.
+#[derive(Default)]
+struct Recorder {
+    stages: Mutex<Vec<(String, u64, u64)>>,
+}
+
+impl Progress for Recorder {
+    fn stage(&self, name: &str, total: u64) {
+        self.stages
+            .lock()
+            .unwrap()
+            .push((name.to_string(), total, 0));
+    }
+
+    fn advance(&self, units: u64) {
+        if let Some(last) = self.stages.lock().unwrap().last_mut() {
+            last.2 += units;
+        }
+    }
+}
+
+/// The stages of a build whose name contains `part`, as (total, units done).
+fn stages_named(r: &Recorder, part: &str) -> Vec<(u64, u64)> {
+    r.stages
+        .lock()
+        .unwrap()
+        .iter()
+        .filter(|(name, _, _)| name.contains(part))
+        .map(|&(_, total, done)| (total, done))
+        .collect()
+}
+
+#[test]
+fn map_and_cell_list_builds_report_every_voxel_to_their_progress() {
+    let volume = phantom([23, 11, 9], 6);
+    let n = volume.voxel_count() as u64;
+    let landmarks = every_nth_voxel(volume.voxel_count(), 7);
+    let silent =
+        LevelMaps::build_with(&volume, &landmarks, None, 8, MapSearch::Graph, &NoProgress).unwrap();
+    for search in [MapSearch::Exact, MapSearch::Graph] {
+        let r = Recorder::default();
+        let maps = LevelMaps::build_with(&volume, &landmarks, None, 8, search, &r).unwrap();
+        let per_voxel = stages_named(&r, "per voxel");
+        let per_cell = stages_named(&r, "per cell");
+        assert_eq!(per_voxel, vec![(n, n)], "{search:?}");
+        assert_eq!(per_cell, vec![(n, n)], "{search:?}");
+        if search == MapSearch::Graph {
+            // The landmark graph's descent reports its own stages, and each refining pass
+            // covers every voxel again.
+            assert!(!stages_named(&r, "kNN").is_empty());
+            let passes = stages_named(&r, "refining");
+            assert!(!passes.is_empty() && passes.iter().all(|&p| p == (n, n)));
+            // Reporting changes nothing.
+            assert_eq!(maps.nearest, silent.nearest);
+            assert_eq!(maps.cell_nearest, silent.cell_nearest);
+        }
+    }
+    let maps = silent;
+    let r = Recorder::default();
+    let search = maps.cell(CellParams::default()).unwrap();
+    let lists = CellLists::build(
+        volume.attributes_slice(),
+        volume.channel_count(),
+        volume.dims(),
+        &maps.nearest,
+        &search,
+        &r,
+    )
+    .unwrap();
+    assert_eq!(stages_named(&r, "candidate lists"), vec![(n, n)]);
+    let quiet = CellLists::build(
+        volume.attributes_slice(),
+        volume.channel_count(),
+        volume.dims(),
+        &maps.nearest,
+        &search,
+        &NoProgress,
+    )
+    .unwrap();
+    assert_eq!(lists.mean_len(), quiet.mean_len());
 }

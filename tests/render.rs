@@ -3,6 +3,7 @@
 
 mod common;
 
+use hsne_volume::dr::NoProgress;
 use hsne_volume::mapping::{
     every_nth_voxel, CellContext, CellParams, ExactBackend, HnswBackend, HnswParams, LevelMaps,
     NearestLandmark,
@@ -859,7 +860,9 @@ fn maps_of_a_real_hierarchy_level() {
     assert!(top >= 2, "the test needs a chained level; got {top} levels");
     for level in 1..=top {
         let kept = LevelMaps::for_level(&volume, &h.levels, level, 0.05, 8).unwrap();
-        let light = LevelMaps::for_level_with(&volume, &h.levels, level, 0.05, 8, false).unwrap();
+        let light =
+            LevelMaps::for_level_with(&volume, &h.levels, level, 0.05, 8, false, &NoProgress)
+                .unwrap();
         assert!(kept.influence.is_some() && light.influence.is_none());
         assert_eq!(light.max_influence, kept.max_influence, "level {level}");
         assert_eq!(light.fallback_voxels, kept.fallback_voxels);
@@ -891,6 +894,7 @@ fn cell_lists_of(volume: &Volume, maps: &LevelMaps) -> hsne_volume::mapping::Cel
         volume.dims(),
         &maps.nearest,
         &search,
+        &NoProgress,
     )
     .unwrap()
 }

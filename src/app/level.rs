@@ -9,6 +9,7 @@ use crate::cli::preprocess::{load_or_embed, Loaded};
 use crate::dr::drill::DrillDown;
 use crate::dr::influence::DEFAULT_THRESHOLD;
 use crate::dr::tsne::TsneParams;
+use crate::dr::NoProgress;
 use crate::mapping::{LevelMaps, PositionRule, DEFAULT_GRAPH_K};
 use crate::tf::labels::LabelTf;
 use crate::tf::{Rgba, TfRaster};
@@ -269,6 +270,7 @@ impl LevelSource for HierarchyLevels {
             DEFAULT_THRESHOLD,
             DEFAULT_GRAPH_K,
             false,
+            &NoProgress,
         )?;
         let labels = volume.labels().context("labelled data")?;
         let landmark_colours =

@@ -79,6 +79,9 @@ pub enum FlatArg {
     Auto,
     /// Always measure it (flat t-SNE of every voxel and an HNSW index over all of them).
     On,
+    /// Its HNSW index and full-data frames only, without its t-SNE (which takes hours at
+    /// millions of voxels): no position-mode row for it.
+    Index,
     /// Never.
     Off,
 }
@@ -133,11 +136,11 @@ pub struct BenchArgs {
     /// hnsw search beams to measure.
     #[arg(long, value_delimiter = ',', default_value = "8,32,128")]
     ef: Vec<usize>,
-    /// Candidate-list lengths of the cell backend to measure (1..=32).
+    /// Candidate-list lengths of the cell backend to measure (1..=64).
     #[arg(long, value_delimiter = ',', default_value = "8,24")]
     cell_beam: Vec<usize>,
     /// The cell-list backend (per-cell candidate lists, built once per level): 0 measures
-    /// the list alone, 1..=32 the list followed by a best-first search with that many
+    /// the list alone, 1..=64 the list followed by a best-first search with that many
     /// entries (`cell-list descent N`); `none` skips the backend and its build.
     #[arg(long, value_delimiter = ',', default_value = "0,1,4")]
     cell_list_beam: Vec<String>,
@@ -409,11 +412,10 @@ fn time_frame(
     repeat_below: f64,
     f: &dyn Fn() -> Result<Frame>,
 ) -> Result<(Summary, u64)> {
-    let (s, samples) = repeat(runs, repeat_below, || {
+    repeat(runs, repeat_below, || {
         let frame = f()?;
         Ok((frame.stats.wall_seconds, frame.stats.samples))
-    })?;
-    Ok((s, samples))
+    })
 }
 
 fn timed<T>(f: impl FnOnce() -> Result<T>) -> Result<(f64, T)> {
@@ -732,7 +734,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     let hierarchy = &loaded.hierarchy;
     let levels = hierarchy.levels.len();
     let flat = match args.flat {
-        FlatArg::On => true,
+        FlatArg::On | FlatArg::Index => true,
         FlatArg::Off => false,
         FlatArg::Auto => voxels <= 300_000,
     };
@@ -744,7 +746,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     {
         bail!(
             "--scales {bad}: this run renders {} (0 = the flat baseline, with --flat on or \
-             auto up to 300,000 voxels)",
+             index, or auto up to 300,000 voxels)",
             if flat {
                 format!("scales 0 to {levels}")
             } else {
@@ -763,7 +765,8 @@ pub fn run(args: &BenchArgs) -> Result<()> {
               this run, or 'cached' when an earlier run's embedding was loaded."
         .into();
     let mut embeddings: Vec<Option<Vec<[f32; 2]>>> = vec![None; levels + 1];
-    for scale in (if flat { 0 } else { 1 })..=levels {
+    let flat_embedding = flat && args.flat != FlatArg::Index;
+    for scale in (if flat_embedding { 0 } else { 1 })..=levels {
         if !embed {
             break;
         }
@@ -795,12 +798,16 @@ pub fn run(args: &BenchArgs) -> Result<()> {
                 "not run".into(),
             ]);
         }
-    } else if !flat {
+    } else if !flat_embedding {
         t.push(vec![
             "0 (flat t-SNE)".into(),
             voxels.to_string(),
             "1".into(),
-            "not run (--flat off, or auto above 300,000 voxels)".into(),
+            if flat {
+                "not run (--flat index: its index and frames only)".into()
+            } else {
+                "not run (--flat off, or auto above 300,000 voxels)".into()
+            },
         ]);
     }
     charts.push((
@@ -972,6 +979,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
                         DEFAULT_THRESHOLD,
                         DEFAULT_GRAPH_K,
                         false,
+                        &Bars::default(),
                     )?)
                 })
             })?;
@@ -989,6 +997,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
                             dims,
                             &m.nearest,
                             &search,
+                            &Bars::default(),
                         )?)
                     })
                 })?)
@@ -1185,15 +1194,16 @@ pub fn run(args: &BenchArgs) -> Result<()> {
                     ]);
                     Ok(())
                 };
-            let fast = approximate
+            // cell-list and its descents, then cell at the first list length.
+            let fast = list_backends
                 .iter()
-                .filter(|(l, _)| l.starts_with("cell-list"))
+                .map(|(l, c)| (l.as_str(), c as &dyn NearestLandmark))
                 .chain(
-                    approximate
+                    cells
                         .first()
-                        .filter(|(l, _)| !l.starts_with("cell-list")),
+                        .map(|(l, c)| (l.as_str(), c as &dyn NearestLandmark)),
                 );
-            for &(label, nn) in fast {
+            for (label, nn) in fast {
                 headline_row("full", label, &|| full(nn, &empty_colours, &big))?;
             }
             if let (Some(p), Some(r)) = (&positions, &empty_raster) {
@@ -1318,17 +1328,21 @@ pub fn run(args: &BenchArgs) -> Result<()> {
             "seconds",
             &frame_bars,
         )?;
-        chart::trade_scatter(
-            &args.out.join("trade.png"),
-            "Speed–accuracy trade (labels TF)",
-            &trade_points,
-        )?;
         charts.push(("index.png".into(), "Index construction (log scale)".into()));
         charts.push(("frames.png".into(), "Frame time (log scale)".into()));
-        charts.push((
-            "trade.png".into(),
-            "Frame time vs PSNR against exact, Pareto front in black".into(),
-        ));
+        // Only the levels have an exact reference: a run of the flat baseline alone has no
+        // point to plot.
+        if !trade_points.is_empty() {
+            chart::trade_scatter(
+                &args.out.join("trade.png"),
+                "Speed–accuracy trade (labels TF)",
+                &trade_points,
+            )?;
+            charts.push((
+                "trade.png".into(),
+                "Frame time vs PSNR against exact, Pareto front in black".into(),
+            ));
+        }
         tables.push(index_t);
         tables.push(frame_t);
         if headline.is_some() {

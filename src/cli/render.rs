@@ -2,7 +2,7 @@
 //! request, its agreement with the exact backend and with the ground truth.
 
 use super::preprocess::{load_or_build, load_or_embed, EmbeddingArgs, HierarchyArgs};
-use super::progress::spinner;
+use super::progress::{spinner, Bars};
 use super::DataArgs;
 use crate::dr::influence::DEFAULT_THRESHOLD;
 use crate::mapping::{
@@ -42,8 +42,8 @@ pub enum NnArg {
     /// A precomputed candidate list per cell (nearest landmarks of a 3×3×3 lattice over the
     /// cell); a sample measures only its cell's list. Costs a per-level build.
     CellList,
-    /// `cell-list`, then a greedy descent on the cell backend's landmark graph from the
-    /// list's best.
+    /// `cell-list`, then a best-first search on the cell backend's landmark graph seeded
+    /// with the whole list, keeping `--cell-beam` entries (greedy only at `--cell-beam 1`).
     CellListDescent,
 }
 
@@ -239,17 +239,15 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         // coarse levels of big volumes).
         let keep_influence = args.mode == ModeArg::Position
             && matches!(args.position_rule, PositionRuleArg::Weighted);
-        let bar = spinner(&format!("level {} maps", args.level));
-        let maps = LevelMaps::for_level_with(
+        Some(LevelMaps::for_level_with(
             &volume,
             &h.levels,
             args.level,
             DEFAULT_THRESHOLD,
             DEFAULT_GRAPH_K,
             keep_influence,
-        );
-        bar.finish();
-        Some(maps?)
+            &Bars::default(),
+        )?)
     };
     let flat_landmarks = match &maps {
         None if args.mode == ModeArg::Full => {
@@ -298,19 +296,18 @@ pub fn run(args: &RenderArgs) -> Result<()> {
     };
     let cell_lists = match (&maps, args.mode, args.nn) {
         (Some(m), ModeArg::Full, NnArg::CellList | NnArg::CellListDescent) => {
+            // A line for logs, where the bar is hidden.
             eprintln!("building the per-cell candidate lists…");
             // The lattice points are answered with the default cell search, whatever
             // --cell-beam says about the per-sample one.
-            let bar = spinner("per-cell candidate lists");
-            let lists = CellLists::build(
+            Some(CellLists::build(
                 volume.attributes_slice(),
                 volume.channel_count(),
                 volume.dims(),
                 &m.nearest,
                 &m.cell(CellParams::default())?,
-            );
-            bar.finish();
-            Some(lists?)
+                &Bars::default(),
+            )?)
         }
         _ => None,
     };

@@ -74,8 +74,11 @@ impl Default for CellParams {
     }
 }
 
-/// Largest [`CellParams::beam`].
-pub const MAX_BEAM: usize = 32;
+/// Largest [`CellParams::beam`]. At the thesis size's level 2 (155,436 landmarks) a list of
+/// 32 agreed with exact on 0.9898 of samples (`bench --cell-beam 8,24,32`), short of 99 %, so
+/// longer lists are allowed. The pool is a stack array of this size whatever the list
+/// length: 768 bytes to fill per search, nanoseconds against a search's microseconds.
+pub const MAX_BEAM: usize = 64;
 
 /// The search's candidate list: the `cap` best (distance, landmark) pairs seen, ascending,
 /// with a flag for those whose neighbours were already measured.

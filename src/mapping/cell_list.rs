@@ -15,6 +15,7 @@ use super::{
     interpolate, padded_len, seeded_search, sq_dist, CellBackend, CellContext, LandmarkGraph,
     LandmarkSet, MappingError, NearestLandmark, VoxelGrid,
 };
+use crate::dr::Progress;
 use rayon::prelude::*;
 
 /// Per-cell candidate lists, indexed by the cell's lowest corner voxel.
@@ -29,13 +30,14 @@ pub struct CellLists {
 impl CellLists {
     /// Builds the lists of every cell of a `dims` grid of `attributes` (N × `channels`),
     /// answering the non-corner lattice points with `search` and the corners with
-    /// `voxel_nearest`.
+    /// `voxel_nearest`, reporting cells done to `progress` (one stage).
     pub fn build(
         attributes: &[f32],
         channels: usize,
         dims: [usize; 3],
         voxel_nearest: &[u32],
         search: &CellBackend<'_>,
+        progress: &dyn Progress,
     ) -> Result<Self, MappingError> {
         let grid = VoxelGrid::new(dims);
         let n: usize = dims.iter().product();
@@ -47,6 +49,7 @@ impl CellLists {
             });
         }
         let stride = padded_len(channels);
+        progress.stage("per-cell candidate lists", n as u64);
         let [gx, gy, _] = dims;
         // Every voxel can be the lowest corner of a cell (cells at the far faces are the
         // clamped ones the renderer uses there too).
@@ -78,10 +81,13 @@ impl CellLists {
                     }
                     list.sort_unstable();
                     list.dedup();
+                    // A cell costs about twenty searches: one report each is cheap.
+                    progress.advance(1);
                     list
                 },
             )
             .collect();
+        progress.finish();
         let mut offsets = Vec::with_capacity(n + 1);
         offsets.push(0u32);
         let mut ids = Vec::with_capacity(lists.iter().map(Vec::len).sum());

@@ -11,7 +11,7 @@ use super::{
 use crate::dr::hsne::LandmarkLevel;
 use crate::dr::influence::{influence_map, max_influence_landmarks, InfluenceMap};
 use crate::dr::knn::{self, KnnParams};
-use crate::dr::progress::NoProgress;
+use crate::dr::progress::{NoProgress, Progress};
 use crate::volume::Volume;
 use rayon::prelude::*;
 use std::time::Instant;
@@ -34,17 +34,32 @@ pub const MAP_SEARCH_K: usize = 96;
 /// The exact nearest landmark (Euclidean in attribute space, ties to the lower index) of every
 /// voxel of the N × `channels` block `attributes`, by parallel brute force.
 pub fn nearest_landmark_map(attributes: &[f32], landmarks: &LandmarkSet) -> Vec<u32> {
-    let d = landmarks.channels();
-    attributes
-        .par_chunks_exact(d)
-        .map_init(
-            || vec![0.0f32; landmarks.stride()],
-            |q, x| {
-                landmarks.pad_into(x, q);
-                landmarks.nearest(q).0
-            },
-        )
-        .collect()
+    nearest_landmark_map_with(attributes, landmarks, &NoProgress)
+}
+
+/// Voxels per parallel task of the brute-force maps, and per progress report.
+const MAP_CHUNK: usize = 1024;
+
+/// [`nearest_landmark_map`], reporting voxels done to `progress`.
+fn nearest_landmark_map_with(
+    attributes: &[f32],
+    landmarks: &LandmarkSet,
+    progress: &dyn Progress,
+) -> Vec<u32> {
+    let d = landmarks.channels().max(1);
+    let mut out = vec![0u32; attributes.len() / d];
+    out.par_chunks_mut(MAP_CHUNK).enumerate().for_each_init(
+        || vec![0.0f32; landmarks.stride()],
+        |q, (chunk, answers)| {
+            for (i, a) in answers.iter_mut().enumerate() {
+                let v = chunk * MAP_CHUNK + i;
+                landmarks.pad_into(&attributes[v * d..(v + 1) * d], q);
+                *a = landmarks.nearest(q).0;
+            }
+            progress.advance(answers.len() as u64);
+        },
+    );
+    out
 }
 
 /// The exact nearest landmark of the centre of every trilinear cell, indexed by the cell's
@@ -54,18 +69,34 @@ pub fn nearest_landmark_map(attributes: &[f32], landmarks: &LandmarkSet) -> Vec<
 /// nearest landmarks are scattered, while a sample, an average of corners, lies nearer the
 /// local mean, which the centre's nearest landmark stands for.
 pub fn cell_centre_map(volume: &Volume, landmarks: &LandmarkSet) -> Vec<u32> {
+    cell_centre_map_with(volume, landmarks, &NoProgress)
+}
+
+/// [`cell_centre_map`], reporting cells done to `progress`.
+fn cell_centre_map_with(
+    volume: &Volume,
+    landmarks: &LandmarkSet,
+    progress: &dyn Progress,
+) -> Vec<u32> {
     let grid = VoxelGrid::new(volume.dims());
     let (attrs, d) = (volume.attributes_slice(), volume.channel_count());
-    (0..volume.voxel_count())
-        .into_par_iter()
-        .map_init(
-            || vec![0.0f32; landmarks.stride()],
-            |q, v| {
-                interpolate(attrs, d, &cell_centre_context(&grid, v), q);
-                landmarks.nearest(q).0
-            },
-        )
-        .collect()
+    let mut out = vec![0u32; volume.voxel_count()];
+    out.par_chunks_mut(MAP_CHUNK).enumerate().for_each_init(
+        || vec![0.0f32; landmarks.stride()],
+        |q, (chunk, answers)| {
+            for (i, a) in answers.iter_mut().enumerate() {
+                interpolate(
+                    attrs,
+                    d,
+                    &cell_centre_context(&grid, chunk * MAP_CHUNK + i),
+                    q,
+                );
+                *a = landmarks.nearest(q).0;
+            }
+            progress.advance(answers.len() as u64);
+        },
+    );
+    out
 }
 
 /// The trilinear context of the centre of the cell whose first corner is voxel `v`.
@@ -245,6 +276,7 @@ fn approximate_graphs(
     volume: &Volume,
     landmarks: &LandmarkSet,
     graph_k: usize,
+    progress: &dyn Progress,
 ) -> (LandmarkGraph, LandmarkGraph, LandmarkGraph, f64) {
     let d = volume.channel_count();
     let attrs = volume.attributes_slice();
@@ -257,7 +289,7 @@ fn approximate_graphs(
         k: DEFAULT_SEARCH_CANDIDATES.max(graph_k),
         ..KnnParams::default()
     };
-    let (knn, report, _) = knn::build(&data, d, None, &params, &NoProgress);
+    let (knn, report, _) = knn::build(&data, d, None, &params, progress);
     let (graph, search_graph) = LandmarkGraph::from_candidates(
         landmarks,
         &knn.neighbours,
@@ -278,6 +310,7 @@ fn searched_voxel_map(
     graph: &LandmarkGraph,
     max_influence: Option<&[Option<u32>]>,
     beam: usize,
+    progress: &dyn Progress,
 ) -> Vec<u32> {
     let n = volume.voxel_count();
     let mut own = vec![u32::MAX; n];
@@ -309,6 +342,7 @@ fn searched_voxel_map(
                 *a = id;
                 previous = Some(id);
             }
+            progress.advance(answers.len() as u64);
         },
     );
     out
@@ -327,6 +361,7 @@ fn refine_voxel_map(
     graph: &LandmarkGraph,
     previous: &[u32],
     beam: usize,
+    progress: &dyn Progress,
 ) -> (Vec<u32>, usize) {
     let [x, y, z] = volume.dims();
     let (attrs, d) = (volume.attributes_slice(), volume.channel_count());
@@ -356,6 +391,7 @@ fn refine_voxel_map(
                     changed += (id != previous[v]) as usize;
                     *a = id;
                 }
+                progress.advance(answers.len() as u64);
                 changed
             },
         )
@@ -371,6 +407,7 @@ fn searched_cell_centre_map(
     graph: &LandmarkGraph,
     voxel_nearest: &[u32],
     beam: usize,
+    progress: &dyn Progress,
 ) -> Vec<u32> {
     let grid = VoxelGrid::new(volume.dims());
     let x = volume.dims()[0];
@@ -390,6 +427,7 @@ fn searched_cell_centre_map(
                 *a = id;
                 previous = Some(id);
             }
+            progress.advance(answers.len() as u64);
         },
     );
     out
@@ -630,14 +668,15 @@ impl LevelMaps {
         threshold: f32,
         graph_k: usize,
     ) -> Result<Self, MappingError> {
-        Self::for_level_with(volume, levels, level, threshold, graph_k, true)
+        Self::for_level_with(volume, levels, level, threshold, graph_k, true, &NoProgress)
     }
 
     /// [`Self::for_level`], keeping the chained influence map only when `keep_influence` (it
     /// is needed for [`PositionRule::WeightedAverage`] alone). Without it only the
     /// max-influence landmark per voxel is kept: the chained rows of a coarse level grow with
     /// every scale, and at the thesis size level 2's do not fit in 24 GiB beside the
-    /// hierarchy (measured: killed for memory).
+    /// hierarchy (measured: killed for memory). Each step is a `progress` stage (at the
+    /// thesis size the maps of level 1 take a quarter of an hour).
     pub fn for_level_with(
         volume: &Volume,
         levels: &[LandmarkLevel],
@@ -645,6 +684,7 @@ impl LevelMaps {
         threshold: f32,
         graph_k: usize,
         keep_influence: bool,
+        progress: &dyn Progress,
     ) -> Result<Self, MappingError> {
         if level == 0 || level > levels.len() {
             return Err(MappingError::NoSuchLevel {
@@ -660,6 +700,7 @@ impl LevelMaps {
             });
         }
         let clock = Instant::now();
+        progress.stage(&format!("level {level} maps: chaining the influence"), 0);
         let (best, influence) = if keep_influence {
             let influence = influence_map(levels, level, threshold);
             (influence.max_influence(), Some(influence))
@@ -676,6 +717,7 @@ impl LevelMaps {
             influence,
             graph_k,
             search,
+            progress,
         )?;
         maps.seconds.influence += seconds;
         Ok(maps)
@@ -691,23 +733,40 @@ impl LevelMaps {
         graph_k: usize,
     ) -> Result<Self, MappingError> {
         let search = MapSearch::auto(volume.voxel_count(), original_voxel.len());
-        Self::build_with(volume, original_voxel, influence, graph_k, search)
+        Self::build_with(
+            volume,
+            original_voxel,
+            influence,
+            graph_k,
+            search,
+            &NoProgress,
+        )
     }
 
-    /// [`Self::build`] with the search chosen by the caller.
+    /// [`Self::build`] with the search chosen by the caller, each step a `progress` stage.
     pub fn build_with(
         volume: &Volume,
         original_voxel: &[u32],
         influence: Option<InfluenceMap>,
         graph_k: usize,
         search: MapSearch,
+        progress: &dyn Progress,
     ) -> Result<Self, MappingError> {
         let best = influence.as_ref().map(InfluenceMap::max_influence);
-        Self::build_from(volume, original_voxel, best, influence, graph_k, search)
+        Self::build_from(
+            volume,
+            original_voxel,
+            best,
+            influence,
+            graph_k,
+            search,
+            progress,
+        )
     }
 
     /// [`Self::build_with`] from the per-voxel strongest landmarks `best_influence`
-    /// ([`InfluenceMap::max_influence`]), with the influence map kept only when given.
+    /// ([`InfluenceMap::max_influence`]), with the influence map kept only when given, each
+    /// step a `progress` stage.
     fn build_from(
         volume: &Volume,
         original_voxel: &[u32],
@@ -715,6 +774,7 @@ impl LevelMaps {
         influence: Option<InfluenceMap>,
         graph_k: usize,
         search: MapSearch,
+        progress: &dyn Progress,
     ) -> Result<Self, MappingError> {
         let mut seconds = MapSeconds::default();
         let clock = Instant::now();
@@ -728,9 +788,14 @@ impl LevelMaps {
         };
         let (nearest, cell_nearest, graph, search_graph, verification) = match search {
             MapSearch::Exact => {
-                let nearest = nearest_landmark_map(volume.attributes_slice(), &landmarks);
-                let cell_nearest = cell_centre_map(volume, &landmarks);
+                let (n, l) = (volume.voxel_count() as u64, landmarks.len());
+                progress.stage(&format!("nearest of {l} landmarks per voxel"), n);
+                let nearest =
+                    nearest_landmark_map_with(volume.attributes_slice(), &landmarks, progress);
+                progress.stage(&format!("nearest of {l} landmarks per cell"), n);
+                let cell_nearest = cell_centre_map_with(volume, &landmarks, progress);
                 seconds.nearest = clock.elapsed().as_secs_f64();
+                progress.stage("landmark graphs (brute force)", 0);
                 let clock = Instant::now();
                 let graph = LandmarkGraph::exact(&landmarks, graph_k);
                 let search_graph = LandmarkGraph::diversified(
@@ -742,27 +807,46 @@ impl LevelMaps {
                 (nearest, cell_nearest, graph, search_graph, None)
             }
             MapSearch::Graph => {
+                // The graph's own descent reports its stages ("kNN graph: …").
                 let (graph, search_graph, wide, recall) =
-                    approximate_graphs(volume, &landmarks, graph_k);
+                    approximate_graphs(volume, &landmarks, graph_k, progress);
                 seconds.graph = clock.elapsed().as_secs_f64();
                 let clock = Instant::now();
+                let n = volume.voxel_count() as u64;
+                progress.stage("graph search: nearest landmark per voxel", n);
                 let mut nearest = searched_voxel_map(
                     volume,
                     &landmarks,
                     &wide,
                     best_influence.as_deref(),
                     MAP_SEARCH_BEAM,
+                    progress,
                 );
-                for _ in 0..MAP_REFINE_PASSES {
-                    let (next, changed) =
-                        refine_voxel_map(volume, &landmarks, &wide, &nearest, MAP_REFINE_BEAM);
+                for pass in 1..=MAP_REFINE_PASSES {
+                    progress.stage(&format!("graph search: refining, pass {pass}"), n);
+                    let (next, changed) = refine_voxel_map(
+                        volume,
+                        &landmarks,
+                        &wide,
+                        &nearest,
+                        MAP_REFINE_BEAM,
+                        progress,
+                    );
                     nearest = next;
                     if changed == 0 {
                         break;
                     }
                 }
-                let cell_nearest =
-                    searched_cell_centre_map(volume, &landmarks, &wide, &nearest, MAP_SEARCH_BEAM);
+                progress.stage("graph search: nearest landmark per cell", n);
+                let cell_nearest = searched_cell_centre_map(
+                    volume,
+                    &landmarks,
+                    &wide,
+                    &nearest,
+                    MAP_SEARCH_BEAM,
+                    progress,
+                );
+                progress.stage("checking the maps against brute force", 0);
                 let verification = verify(volume, &landmarks, &nearest, &cell_nearest, recall);
                 seconds.nearest = clock.elapsed().as_secs_f64();
                 (
@@ -774,6 +858,7 @@ impl LevelMaps {
                 )
             }
         };
+        progress.finish();
         let max_influence = nearest.clone();
         let mut maps = Self {
             landmarks,
