@@ -19,6 +19,7 @@
 use super::progress::Progress;
 use super::rptree::{self, Leaves};
 use super::walk::WalkRng;
+use crate::volume::prefetch::prefetch;
 use rayon::prelude::*;
 
 /// Parameters of the descent.
@@ -375,24 +376,6 @@ impl SeenSet {
     }
 }
 
-/// Hints the CPU to fetch `data[at..]` into cache (no effect on results).
-#[inline(always)]
-fn prefetch(data: &[f32], at: usize) {
-    #[cfg(target_arch = "x86_64")]
-    if at < data.len() {
-        // SAFETY: the pointer is in bounds; prefetching never faults or writes.
-        unsafe {
-            use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
-            _mm_prefetch(data.as_ptr().add(at) as *const i8, _MM_HINT_T0);
-            if at + 16 < data.len() {
-                _mm_prefetch(data.as_ptr().add(at + 16) as *const i8, _MM_HINT_T0);
-            }
-        }
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    let _ = (data, at);
-}
-
 /// (squared distance, index) entries of one row.
 type Entries = Vec<(f32, u32)>;
 
@@ -510,11 +493,11 @@ fn rounds(
                     // loads overlap with the distances being computed.
                     const AHEAD: usize = 8;
                     for &c in cand.iter().take(AHEAD) {
-                        prefetch(data, c as usize * d);
+                        prefetch(data, c as usize * d, d);
                     }
                     for (i, &c) in cand.iter().enumerate() {
                         if let Some(&next) = cand.get(i + AHEAD) {
-                            prefetch(data, next as usize * d);
+                            prefetch(data, next as usize * d, d);
                         }
                         let e = (sq_dist(point(p), point(c as usize)), c);
                         if cmp(&e, &worst).is_lt() {

@@ -275,23 +275,54 @@ fn best_first(
     seen: &mut Visited<'_>,
     tally: &mut impl Tally,
 ) {
-    for cand in seeds {
-        // Neighbouring corners usually share candidates: measure each once.
-        if seen.insert(cand) {
-            tally.distance();
-            pool.offer(sq_dist(landmarks.row(cand as usize), sample), cand);
-        }
-    }
+    // Neighbouring corners usually share candidates: each is measured once.
+    measure_unseen(landmarks, sample, seeds, pool, seen, tally);
     while let Some(at) = pool.next_unexpanded() {
         tally.expansion();
-        for &nb in graph.neighbours(at as usize) {
-            if seen.insert(nb) {
-                tally.distance();
-                pool.offer(sq_dist(landmarks.row(nb as usize), sample), nb);
+        let neighbours = graph.neighbours(at as usize).iter().copied();
+        measure_unseen(landmarks, sample, neighbours, pool, seen, tally);
+    }
+}
+
+/// Offers `pool` every landmark of `candidates` not yet measured, in order. A large level's
+/// rows do not fit in cache and candidates lie anywhere in it, so a batch is marked and its
+/// rows asked for before any is measured: the loads overlap, and the distances, the offers
+/// and the answer stay those of one-by-one measuring.
+#[inline(always)]
+fn measure_unseen(
+    landmarks: &LandmarkSet,
+    sample: &[f32],
+    mut candidates: impl Iterator<Item = u32>,
+    pool: &mut Pool,
+    seen: &mut Visited<'_>,
+    tally: &mut impl Tally,
+) {
+    loop {
+        let mut batch = [0u32; PREFETCH_BATCH];
+        let mut n = 0;
+        for c in candidates.by_ref() {
+            if seen.insert(c) {
+                landmarks.prefetch_row(c as usize);
+                batch[n] = c;
+                n += 1;
+                if n == PREFETCH_BATCH {
+                    break;
+                }
             }
+        }
+        for &c in &batch[..n] {
+            tally.distance();
+            pool.offer(sq_dist(landmarks.row(c as usize), sample), c);
+        }
+        if n < PREFETCH_BATCH {
+            return;
         }
     }
 }
+
+/// Candidates whose rows a search asks for at once: enough to overlap many loads, few enough
+/// for the core's outstanding-miss slots (a row is two or three cache lines).
+const PREFETCH_BATCH: usize = 16;
 
 /// Nearest landmark by corner candidates and a short best-first search on a landmark graph.
 #[derive(Debug, Clone, Copy)]

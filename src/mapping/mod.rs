@@ -207,6 +207,12 @@ impl LandmarkSet {
         &self.rows[l * self.stride..(l + 1) * self.stride]
     }
 
+    /// Hints the CPU to fetch landmark `l`'s row into cache (no effect on any result).
+    #[inline(always)]
+    pub(crate) fn prefetch_row(&self, l: usize) {
+        crate::volume::prefetch::prefetch(&self.rows, l * self.stride, self.stride);
+    }
+
     /// Copies the first D values of `sample` into `out` (length [`Self::stride`]) and zeroes
     /// the padding.
     pub fn pad_into(&self, sample: &[f32], out: &mut [f32]) {

@@ -10,6 +10,7 @@ mod memory;
 pub mod nifti_io;
 pub mod npy;
 pub mod phantom;
+pub(crate) mod prefetch;
 pub mod raw;
 mod source;
 

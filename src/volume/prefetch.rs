@@ -1,0 +1,51 @@
+//! Cache hints for attribute rows read in an order the hardware cannot predict (graph
+//! neighbours of a search or a kNN descent): asked for ahead, their loads overlap.
+
+/// Hints the CPU to fetch the cache lines that hold `data[at..at + len]` (clamped to
+/// `data`). It changes no result.
+#[inline(always)]
+pub(crate) fn prefetch(data: &[f32], at: usize, len: usize) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
+        const LINE: usize = 64;
+        let end = at.saturating_add(len).min(data.len());
+        if at >= end {
+            return;
+        }
+        let first = data[at..end].as_ptr().cast::<u8>();
+        let last = data[end - 1..end].as_ptr() as usize;
+        let mut line = first.wrapping_sub(first as usize % LINE);
+        while line as usize <= last {
+            // SAFETY: a prefetch never faults or writes, and every line asked for holds a byte
+            // of `data[at..end]`.
+            unsafe { _mm_prefetch(line.cast::<i8>(), _MM_HINT_T0) };
+            line = line.wrapping_add(LINE);
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = (data, at, len);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::prefetch;
+
+    #[test]
+    fn prefetch_accepts_any_span_without_effect() {
+        let data: Vec<f32> = (0..100).map(|i| i as f32).collect();
+        let before = data.clone();
+        for (at, len) in [
+            (0, 0),
+            (0, 100),
+            (99, 1),
+            (99, 50),
+            (100, 1),
+            (7, usize::MAX),
+        ] {
+            prefetch(&data, at, len);
+        }
+        prefetch(&[], 0, 4);
+        assert_eq!(data, before);
+    }
+}
