@@ -257,6 +257,7 @@ pub fn seeded_search(
             &mut pool,
             &mut seen,
             &mut NoTally,
+            landmarks.outgrows_cache(),
         );
         (pool.len > 0).then(|| pool.best())
     })
@@ -264,7 +265,9 @@ pub fn seeded_search(
 
 /// Measures the `seeds` (each once), then runs a best-first search on `graph` with `pool`'s
 /// list: expand the best unexpanded entry until all are expanded. Every comparison orders by
-/// (distance, index), and the list only ever improves, so it ends.
+/// (distance, index), and the list only ever improves, so it ends. `batched` measures in
+/// prefetched batches (for rows that outgrow the cache; see [`measure`]): the same answer.
+#[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn best_first(
     landmarks: &LandmarkSet,
@@ -274,13 +277,40 @@ fn best_first(
     pool: &mut Pool,
     seen: &mut Visited<'_>,
     tally: &mut impl Tally,
+    batched: bool,
 ) {
     // Neighbouring corners usually share candidates: each is measured once.
-    measure_unseen(landmarks, sample, seeds, pool, seen, tally);
+    measure(landmarks, sample, seeds, pool, seen, tally, batched);
     while let Some(at) = pool.next_unexpanded() {
         tally.expansion();
         let neighbours = graph.neighbours(at as usize).iter().copied();
-        measure_unseen(landmarks, sample, neighbours, pool, seen, tally);
+        measure(landmarks, sample, neighbours, pool, seen, tally, batched);
+    }
+}
+
+/// Offers `pool` every landmark of `candidates` not yet measured, in order: in prefetched
+/// batches ([`measure_unseen`]) or one by one. Rows that fit in cache gain nothing from
+/// prefetching and pay for the batching (13 % per query on the criterion bench's 2,048
+/// landmarks), so callers batch only where [`LandmarkSet::outgrows_cache`].
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn measure(
+    landmarks: &LandmarkSet,
+    sample: &[f32],
+    candidates: impl Iterator<Item = u32>,
+    pool: &mut Pool,
+    seen: &mut Visited<'_>,
+    tally: &mut impl Tally,
+    batched: bool,
+) {
+    if batched {
+        return measure_unseen(landmarks, sample, candidates, pool, seen, tally);
+    }
+    for c in candidates {
+        if seen.insert(c) {
+            tally.distance();
+            pool.offer(sq_dist(landmarks.row(c as usize), sample), c);
+        }
     }
 }
 
@@ -463,6 +493,7 @@ impl<'a> CellBackend<'a> {
             &mut pool,
             seen,
             tally,
+            self.landmarks.outgrows_cache(),
         );
         pool.best()
     }
@@ -541,5 +572,57 @@ impl NearestLandmark for CellBackend<'_> {
             }
         }
         self.batch_generic(samples, ctxs, out, previous)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{best_first, with_stamps, Pool, SearchCost};
+    use crate::mapping::{LandmarkGraph, LandmarkSet};
+
+    /// Prefetched batches and one-by-one measuring must find the same landmark with the same
+    /// work, at every list length, including lists longer than a batch of candidates.
+    #[test]
+    fn batched_and_one_by_one_searches_agree() {
+        let (l, d, k) = (3_000usize, 5usize, 40usize);
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        let attributes: Vec<f32> = (0..l * d).map(|_| (next() % 997) as f32).collect();
+        let ids: Vec<u32> = (0..l as u32).collect();
+        let set = LandmarkSet::new(&attributes, d, &ids).unwrap();
+        let rows: Vec<u32> = (0..l * k).map(|_| (next() % l as u64) as u32).collect();
+        let graph = LandmarkGraph::nearest_of(&rows, k, k);
+        for beam in [1, 8, 17, 64] {
+            for _ in 0..50 {
+                let mut sample = vec![0.0f32; set.stride()];
+                sample[..d]
+                    .iter_mut()
+                    .for_each(|x| *x = (next() % 997) as f32);
+                let seeds: Vec<u32> = (0..20).map(|_| (next() % l as u64) as u32).collect();
+                let run = |batched: bool| {
+                    with_stamps(l, |stamps| {
+                        let mut pool = Pool::new(beam);
+                        let mut cost = SearchCost::default();
+                        best_first(
+                            &set,
+                            &graph,
+                            &sample,
+                            seeds.iter().copied(),
+                            &mut pool,
+                            &mut stamps.fresh(),
+                            &mut cost,
+                            batched,
+                        );
+                        (pool.best(), cost)
+                    })
+                };
+                assert_eq!(run(true), run(false), "beam {beam}");
+            }
+        }
     }
 }

@@ -168,8 +168,10 @@ impl<'a> CellListBackend<'a> {
             }
         };
         // The list's rows lie anywhere in a large level: ask for all before measuring any.
-        for &l in list {
-            self.landmarks.prefetch_row(l as usize);
+        if self.landmarks.outgrows_cache() {
+            for &l in list {
+                self.landmarks.prefetch_row(l as usize);
+            }
         }
         for &l in list {
             consider(l);

@@ -106,6 +106,10 @@ fn block_distances(block: &[[f32; LANES]], q: &[f32]) -> [f32; LANES] {
     )
 }
 
+/// Row bytes above which searches prefetch candidate rows: a core's share of L2 is 1–2 MB,
+/// and below this the rows stay in cache, where batching only adds work.
+pub const PREFETCH_ABOVE_BYTES: usize = 1 << 20;
+
 /// The attribute rows of one level's landmarks.
 #[derive(Debug, Clone, PartialEq)]
 pub struct LandmarkSet {
@@ -205,6 +209,13 @@ impl LandmarkSet {
     #[inline(always)]
     pub fn row(&self, l: usize) -> &[f32] {
         &self.rows[l * self.stride..(l + 1) * self.stride]
+    }
+
+    /// True when the rows outgrow a core's share of cache ([`PREFETCH_ABOVE_BYTES`]), so that
+    /// searches over them prefetch candidate rows.
+    #[inline(always)]
+    pub(crate) fn outgrows_cache(&self) -> bool {
+        self.rows.len() * std::mem::size_of::<f32>() > PREFETCH_ABOVE_BYTES
     }
 
     /// Hints the CPU to fetch landmark `l`'s row into cache (no effect on any result).
