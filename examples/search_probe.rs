@@ -1,7 +1,8 @@
 //! Seeded best-first searches over a random level of uniform attributes and a random
 //! 48-neighbour graph (at 900,000 landmarks the rows are far beyond cache), one thread:
-//! microseconds per search at a list length, and a checksum of the answers. `cargo run --release --no-default-features
-//! --example search_probe -- [landmarks] [beam] [searches]`
+//! microseconds per search at a list length, and a checksum of the answers.
+//! `cargo run --release --no-default-features --example search_probe -- [landmarks] [beam]
+//! [searches]`
 use hsne_volume::mapping::{seeded_search, LandmarkGraph, LandmarkSet};
 use std::time::Instant;
 

@@ -578,6 +578,7 @@ impl NearestLandmark for CellBackend<'_> {
 #[cfg(test)]
 mod tests {
     use super::{best_first, with_stamps, Pool, SearchCost};
+    use crate::dr::walk::WalkRng;
     use crate::mapping::{LandmarkGraph, LandmarkSet};
 
     /// Prefetched batches and one-by-one measuring must find the same landmark with the same
@@ -585,13 +586,8 @@ mod tests {
     #[test]
     fn batched_and_one_by_one_searches_agree() {
         let (l, d, k) = (3_000usize, 5usize, 40usize);
-        let mut state = 0x2545_f491_4f6c_dd1du64;
-        let mut next = move || {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            state
-        };
+        let mut rng = WalkRng::new(7, 0, 0, 0, 0);
+        let mut next = move || rng.next_u64();
         let attributes: Vec<f32> = (0..l * d).map(|_| (next() % 997) as f32).collect();
         let ids: Vec<u32> = (0..l as u32).collect();
         let set = LandmarkSet::new(&attributes, d, &ids).unwrap();
