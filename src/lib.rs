@@ -5,7 +5,8 @@
 //! The crate is layered so that data flows one way:
 //! [`volume`] (grids of attributes, loaders, writers, the built-in phantom) → [`dr`] (kNN graph,
 //! HSNE, t-SNE) → [`mapping`] (level maps, NN backends) → [`tf`] (transfer functions) → [`render`]
-//! (CPU reference renderer, image metrics) → [`app`] (the Bevy viewer, behind the `viewer`
+//! (CPU reference renderer, image metrics) → [`pipeline`] (the cache store, load-or-build,
+//! prepared levels, the backend factory) → [`app`] (the Bevy viewer, behind the `viewer`
 //! feature). Only [`app`] imports Bevy; everything above it is plain Rust over
 //! ndarray/rayon/glam and is tested and benchmarked without a window. [`cli`] holds the
 //! subcommands of the `hsne-volume` binary, each a thin call into the core.
@@ -13,6 +14,7 @@
 pub mod cli;
 pub mod dr;
 pub mod mapping;
+pub mod pipeline;
 pub mod render;
 pub mod report;
 pub mod tf;

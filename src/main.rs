@@ -1,6 +1,7 @@
 //! The `hsne-volume` binary: see `hsne-volume --help`.
 
-// Counts heap bytes so `bench` can report each stage's peak memory exactly.
+// Counts heap bytes once `bench` starts measuring, so it can report each stage's peak memory
+// exactly; everything else only pays a relaxed load per allocation.
 #[global_allocator]
 static ALLOCATOR: hsne_volume::report::memory::CountingAllocator =
     hsne_volume::report::memory::CountingAllocator;

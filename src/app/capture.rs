@@ -29,7 +29,10 @@ impl Plugin for CapturePlugin {
             path: self.path.clone(),
             frame: self.frame,
         })
-        .add_systems(Update, request_screenshot);
+        .add_systems(
+            Update,
+            request_screenshot.in_set(super::intent::ViewerSet::Upload),
+        );
     }
 }
 

@@ -4,9 +4,9 @@
 //! the same level, same camera and TF). The single images are written beside the grid.
 //! References and the grid are made on a background task, so the window stays responsive.
 
+use super::intent::{OverlayVisible, RecordComparison, ViewerSet};
 use super::level::{LevelState, Levels, RenderMode, RendererMode};
 use super::material::{MarchSettings, ShownRenderer};
-use super::overlay::OverlayVisible;
 use super::tf::TfColours;
 use super::volume::LoadedVolume;
 use crate::render::grid::{compose, GridCell};
@@ -48,7 +48,7 @@ pub struct ComparisonRequest {
 
 impl ComparisonRequest {
     /// Starts recording `levels` × `modes` into the grid `out`.
-    pub fn start(
+    fn start(
         &mut self,
         levels: Vec<usize>,
         modes: Vec<RenderMode>,
@@ -100,8 +100,26 @@ pub struct ComparePlugin;
 
 impl Plugin for ComparePlugin {
     fn build(&self, app: &mut App) {
-        app.init_resource::<ComparisonRequest>()
-            .add_systems(Update, (record, finish));
+        app.init_resource::<ComparisonRequest>().add_systems(
+            Update,
+            (start_comparisons, record, finish)
+                .chain()
+                .in_set(ViewerSet::Upload),
+        );
+    }
+}
+
+/// Follows [`RecordComparison`]; a request that cannot start is reported as a failed
+/// comparison.
+fn start_comparisons(
+    mut requests: MessageReader<RecordComparison>,
+    mut request: ResMut<ComparisonRequest>,
+) {
+    for r in requests.read() {
+        if let Err(e) = request.start(r.levels.clone(), r.modes.clone(), r.out.clone()) {
+            error!("comparison failed: {e}");
+            request.message = Some(format!("comparison failed: {e}"));
+        }
     }
 }
 
@@ -241,7 +259,7 @@ fn finish_grid(
     camera: CpuCamera,
     settings: RenderSettings,
     shots: Vec<Shot>,
-    maps: &[(usize, Arc<super::level::LevelData>)],
+    maps: &[(usize, Arc<crate::pipeline::PreparedLevel>)],
     out: &std::path::Path,
 ) -> Result<PathBuf, String> {
     let mut cells = Vec::new();

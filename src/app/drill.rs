@@ -5,9 +5,11 @@
 //! (through original voxels) and can be repainted with widgets on the new embedding. A
 //! breadcrumb goes back up, restoring the widgets of the view above.
 
+use super::intent::{DrillBack, StartDrill, ViewerSet};
 use super::level::{Levels, RendererMode};
-use super::tf::{set_widgets, widget_list, TfWidget};
+use super::tf::{raster_of, set_widgets, widget_list, widget_tf, TfBase, TfColours, TfWidget};
 use crate::dr::drill::DrillDown;
+use crate::pipeline::PipelineError;
 use crate::tf::carry::{carry_colours, SourceMap};
 use crate::tf::{Rgba, Widget};
 use bevy::prelude::*;
@@ -30,15 +32,16 @@ pub struct DrillView {
     saved_widgets: Vec<Widget>,
 }
 
+/// A drill-down being computed: its task, the level it starts from and that level's colours.
+type PendingDrill = (Task<Result<DrillDown, PipelineError>>, usize, Vec<Rgba>);
+
 /// The drill-down stack (empty: the level's own embedding is shown).
 #[derive(Resource, Default)]
 pub struct DrillState {
     stack: Vec<DrillView>,
-    pending: Option<(Task<anyhow::Result<DrillDown>>, usize, Vec<Rgba>)>,
+    pending: Option<PendingDrill>,
     /// The last error or note, for the overlay.
     pub message: Option<String>,
-    /// Bumped on every change of the stack.
-    pub generation: u64,
 }
 
 impl DrillState {
@@ -62,7 +65,7 @@ impl DrillState {
 
     /// Starts drilling down from `selected` landmarks of `level`, whose current colours are
     /// `colours` (one per landmark of `level`).
-    pub fn start(&mut self, levels: &Levels, level: usize, selected: Vec<u32>, colours: Vec<Rgba>) {
+    fn start(&mut self, levels: &Levels, level: usize, selected: Vec<u32>, colours: Vec<Rgba>) {
         if self.pending.is_some() {
             return;
         }
@@ -78,18 +81,7 @@ impl DrillState {
             None => self.message = Some("no hierarchy to drill into".into()),
         }
     }
-
-    /// Marks the top view to be left (see [`back`]).
-    fn pop(&mut self) -> Option<DrillView> {
-        let v = self.stack.pop();
-        self.generation += 1;
-        v
-    }
 }
-
-/// A request to go back up one view (set by the overlay and the script).
-#[derive(Resource, Default)]
-pub struct DrillBack(pub bool);
 
 /// Drives drill-downs.
 pub struct DrillPlugin;
@@ -97,14 +89,36 @@ pub struct DrillPlugin;
 impl Plugin for DrillPlugin {
     fn build(&self, app: &mut App) {
         app.init_resource::<DrillState>()
-            .init_resource::<DrillBack>()
-            .add_systems(Update, (finish_drill, back));
+            .add_systems(
+                Update,
+                (start_drills, finish_drill, back)
+                    .chain()
+                    .in_set(ViewerSet::Levels),
+            )
+            .add_systems(
+                Update,
+                colour_drill_view
+                    .in_set(ViewerSet::Tf)
+                    .after(super::tf::recompute_colours),
+            );
+    }
+}
+
+/// Follows [`StartDrill`]: one drill-down at a time.
+fn start_drills(
+    mut requests: MessageReader<StartDrill>,
+    mut drill: ResMut<DrillState>,
+    levels: Res<Levels>,
+) {
+    for r in requests.read() {
+        drill.start(&levels, r.level, r.selected.clone(), r.colours.clone());
     }
 }
 
 fn finish_drill(
     mut commands: Commands,
     mut drill: ResMut<DrillState>,
+    mut base: ResMut<TfBase>,
     mut renderer: ResMut<RendererMode>,
     mut levels: ResMut<Levels>,
     widgets: Query<(Entity, &TfWidget)>,
@@ -125,11 +139,14 @@ fn finish_drill(
     let d = match result {
         Ok(d) => d,
         Err(e) => {
-            drill.message = Some(format!("cannot drill down: {e:#}"));
+            drill.message = Some(format!(
+                "cannot drill down: {}",
+                crate::pipeline::error_chain(&e)
+            ));
             return;
         }
     };
-    let base = match carry_colours(
+    let base_colours = match carry_colours(
         &colours,
         SourceMap::Landmarks(&parent.maps.max_influence),
         &d.original_voxel,
@@ -155,33 +172,62 @@ fn finish_drill(
         level: d.level,
         landmarks: d.landmarks,
         embedding: d.embedding.positions,
-        base,
+        base: base_colours,
         saved_widgets,
     });
-    drill.generation += 1;
+    base.drilled = Some(d.level);
     renderer.level = d.level;
     levels.request(d.level);
 }
 
+/// Follows [`DrillBack`]: the view above comes back with its widgets.
 fn back(
     mut commands: Commands,
-    mut request: ResMut<DrillBack>,
+    mut requests: MessageReader<DrillBack>,
     mut drill: ResMut<DrillState>,
+    mut base: ResMut<TfBase>,
     mut renderer: ResMut<RendererMode>,
     widgets: Query<(Entity, &TfWidget)>,
 ) {
-    if !std::mem::take(&mut request.0) {
+    if requests.read().count() == 0 {
         return;
     }
-    let Some(view) = drill.pop() else {
+    let Some(view) = drill.stack.pop() else {
         return;
     };
+    base.drilled = drill.top().map(|v| v.level);
     set_widgets(
         &mut commands,
         widgets.iter().map(|(e, _)| e),
         &view.saved_widgets,
     );
     renderer.level = view.from;
+}
+
+/// Colours the shown drill-down view after the TF plugin's colours (which know nothing of
+/// drill-downs): whenever those, the stack or the widgets change.
+fn colour_drill_view(
+    renderer: Res<RendererMode>,
+    levels: Res<Levels>,
+    drill: Res<DrillState>,
+    widgets: Query<(Entity, &TfWidget)>,
+    mut colours: ResMut<TfColours>,
+) {
+    let level = renderer.level;
+    let Some(view) = drill.top().filter(|v| v.level == level) else {
+        return;
+    };
+    if !colours.is_changed() && !drill.is_changed() {
+        return;
+    }
+    let Some(data) = levels.get(level) else {
+        return;
+    };
+    let tf = widget_tf(&widgets);
+    let c = drill_colours(view, data.embedding.len(), &tf);
+    colours.raster = Some(raster_of(&data, &c));
+    colours.landmark_colours = c;
+    colours.level = level;
 }
 
 /// The colours of `level`'s landmarks in drill-down `view`: the drilled landmarks take the

@@ -1,38 +1,21 @@
 //! What the renderers need of one HSNE level, and the ECS state that picks mode and level.
 //!
-//! The viewer asks a [`LevelSource`] for a level's [`LevelData`] the first time the level is
-//! shown, on a background task (the old picture stays until the new maps are ready), and keeps
-//! it in [`Levels`]; [`super::material`] turns it into GPU buffers for the active
+//! The viewer asks a [`LevelSource`] for a level's [`PreparedLevel`] the first time the level
+//! is shown, on a background task (the old picture stays until the new maps are ready), and
+//! keeps it in [`Levels`]; the material turns it into GPU buffers for the active
 //! [`RendererMode`] only.
 
-use crate::cli::preprocess::{load_or_embed, Loaded};
+use super::intent::{SetLevel, SetMode, ViewerSet};
 use crate::dr::drill::DrillDown;
-use crate::dr::influence::DEFAULT_THRESHOLD;
-use crate::dr::tsne::TsneParams;
-use crate::dr::NoProgress;
-use crate::mapping::{LevelMaps, PositionRule, DEFAULT_GRAPH_K};
-use crate::tf::labels::LabelTf;
-use crate::tf::{Rgba, TfRaster};
-use crate::volume::Volume;
-use anyhow::{bail, Context, Result};
+use crate::dr::Progress;
+use crate::pipeline::{LevelSource, PipelineError, PreparedLevel};
 use bevy::prelude::*;
 use bevy::tasks::{block_on, futures_lite::future, AsyncComputeTaskPool, Task};
 use std::collections::HashMap;
 use std::sync::Arc;
 use std::time::Instant;
 
-/// Which renderer the material runs.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub enum RenderMode {
-    /// Maximum intensity of one channel (a preview that needs no hierarchy).
-    Channel,
-    /// Full-data mode: interpolate all attributes, find the sample's landmark (cell search),
-    /// take its TF colour.
-    Full,
-    /// 2D-position mode: interpolate the voxels' max-influence embedding positions, look the
-    /// TF raster up.
-    Position,
-}
+pub use super::intent::RenderMode;
 
 /// The active renderer and level; changing it makes the material rebuild its GPU data.
 #[derive(Resource, Debug, Clone, Copy, PartialEq, Eq)]
@@ -43,33 +26,16 @@ pub struct RendererMode {
     pub level: usize,
 }
 
-/// One level, ready for the renderers.
-pub struct LevelData {
-    /// The level's maps: landmark rows, per-voxel and per-cell nearest landmark, search graph,
-    /// max-influence landmark.
-    pub maps: LevelMaps,
-    /// One straight RGBA per landmark (full mode).
-    pub landmark_colours: Vec<Rgba>,
-    /// Per-voxel 2D position: the max-influence landmark's embedding position (position mode).
-    pub voxel_positions: Vec<[f32; 2]>,
-    /// The TF raster over the embedding's bounding box (position mode).
-    pub raster: TfRaster,
-    /// The level's 2D embedding, one position per landmark.
-    pub embedding: Vec<[f32; 2]>,
-    /// Each landmark's weight (the voxels it stands for).
-    pub weights: Vec<f32>,
-}
+/// Long steps of a level build, logged: the viewer shows level state in the overlay.
+struct LogProgress;
 
-/// Builds [`LevelData`] on request (the viewer does not know where hierarchies come from).
-pub trait LevelSource: Send + Sync {
-    /// Number of landmark levels (levels 1..=count exist).
-    fn level_count(&self) -> usize;
-    /// Level `level`'s data.
-    fn level(&self, level: usize) -> Result<LevelData>;
-    /// The drill-down from landmarks `selected` of `level` into level `level − 1`.
-    fn drill_down(&self, level: usize, selected: &[u32]) -> Result<DrillDown> {
-        let _ = selected;
-        bail!("this level source cannot drill down from level {level}")
+impl Progress for LogProgress {
+    fn stage(&self, name: &str, total: u64) {
+        info!("{name} ({total})");
+    }
+
+    fn note(&self, text: &str) {
+        warn!("{text}");
     }
 }
 
@@ -77,8 +43,8 @@ pub trait LevelSource: Send + Sync {
 #[derive(Resource)]
 pub struct Levels {
     source: Option<Arc<dyn LevelSource>>,
-    built: HashMap<usize, Arc<LevelData>>,
-    building: HashMap<usize, (Task<Result<LevelData>>, Instant)>,
+    built: HashMap<usize, Arc<PreparedLevel>>,
+    building: HashMap<usize, (Task<Result<PreparedLevel, PipelineError>>, Instant)>,
     failed: HashMap<usize, String>,
 }
 
@@ -113,7 +79,7 @@ impl Levels {
 
     /// Level `level`'s data when it is built; otherwise starts building it in the background
     /// (once) and returns `None`.
-    pub fn request(&mut self, level: usize) -> Option<Arc<LevelData>> {
+    pub fn request(&mut self, level: usize) -> Option<Arc<PreparedLevel>> {
         if let Some(data) = self.built.get(&level) {
             return Some(data.clone());
         }
@@ -127,13 +93,14 @@ impl Levels {
             );
             return None;
         };
-        let task = AsyncComputeTaskPool::get().spawn(async move { source.level(level) });
+        let task =
+            AsyncComputeTaskPool::get().spawn(async move { source.level(level, &LogProgress) });
         self.building.insert(level, (task, Instant::now()));
         None
     }
 
     /// Level `level`'s data if it is built (never starts a build).
-    pub fn get(&self, level: usize) -> Option<Arc<LevelData>> {
+    pub fn get(&self, level: usize) -> Option<Arc<PreparedLevel>> {
         self.built.get(&level).cloned()
     }
 
@@ -155,9 +122,12 @@ impl Levels {
         &self,
         level: usize,
         selected: Vec<u32>,
-    ) -> Option<Task<Result<DrillDown>>> {
+    ) -> Option<Task<Result<DrillDown, PipelineError>>> {
         let source = self.source.clone()?;
-        Some(AsyncComputeTaskPool::get().spawn(async move { source.drill_down(level, &selected) }))
+        Some(
+            AsyncComputeTaskPool::get()
+                .spawn(async move { source.drill_down(level, &selected, &LogProgress) }),
+        )
     }
 
     /// True while some level is being built.
@@ -184,8 +154,9 @@ impl Levels {
                     self.built.insert(level, Arc::new(data));
                 }
                 Err(e) => {
-                    error!("cannot build level {level}: {e:#}");
-                    self.failed.insert(level, format!("{e:#}"));
+                    let text = crate::pipeline::error_chain(&e);
+                    error!("cannot build level {level}: {text}");
+                    self.failed.insert(level, text);
                 }
             }
         }
@@ -195,165 +166,6 @@ impl Levels {
 fn poll_level_builds(mut levels: ResMut<Levels>) {
     if levels.busy() {
         levels.poll();
-    }
-}
-
-/// Levels of a cached HSNE hierarchy, coloured by the labels TF, as `hsne-volume render
-/// --tf labels` colours them.
-pub struct HierarchyLevels {
-    volume: Arc<Volume>,
-    loaded: Loaded,
-    tsne: TsneParams,
-    raster_side: usize,
-}
-
-impl HierarchyLevels {
-    /// Levels of `loaded` (the hierarchy of `volume`), embedded with `tsne`, with TF rasters
-    /// of `raster_side`² texels. The labels TF needs labelled data.
-    pub fn new(
-        volume: Arc<Volume>,
-        loaded: Loaded,
-        tsne: TsneParams,
-        raster_side: usize,
-    ) -> Result<Self> {
-        if volume.labels().is_none() {
-            bail!(
-                "the viewer colours levels with the labels TF, which needs labelled data (the \
-                 phantom, or --label-file)"
-            );
-        }
-        Ok(Self {
-            volume,
-            loaded,
-            tsne,
-            raster_side,
-        })
-    }
-}
-
-impl LevelSource for HierarchyLevels {
-    fn level_count(&self) -> usize {
-        self.loaded.hierarchy.levels.len()
-    }
-
-    fn drill_down(&self, level: usize, selected: &[u32]) -> Result<DrillDown> {
-        Ok(crate::dr::drill::drill_down(
-            &self.loaded.hierarchy,
-            self.volume.attributes_slice(),
-            level,
-            selected,
-            &self.tsne,
-            &crate::dr::NoProgress,
-        )?)
-    }
-
-    fn level(&self, level: usize) -> Result<LevelData> {
-        let levels = &self.loaded.hierarchy.levels;
-        if level == 0 || level > levels.len() {
-            bail!(
-                "level {level} does not exist in the viewer: the hierarchy has landmark levels 1 \
-                 to {}",
-                levels.len()
-            );
-        }
-        let volume = &*self.volume;
-        let embedding = load_or_embed(volume, &self.loaded, level, &self.tsne)?
-            .embedding
-            .positions;
-        info!("building the level {level} maps…");
-        // Max-influence positions only, so no chained influence map: at the thesis size
-        // level 2's does not fit in memory beside the hierarchy.
-        let maps = LevelMaps::for_level_with(
-            volume,
-            levels,
-            level,
-            DEFAULT_THRESHOLD,
-            DEFAULT_GRAPH_K,
-            false,
-            &NoProgress,
-        )?;
-        let labels = volume.labels().context("labelled data")?;
-        let landmark_colours =
-            LabelTf::phantom().landmark_colours(labels, maps.landmarks.original_voxel())?;
-        // The same raster as `hsne-volume render --tf labels`.
-        let raster = LabelTf::raster(&embedding, &landmark_colours, self.raster_side)?;
-        let voxel_positions = maps.positions(&embedding, PositionRule::MaxInfluence)?;
-        Ok(LevelData {
-            maps,
-            landmark_colours,
-            voxel_positions,
-            raster,
-            embedding,
-            weights: levels[level - 1].weights.clone(),
-        })
-    }
-}
-
-/// A loader of the cached hierarchy (or its build), run on first use.
-pub type HierarchyLoader = Box<dyn Fn() -> Result<Loaded> + Send + Sync>;
-
-/// [`HierarchyLevels`] whose hierarchy is loaded or built the first time a level is asked
-/// for, on the level task: the viewer opens at once on the channel preview, and picking full
-/// or position mode in the overlay starts the hierarchy.
-pub struct LazyHierarchyLevels {
-    volume: Arc<Volume>,
-    load: HierarchyLoader,
-    tsne: TsneParams,
-    raster_side: usize,
-    expected_levels: usize,
-    inner: std::sync::OnceLock<std::result::Result<HierarchyLevels, String>>,
-}
-
-impl LazyHierarchyLevels {
-    /// Levels of the hierarchy `load` returns; `expected_levels` (what was asked for) stands
-    /// for the level count until it is loaded.
-    pub fn new(
-        volume: Arc<Volume>,
-        load: HierarchyLoader,
-        tsne: TsneParams,
-        raster_side: usize,
-        expected_levels: usize,
-    ) -> Self {
-        Self {
-            volume,
-            load,
-            tsne,
-            raster_side,
-            expected_levels,
-            inner: std::sync::OnceLock::new(),
-        }
-    }
-
-    fn levels(&self) -> Result<&HierarchyLevels> {
-        let inner = self.inner.get_or_init(|| {
-            (self.load)()
-                .and_then(|loaded| {
-                    HierarchyLevels::new(self.volume.clone(), loaded, self.tsne, self.raster_side)
-                })
-                .map_err(|e| format!("{e:#}"))
-        });
-        match inner {
-            Ok(h) => Ok(h),
-            Err(e) => bail!("{e}"),
-        }
-    }
-}
-
-impl LevelSource for LazyHierarchyLevels {
-    fn level_count(&self) -> usize {
-        match self.inner.get() {
-            Some(Ok(h)) => h.level_count(),
-            Some(Err(_)) => 0,
-            None => self.expected_levels,
-        }
-    }
-
-    fn level(&self, level: usize) -> Result<LevelData> {
-        self.levels()?.level(level)
-    }
-
-    fn drill_down(&self, level: usize, selected: &[u32]) -> Result<DrillDown> {
-        self.levels()?.drill_down(level, selected)
     }
 }
 
@@ -370,7 +182,34 @@ impl Plugin for RendererPlugin {
     fn build(&self, app: &mut App) {
         app.insert_resource(self.start)
             .insert_resource(Levels::new(self.source.clone()))
-            .add_systems(Update, (poll_level_builds, switch_renderer_with_keys));
+            .add_systems(Update, switch_renderer_with_keys.in_set(ViewerSet::Input))
+            .add_systems(
+                Update,
+                (poll_level_builds, apply_renderer_intents)
+                    .chain()
+                    .in_set(ViewerSet::Levels),
+            );
+    }
+}
+
+/// Follows [`SetMode`] and [`SetLevel`]; a new level starts building at once.
+fn apply_renderer_intents(
+    mut modes: MessageReader<SetMode>,
+    mut level_requests: MessageReader<SetLevel>,
+    mut levels: ResMut<Levels>,
+    mut renderer: ResMut<RendererMode>,
+) {
+    let mut next = *renderer;
+    for SetMode(m) in modes.read() {
+        next.mode = *m;
+    }
+    for SetLevel(l) in level_requests.read() {
+        next.level = *l;
+        levels.request(*l);
+    }
+    // Only a real change marks the resource changed.
+    if next != *renderer {
+        *renderer = next;
     }
 }
 
@@ -378,32 +217,31 @@ fn switch_renderer_with_keys(
     keys: Res<ButtonInput<KeyCode>>,
     typing: Option<Res<bevy_egui::input::EguiWantsInput>>,
     levels: Res<Levels>,
-    mut renderer: ResMut<RendererMode>,
+    renderer: Res<RendererMode>,
+    mut modes: MessageWriter<SetMode>,
+    mut level_requests: MessageWriter<SetLevel>,
 ) {
     if typing.is_some_and(|t| t.wants_any_keyboard_input()) {
         return;
     }
-    let mut next = *renderer;
     let count = levels.count();
     if keys.just_pressed(KeyCode::KeyC) {
-        next.mode = RenderMode::Channel;
+        modes.write(SetMode(RenderMode::Channel));
     }
-    if count > 0 {
-        if keys.just_pressed(KeyCode::KeyF) {
-            next.mode = RenderMode::Full;
-        }
-        if keys.just_pressed(KeyCode::KeyP) {
-            next.mode = RenderMode::Position;
-        }
-        if keys.just_pressed(KeyCode::PageUp) {
-            next.level = (next.level + 1).min(count);
-        }
-        if keys.just_pressed(KeyCode::PageDown) {
-            next.level = next.level.saturating_sub(1).max(1);
-        }
+    if count == 0 {
+        return;
     }
-    // Only a real change marks the resource changed.
-    if next != *renderer {
-        *renderer = next;
+    if keys.just_pressed(KeyCode::KeyF) {
+        modes.write(SetMode(RenderMode::Full));
+    }
+    if keys.just_pressed(KeyCode::KeyP) {
+        modes.write(SetMode(RenderMode::Position));
+    }
+    let level = renderer.level;
+    if keys.just_pressed(KeyCode::PageUp) && level < count {
+        level_requests.write(SetLevel(level + 1));
+    }
+    if keys.just_pressed(KeyCode::PageDown) && level > 1 {
+        level_requests.write(SetLevel(level - 1));
     }
 }

@@ -7,10 +7,14 @@
 //! - [`camera::ViewerCameraPlugin`] owns the camera: interactive orbit, or the CPU renderer's
 //!   fixed orbit camera;
 //! - [`tf::TfPlugin`] owns the TF widgets (entities) and the colours computed from them;
-//! - [`overlay::OverlayPlugin`] draws the egui overlay (pickers, scatter plot, widget editing);
+//! - [`intent::IntentPlugin`] registers the messages a person's actions become (set level, edit
+//!   the TF, drill down, record a comparison) and orders the frame: input → levels → TF →
+//!   upload;
+//! - [`overlay::OverlayPlugin`] draws the egui overlay, one system per panel (view, TF,
+//!   comparison), each sending intents;
 //! - [`compare::ComparePlugin`] records comparison grids;
 //! - [`drill::DrillPlugin`] opens drill-down views of the level below a selection;
-//! - [`script::ScriptPlugin`] runs `--script` steps (tests use it);
+//! - [`script::ScriptPlugin`] runs `--script` steps by sending the same intents (tests use it);
 //! - [`capture::CapturePlugin`] takes a screenshot at a given frame, logs the frame time and
 //!   exits (tests use it).
 
@@ -18,6 +22,7 @@ pub mod camera;
 pub mod capture;
 pub mod compare;
 pub mod drill;
+pub mod intent;
 pub mod level;
 pub mod material;
 pub mod overlay;
@@ -46,7 +51,7 @@ pub struct ViewerOptions {
     /// Renderer and level shown first.
     pub renderer: level::RendererMode,
     /// Where levels come from (`None`: only the channel preview).
-    pub levels: Option<Arc<dyn level::LevelSource>>,
+    pub levels: Option<Arc<dyn crate::pipeline::LevelSource>>,
     /// Step, early termination and background.
     pub march: material::MarchSettings,
     /// Fixed or interactive camera.
@@ -83,6 +88,7 @@ pub fn run(volume: Arc<Volume>, options: ViewerOptions) -> anyhow::Result<()> {
     .insert_resource(ClearColor(Color::srgb(bg[0], bg[1], bg[2])))
     .insert_resource(options.march)
     .add_plugins((
+        intent::IntentPlugin,
         volume::VolumePlugin::new(volume, options.channel),
         level::RendererPlugin {
             start: options.renderer,
@@ -98,7 +104,7 @@ pub fn run(volume: Arc<Volume>, options: ViewerOptions) -> anyhow::Result<()> {
         compare::ComparePlugin,
         drill::DrillPlugin,
     ));
-    app.insert_resource(overlay::OverlayVisible(options.overlay));
+    app.insert_resource(intent::OverlayVisible(options.overlay));
     if !options.script.is_empty() {
         app.add_plugins(script::ScriptPlugin {
             steps: options.script,

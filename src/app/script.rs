@@ -16,11 +16,15 @@
 //! - `exit` — quit.
 
 use super::compare::ComparisonRequest;
-use super::drill::{shown_points, DrillBack, DrillState};
+use super::drill::{shown_points, DrillState};
+use super::intent::{
+    DrillBack, EditTf, RecordComparison, SetLevel, SetMode, StartDrill, ViewerSet,
+};
 use super::level::{Levels, RenderMode, RendererMode};
 use super::material::ShownRenderer;
-use super::tf::{set_widgets, widget_list, TfBase, TfColours, TfHistory, TfWidget};
-use crate::tf::{Bounds, Shape, Widget};
+use super::tf::{widget_list, TfColours, TfWidget};
+use crate::tf::{Bounds, Rgba, Shape, Widget};
+use bevy::ecs::system::SystemParam;
 use bevy::prelude::*;
 use bevy::render::view::screenshot::{save_to_disk, Screenshot};
 use std::path::PathBuf;
@@ -80,7 +84,7 @@ pub fn parse(script: &str) -> Result<Vec<Step>, String> {
                         k.into(),
                         match words.get(2) {
                             Some(at) => Some(
-                                crate::cli::parse_floats::<2>(at)
+                                crate::pipeline::options::parse_floats::<2>(at)
                                     .map_err(|e| format!("`{s}`: {e}"))?,
                             ),
                             None => None,
@@ -132,194 +136,132 @@ impl Plugin for ScriptPlugin {
             frames: 0,
             wait: FRAMES_BETWEEN_STEPS,
         })
-        .add_systems(Update, run_script);
+        .add_systems(Update, run_script.in_set(ViewerSet::Input));
     }
 }
 
 /// Frames between steps (the first frames compile pipelines).
 const FRAMES_BETWEEN_STEPS: u32 = 3;
 
-#[allow(clippy::too_many_arguments)]
+/// What a script step reads and sends: the same messages the overlay sends.
+#[derive(SystemParam)]
+struct Intents<'w> {
+    levels: MessageWriter<'w, SetLevel>,
+    modes: MessageWriter<'w, SetMode>,
+    edits: MessageWriter<'w, EditTf>,
+    drills: MessageWriter<'w, StartDrill>,
+    backs: MessageWriter<'w, DrillBack>,
+    comparisons: MessageWriter<'w, RecordComparison>,
+    exit: MessageWriter<'w, AppExit>,
+}
+
+/// The state a script waits on and reads.
+#[derive(SystemParam)]
+struct Session<'w, 's> {
+    renderer: Res<'w, RendererMode>,
+    levels: Res<'w, Levels>,
+    shown: Res<'w, ShownRenderer>,
+    compare: Res<'w, ComparisonRequest>,
+    colours: Res<'w, TfColours>,
+    drill: Res<'w, DrillState>,
+    widgets: Query<'w, 's, (Entity, &'static TfWidget)>,
+}
+
+impl Session<'_, '_> {
+    /// Nothing is being built, drilled or recorded, and the asked-for picture is shown.
+    fn settled(&self) -> bool {
+        !self.levels.busy()
+            && !self.drill.busy()
+            && !self.compare.running()
+            && (self.renderer.mode == RenderMode::Channel || self.shown.0 == Some(*self.renderer))
+    }
+
+    /// The failure that ends a scripted session, if one happened.
+    fn failure(&self) -> Option<String> {
+        if let Some(m) = self.compare.last_message() {
+            if m.starts_with("comparison failed") {
+                return Some(m);
+            }
+        }
+        self.drill.message.as_ref().map(|m| format!("script: {m}"))
+    }
+}
+
 fn run_script(
     mut commands: Commands,
     mut script: ResMut<Script>,
-    mut renderer: ResMut<RendererMode>,
-    mut levels: ResMut<Levels>,
-    shown: Res<ShownRenderer>,
-    mut compare: ResMut<ComparisonRequest>,
-    mut history: ResMut<TfHistory>,
-    mut base: ResMut<TfBase>,
-    colours: Res<TfColours>,
-    widgets: Query<(Entity, &TfWidget)>,
-    (mut drill, mut drill_back): (ResMut<DrillState>, ResMut<DrillBack>),
-    mut exit: MessageWriter<AppExit>,
+    session: Session,
+    mut send: Intents,
 ) {
     script.frames += 1;
-    let settled = !levels.busy()
-        && !drill.busy()
-        && !compare.running()
-        && (renderer.mode == RenderMode::Channel || shown.0 == Some(*renderer));
-    if !settled || script.frames < script.wait {
+    if !session.settled() || script.frames < script.wait {
         return;
     }
     let Some(step) = script.steps.get(script.next).cloned() else {
         return;
     };
-    if let Some(m) = compare.last_message() {
-        if m.starts_with("comparison failed") {
-            error!("{m}");
-            exit.write(AppExit::error());
-            return;
-        }
+    if let Some(m) = session.failure() {
+        error!("{m}");
+        send.exit.write(AppExit::error());
+        return;
     }
     info!("script step: {step:?}");
     let wait = match step {
         Step::Wait(n) => n,
         _ => FRAMES_BETWEEN_STEPS,
     };
+    let level = session.renderer.level;
     match step {
         Step::Level(l) => {
-            renderer.level = l;
-            levels.request(l);
+            send.levels.write(SetLevel(l));
         }
-        Step::Mode(m) => renderer.mode = m,
+        Step::Mode(m) => {
+            send.modes.write(SetMode(m));
+        }
         Step::Widget(kind, at) => {
-            let Some(data) = levels.get(renderer.level) else {
+            let Some(data) = session.levels.get(level) else {
                 error!("script: no level shown to paint a widget on");
-                exit.write(AppExit::error());
+                send.exit.write(AppExit::error());
                 return;
             };
-            let Ok(b) = Bounds::of_points(&data.embedding) else {
+            let colours = (session.colours.level == level)
+                .then_some(session.colours.landmark_colours.as_slice());
+            let Some(shape) = scripted_shape(&kind, at, &data.embedding, colours) else {
                 return;
             };
-            // Centred on the most common visible colour's landmarks (the member nearest their
-            // coordinate-wise median), so that the widget recolours something visible: the
-            // middle of an embedding's box is often empty, and the largest class is often
-            // the transparent background.
-            let key = |l: usize| {
-                (colours.level == renderer.level)
-                    .then(|| colours.landmark_colours.get(l))
-                    .flatten()
-                    .filter(|c| c[3] > 0.0)
-                    .map(|c| c.map(f32::to_bits))
-            };
-            let mut counts: std::collections::BTreeMap<[u32; 4], usize> = Default::default();
-            for l in 0..data.embedding.len() {
-                if let Some(k) = key(l) {
-                    *counts.entry(k).or_default() += 1;
-                }
-            }
-            let common = counts
-                .iter()
-                .max_by_key(|(k, n)| (**n, **k))
-                .map(|(k, _)| *k);
-            let mut pts: Vec<[f32; 2]> = (0..data.embedding.len())
-                .filter(|&l| common.is_some() && key(l) == common)
-                .map(|l| data.embedding[l])
-                .collect();
-            if pts.is_empty() {
-                pts = data.embedding.clone();
-            }
-            let [w, h] = b.size();
-            let (c, rx, ry) = match at {
-                Some(f) => (
-                    [b.min[0] + f[0] * w, b.min[1] + f[1] * h],
-                    w / 10.0,
-                    h / 10.0,
-                ),
-                None => {
-                    // The member farthest from every landmark of another colour, and a
-                    // circle that reaches no such landmark: the widget recolours that class
-                    // only.
-                    let others: Vec<[f32; 2]> = (0..data.embedding.len())
-                        .filter(|&l| common.is_none() || key(l) != common)
-                        .map(|l| data.embedding[l])
-                        .collect();
-                    let clearance = |p: &[f32; 2]| {
-                        others
-                            .iter()
-                            .map(|q| (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2))
-                            .fold(f32::INFINITY, f32::min)
-                            .sqrt()
-                    };
-                    let (c, r) = pts
-                        .iter()
-                        .map(|p| (*p, clearance(p)))
-                        .max_by(|a, b| a.1.total_cmp(&b.1))
-                        .unwrap_or(([0.0; 2], 0.0));
-                    let r = if r > 0.0 && r.is_finite() {
-                        (0.9 * r).min(w.max(h) / 10.0)
-                    } else {
-                        w.max(h) / 10.0
-                    };
-                    // A rectangle inscribed in the circle.
-                    let r = if kind == "ellipse" {
-                        r
-                    } else {
-                        r / std::f32::consts::SQRT_2
-                    };
-                    (c, r, r)
-                }
-            };
-            let shape = match kind.as_str() {
-                "rectangle" => Shape::Rectangle {
-                    min: [c[0] - rx, c[1] - ry],
-                    max: [c[0] + rx, c[1] + ry],
-                },
-                "ellipse" => Shape::Ellipse {
-                    centre: c,
-                    radii: [rx, ry],
-                    rotation_degrees: 0.0,
-                },
-                _ => Shape::Lasso {
-                    points: vec![
-                        [c[0] - rx, c[1] - ry],
-                        [c[0] + rx, c[1] - ry],
-                        [c[0], c[1] + ry],
-                    ],
-                },
-            };
-            let mut list: Vec<Widget> = widget_list(&widgets)
-                .into_iter()
-                .map(|(_, w)| w.widget)
-                .collect();
-            history.push(renderer.level, list.clone());
-            if base.rehome(renderer.level, &colours) {
-                list.clear();
-            }
-            list.push(Widget::new(shape, [1.0, 0.0, 1.0], 0.8));
-            set_widgets(&mut commands, widgets.iter().map(|(e, _)| e), &list);
+            send.edits.write(EditTf::Add {
+                widget: Widget::new(shape, [1.0, 0.0, 1.0], 0.8),
+                rehome: true,
+            });
         }
         Step::Drill => {
-            let Some(data) = levels.get(renderer.level) else {
+            let Some(data) = session.levels.get(level) else {
                 return;
             };
-            let Some((_, top)) = widget_list(&widgets).pop() else {
+            let Some((_, top)) = widget_list(&session.widgets).pop() else {
                 error!("script: `drill` needs a widget");
-                exit.write(AppExit::error());
+                send.exit.write(AppExit::error());
                 return;
             };
             let selected =
-                shown_points(&drill, renderer.level, &data.embedding).inside(&top.widget.shape);
-            let shown_colours = if colours.level == renderer.level {
-                colours.landmark_colours.clone()
+                shown_points(&session.drill, level, &data.embedding).inside(&top.widget.shape);
+            let colours = if session.colours.level == level {
+                session.colours.landmark_colours.clone()
             } else {
                 data.landmark_colours.clone()
             };
-            drill.start(&levels, renderer.level, selected, shown_colours);
-            if let Some(m) = &drill.message {
-                error!("script: {m}");
-                exit.write(AppExit::error());
-                return;
-            }
+            send.drills.write(StartDrill {
+                level,
+                selected,
+                colours,
+            });
         }
-        Step::Back => drill_back.0 = true,
-        Step::Compare(l, m, out) => {
-            if let Err(e) = compare.start(l, m, out) {
-                error!("script: {e}");
-                exit.write(AppExit::error());
-                return;
-            }
+        Step::Back => {
+            send.backs.write(DrillBack);
+        }
+        Step::Compare(levels, modes, out) => {
+            send.comparisons
+                .write(RecordComparison { levels, modes, out });
         }
         Step::Screenshot(path) => {
             commands
@@ -328,12 +270,108 @@ fn run_script(
         }
         Step::Wait(_) => {}
         Step::Exit => {
-            exit.write(AppExit::Success);
+            send.exit.write(AppExit::Success);
         }
     }
     script.next += 1;
     script.frames = 0;
     script.wait = wait;
+}
+
+/// The shape of a scripted `widget KIND [FX,FY]` step on `embedding` (see the module
+/// documentation); `colours` are the landmarks' shown colours, when known.
+fn scripted_shape(
+    kind: &str,
+    at: Option<[f32; 2]>,
+    embedding: &[[f32; 2]],
+    colours: Option<&[Rgba]>,
+) -> Option<Shape> {
+    let b = Bounds::of_points(embedding).ok()?;
+    // Centred on the most common visible colour's landmarks (the member nearest their
+    // coordinate-wise median), so that the widget recolours something visible: the middle of
+    // an embedding's box is often empty, and the largest class is often the transparent
+    // background.
+    let key = |l: usize| {
+        colours
+            .and_then(|c| c.get(l))
+            .filter(|c| c[3] > 0.0)
+            .map(|c| c.map(f32::to_bits))
+    };
+    let mut counts: std::collections::BTreeMap<[u32; 4], usize> = Default::default();
+    for l in 0..embedding.len() {
+        if let Some(k) = key(l) {
+            *counts.entry(k).or_default() += 1;
+        }
+    }
+    let common = counts
+        .iter()
+        .max_by_key(|(k, n)| (**n, **k))
+        .map(|(k, _)| *k);
+    let mut pts: Vec<[f32; 2]> = (0..embedding.len())
+        .filter(|&l| common.is_some() && key(l) == common)
+        .map(|l| embedding[l])
+        .collect();
+    if pts.is_empty() {
+        pts = embedding.to_vec();
+    }
+    let [w, h] = b.size();
+    let (c, rx, ry) = match at {
+        Some(f) => (
+            [b.min[0] + f[0] * w, b.min[1] + f[1] * h],
+            w / 10.0,
+            h / 10.0,
+        ),
+        None => {
+            // The member farthest from every landmark of another colour, and a circle that
+            // reaches no such landmark: the widget recolours that class only.
+            let others: Vec<[f32; 2]> = (0..embedding.len())
+                .filter(|&l| common.is_none() || key(l) != common)
+                .map(|l| embedding[l])
+                .collect();
+            let clearance = |p: &[f32; 2]| {
+                others
+                    .iter()
+                    .map(|q| (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2))
+                    .fold(f32::INFINITY, f32::min)
+                    .sqrt()
+            };
+            let (c, r) = pts
+                .iter()
+                .map(|p| (*p, clearance(p)))
+                .max_by(|a, b| a.1.total_cmp(&b.1))
+                .unwrap_or(([0.0; 2], 0.0));
+            let r = if r > 0.0 && r.is_finite() {
+                (0.9 * r).min(w.max(h) / 10.0)
+            } else {
+                w.max(h) / 10.0
+            };
+            // A rectangle inscribed in the circle.
+            let r = if kind == "ellipse" {
+                r
+            } else {
+                r / std::f32::consts::SQRT_2
+            };
+            (c, r, r)
+        }
+    };
+    Some(match kind {
+        "rectangle" => Shape::Rectangle {
+            min: [c[0] - rx, c[1] - ry],
+            max: [c[0] + rx, c[1] + ry],
+        },
+        "ellipse" => Shape::Ellipse {
+            centre: c,
+            radii: [rx, ry],
+            rotation_degrees: 0.0,
+        },
+        _ => Shape::Lasso {
+            points: vec![
+                [c[0] - rx, c[1] - ry],
+                [c[0] + rx, c[1] - ry],
+                [c[0], c[1] + ry],
+            ],
+        },
+    })
 }
 
 #[cfg(test)]

@@ -11,7 +11,9 @@
 //! colours become its base and the old widgets (in the old embedding's coordinates) move to
 //! the undo history.
 
-use super::level::{LevelData, Levels, RendererMode};
+use super::intent::{EditTf, ViewerSet};
+use super::level::{Levels, RendererMode};
+use crate::pipeline::PreparedLevel;
 use crate::tf::carry::{carry_colours, SourceMap};
 use crate::tf::labels::LabelTf;
 use crate::tf::{Rgba, TfRaster, TransferFunction, Widget};
@@ -27,13 +29,12 @@ pub struct TfWidget {
     pub order: u32,
 }
 
-/// The colours the renderer shows, for `level`; `generation` grows with every change.
+/// The colours the renderer shows, for `level`; Bevy's change detection tells the material
+/// when they change.
 #[derive(Resource, Debug, Clone, Default)]
 pub struct TfColours {
     /// The level they belong to (0: none yet).
     pub level: usize,
-    /// Bumped on every recomputation.
-    pub generation: u64,
     /// One straight RGBA per landmark.
     pub landmark_colours: Vec<Rgba>,
     /// The position-mode raster.
@@ -48,8 +49,9 @@ pub struct TfBase {
     pub home: Option<usize>,
     /// Level → per-landmark base RGBA carried from another level.
     pub carried: HashMap<usize, Vec<Rgba>>,
-    /// Bumped on every change.
-    pub generation: u64,
+    /// The level a drill-down view shows, while one is open: its widgets are painted on the
+    /// drill-down's own embedding and never move the home.
+    pub drilled: Option<usize>,
 }
 
 impl TfBase {
@@ -61,7 +63,6 @@ impl TfBase {
             Some(h) if h == level => false,
             None => {
                 self.home = Some(level);
-                self.generation += 1;
                 false
             }
             Some(_) => {
@@ -69,7 +70,6 @@ impl TfBase {
                     self.carried.insert(level, shown.landmark_colours.clone());
                 }
                 self.home = Some(level);
-                self.generation += 1;
                 true
             }
         }
@@ -126,6 +126,16 @@ pub fn widget_list(widgets: &Query<(Entity, &TfWidget)>) -> Vec<(Entity, TfWidge
     list
 }
 
+/// The transfer function of the widgets, in stacking order.
+pub fn widget_tf(widgets: &Query<(Entity, &TfWidget)>) -> TransferFunction {
+    TransferFunction::new(
+        widget_list(widgets)
+            .into_iter()
+            .map(|(_, w)| w.widget)
+            .collect(),
+    )
+}
+
 /// Replaces the widget entities `existing` with `widgets` (in that order).
 pub fn set_widgets(
     commands: &mut Commands,
@@ -151,33 +161,125 @@ impl Plugin for TfPlugin {
         app.init_resource::<TfColours>()
             .init_resource::<TfBase>()
             .init_resource::<TfHistory>()
-            .add_systems(Update, recompute_colours);
+            .add_systems(
+                Update,
+                (apply_tf_edits, recompute_colours)
+                    .chain()
+                    .in_set(ViewerSet::Tf),
+            );
+    }
+}
+
+/// Applies [`EditTf`] messages to the widgets of the shown level, keeping the undo history.
+fn apply_tf_edits(
+    mut commands: Commands,
+    mut edits: MessageReader<EditTf>,
+    renderer: Res<RendererMode>,
+    mut widgets: Query<(Entity, &mut TfWidget)>,
+    mut history: ResMut<TfHistory>,
+    mut base: ResMut<TfBase>,
+    colours: Res<TfColours>,
+) {
+    let level = renderer.level;
+    for edit in edits.read() {
+        let mut list: Vec<(Entity, TfWidget)> =
+            widgets.iter().map(|(e, w)| (e, w.clone())).collect();
+        list.sort_by_key(|(e, w)| (w.order, *e));
+        let entities: Vec<Entity> = list.iter().map(|(e, _)| *e).collect();
+        // Widgets of another home level are not this level's: an edit here starts afresh.
+        let shown_here = base.home.is_none_or(|h| h == level) || base.drilled == Some(level);
+        let current: Vec<Widget> = if shown_here {
+            list.into_iter().map(|(_, w)| w.widget).collect()
+        } else {
+            Vec::new()
+        };
+        let replace = match edit {
+            EditTf::Add { widget, rehome } => {
+                let mut next = if *rehome && base.rehome(level, &colours) {
+                    Vec::new()
+                } else {
+                    current.clone()
+                };
+                next.push(widget.clone());
+                history.push(level, current);
+                Some(next)
+            }
+            EditTf::Load(loaded) => {
+                history.push(level, current);
+                base.rehome(level, &colours);
+                Some(loaded.clone())
+            }
+            EditTf::Clear => (!current.is_empty()).then(|| {
+                history.push(level, current);
+                Vec::new()
+            }),
+            EditTf::Undo => history.undo(level, current),
+            EditTf::Redo => history.redo(level, current),
+            EditTf::Checkpoint => {
+                history.push(level, current);
+                None
+            }
+            EditTf::Delete(e) => {
+                history.push(level, current);
+                if let Ok(mut entity) = commands.get_entity(*e) {
+                    entity.despawn();
+                }
+                None
+            }
+            EditTf::Reshape(e, shape) => {
+                if let Ok((_, mut w)) = widgets.get_mut(*e) {
+                    w.widget.shape = shape.clone();
+                }
+                None
+            }
+            EditTf::Restyle(e, colour, opacity) => {
+                if let Ok((_, mut w)) = widgets.get_mut(*e) {
+                    w.widget.colour = *colour;
+                    w.widget.opacity = *opacity;
+                }
+                None
+            }
+        };
+        if let Some(next) = replace {
+            set_widgets(&mut commands, entities, &next);
+        }
     }
 }
 
 /// The position-mode raster of per-landmark `colours` on `data`'s embedding (the level's own
 /// raster if it cannot be made).
-fn raster_of(data: &LevelData, colours: &[Rgba]) -> TfRaster {
+pub fn raster_of(data: &PreparedLevel, colours: &[Rgba]) -> TfRaster {
     LabelTf::raster(&data.embedding, colours, data.raster.width)
         .unwrap_or_else(|_| data.raster.clone())
 }
 
 /// The home level's per-landmark colours: its widgets over its base.
-fn home_colours(data: &LevelData, base: &TfBase, level: usize, tf: &TransferFunction) -> Vec<Rgba> {
+fn home_colours(
+    data: &PreparedLevel,
+    base: &TfBase,
+    level: usize,
+    tf: &TransferFunction,
+) -> Vec<Rgba> {
     let base_colours = base.carried.get(&level).unwrap_or(&data.landmark_colours);
     tf.colours_over(&data.embedding, base_colours)
 }
 
 /// The home level's raster: its widgets painted over its base raster.
-fn home_raster(data: &LevelData, base: &TfBase, level: usize, tf: &TransferFunction) -> TfRaster {
+fn home_raster(
+    data: &PreparedLevel,
+    base: &TfBase,
+    level: usize,
+    tf: &TransferFunction,
+) -> TfRaster {
     match base.carried.get(&level) {
         Some(c) => tf.raster_over(&raster_of(data, c)),
         None => tf.raster_over(&data.raster),
     }
 }
 
-#[allow(clippy::too_many_arguments)]
-fn recompute_colours(
+/// Recomputes [`TfColours`] for the shown level when its widgets, the base or the level
+/// change. A drill-down view's colours are the drill-down plugin's, computed after these.
+pub fn recompute_colours(
     renderer: Res<RendererMode>,
     levels: Res<Levels>,
     base: Res<TfBase>,
@@ -185,31 +287,18 @@ fn recompute_colours(
     widgets: Query<(Entity, &TfWidget)>,
     changed: Query<(), Changed<TfWidget>>,
     mut removed: RemovedComponents<TfWidget>,
-    drill: Res<super::drill::DrillState>,
-    mut seen_base: Local<(u64, u64)>,
 ) {
     let level = renderer.level;
     let Some(data) = levels.get(level) else {
         return;
     };
     let widget_change = !changed.is_empty() || removed.read().count() > 0;
-    let base_change = (base.generation, drill.generation) != *seen_base;
-    if colours.level == level && !widget_change && !base_change && colours.generation > 0 {
+    if colours.level == level && !widget_change && !base.is_changed() && colours.raster.is_some() {
         return;
     }
-    let tf = TransferFunction::new(
-        widget_list(&widgets)
-            .into_iter()
-            .map(|(_, w)| w.widget)
-            .collect(),
-    );
+    let tf = widget_tf(&widgets);
     let home = base.home.unwrap_or(level);
-    let drilled = drill.top().filter(|v| v.level == level);
-    let (landmark_colours, raster) = if let Some(view) = drilled {
-        let c = super::drill::drill_colours(view, data.embedding.len(), &tf);
-        let raster = raster_of(&data, &c);
-        (c, raster)
-    } else if home == level {
+    let (landmark_colours, raster) = if home == level {
         (
             home_colours(&data, &base, level, &tf),
             home_raster(&data, &base, level, &tf),
@@ -233,9 +322,7 @@ fn recompute_colours(
             }
         }
     };
-    *seen_base = (base.generation, drill.generation);
     colours.landmark_colours = landmark_colours;
     colours.raster = Some(raster);
     colours.level = level;
-    colours.generation += 1;
 }

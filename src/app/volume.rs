@@ -45,7 +45,10 @@ impl Plugin for VolumePlugin {
         let channel = self.channel.min(self.volume.channel_count() - 1);
         app.insert_resource(LoadedVolume(self.volume.clone()))
             .insert_resource(DisplayedChannel(channel))
-            .add_systems(Update, step_channel_with_keys);
+            .add_systems(
+                Update,
+                step_channel_with_keys.in_set(super::intent::ViewerSet::Input),
+            );
     }
 }
 

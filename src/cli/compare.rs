@@ -2,12 +2,14 @@
 //! reference renderer, headless, written as single images and as one labelled grid (level,
 //! mode, frame time, PSNR against the full-data exact render of the same level).
 
-use super::preprocess::{load_or_build, load_or_embed, EmbeddingArgs, HierarchyArgs};
+use super::preprocess::{load_or_embed, EmbeddingArgs, HierarchyArgs};
 use super::render::{ModeArg, NnArg};
 use super::DataArgs;
 use crate::dr::influence::DEFAULT_THRESHOLD;
-use crate::mapping::{CellParams, HnswBackend, HnswParams, LevelMaps, NearestLandmark};
+use crate::dr::NoProgress;
+use crate::mapping::{CellParams, HnswParams, LevelMaps};
 use crate::mapping::{PositionRule, DEFAULT_GRAPH_K};
+use crate::pipeline::PreparedBackend;
 use crate::render::grid::{cell_path, compose, format_db, GridCell};
 use crate::render::metrics::{differing_pixel_share, psnr, save_png};
 use crate::render::{render, Camera, Mode, RenderSettings};
@@ -82,7 +84,7 @@ pub fn run(args: &CompareArgs) -> Result<()> {
     }
     let volume = args.data.load_normalised()?;
     let seed = args.hierarchy.hsne_seed.unwrap_or(args.data.seed);
-    let loaded = load_or_build(&volume, &args.hierarchy, args.data.seed)?;
+    let loaded = args.hierarchy.load_or_build(&volume, args.data.seed)?;
     let levels = &loaded.hierarchy.levels;
     let compare_levels: Vec<usize> = args
         .compare_levels
@@ -98,6 +100,17 @@ pub fn run(args: &CompareArgs) -> Result<()> {
         }
     }
     let tsne = args.tsne.params(seed);
+    // compare renders the backends that need no per-level lists, at their defaults.
+    let backend_choice = match args.nn {
+        NnArg::CellList | NnArg::CellListDescent => {
+            bail!("compare supports --nn exact, cell and hnsw")
+        }
+        nn => nn.backend(
+            HnswParams::default().ef,
+            CellParams::default().beam,
+            CellParams::default().uniform_shortcut,
+        ),
+    };
     let world: [f32; 3] = std::array::from_fn(|i| volume.dims()[i] as f32 * volume.spacing()[i]);
     let camera = Camera::orbit(world, args.orbit.0, args.orbit.1, args.fov, 0.9);
     let settings = RenderSettings {
@@ -171,87 +184,23 @@ pub fn run(args: &CompareArgs) -> Result<()> {
             &settings,
         )?;
         for &mode in &args.modes {
-            let (frame, name) = match mode {
-                ModeArg::Full => {
-                    let cell;
-                    let hnsw;
-                    let backend: &dyn NearestLandmark = match args.nn {
-                        NnArg::Exact => &exact,
-                        NnArg::Cell => {
-                            cell = maps.cell(CellParams::default())?;
-                            &cell
-                        }
-                        NnArg::Hnsw => {
-                            hnsw = HnswBackend::build(&maps.landmarks, HnswParams::default())?;
-                            &hnsw
-                        }
-                        NnArg::CellList | NnArg::CellListDescent => {
-                            bail!("compare supports --nn exact, cell and hnsw")
-                        }
-                    };
-                    let frame = if args.nn == NnArg::Exact {
-                        reference.clone()
-                    } else {
-                        render(
-                            &volume,
-                            &camera,
-                            &Mode::Full {
-                                backend,
-                                colours: &colouring.landmark_colours,
-                            },
-                            &settings,
-                        )?
-                    };
-                    (frame, format!("full {}", backend.name()))
-                }
-                ModeArg::Position => {
-                    let positions = maps.positions(&embedding, PositionRule::MaxInfluence)?;
-                    let frame = render(
-                        &volume,
-                        &camera,
-                        &Mode::Position {
-                            positions: &positions,
-                            raster: &colouring.raster,
-                            filter: RasterFilter::Nearest,
-                        },
-                        &settings,
-                    )?;
-                    (frame, "position".to_string())
-                }
-            };
-            let p = psnr(&reference.image, &frame.image)?;
-            let differing = differing_pixel_share(&reference.image, &frame.image, 0)?;
-            let mode_name = match mode {
-                ModeArg::Full => "full",
-                ModeArg::Position => "position",
-            };
-            let path = cell_path(&args.out, level, mode_name);
-            save_png(&frame.image, &path)?;
-            let seconds = frame.stats.wall_seconds;
-            eprintln!(
-                "level {level} {name}: {seconds:.3} s, PSNR vs exact {}",
-                format_db(p)
-            );
-            cells.push(GridCell {
-                image: frame.image,
-                caption: vec![
-                    format!("level {level} ({} landmarks)", embedding.len()),
-                    name.clone(),
-                    format!("{:.0} ms (CPU)", seconds * 1e3),
-                    format!("PSNR vs exact {}", format_db(p)),
-                ],
-            });
-            summary.push(serde_json::json!({
-                "level": level,
-                "landmarks": embedding.len(),
-                "mode": mode,
-                "nn": (mode == ModeArg::Full).then_some(args.nn),
-                "frame_seconds": seconds,
-                "psnr_vs_exact_db": p.is_finite().then_some(p),
-                "identical_to_exact": p.is_infinite(),
-                "differing_pixel_share_vs_exact": differing,
-                "image": path,
-            }));
+            let (cell, entry) = render_cell(
+                args,
+                &Scene {
+                    volume: &volume,
+                    camera: &camera,
+                    settings: &settings,
+                },
+                level,
+                mode,
+                backend_choice,
+                &maps,
+                &colouring,
+                &reference,
+                &embedding,
+            )?;
+            cells.push(cell);
+            summary.push(entry);
         }
     }
     let grid = compose(&cells, args.modes.len())?;
@@ -266,4 +215,101 @@ pub fn run(args: &CompareArgs) -> Result<()> {
         println!("{}", serde_json::to_string_pretty(&out)?);
     }
     Ok(())
+}
+
+/// What every cell of the grid shares: the volume, the camera and the render settings.
+struct Scene<'a> {
+    volume: &'a crate::volume::Volume,
+    camera: &'a Camera,
+    settings: &'a RenderSettings,
+}
+
+/// One cell of the grid (level × mode) and its JSON summary; `reference` is the level's exact
+/// full-data frame.
+#[allow(clippy::too_many_arguments)]
+fn render_cell(
+    args: &CompareArgs,
+    scene: &Scene,
+    level: usize,
+    mode: ModeArg,
+    backend_choice: crate::pipeline::Backend,
+    maps: &LevelMaps,
+    colouring: &Colouring,
+    reference: &crate::render::Frame,
+    embedding: &[[f32; 2]],
+) -> Result<(GridCell, serde_json::Value)> {
+    let (frame, name) = match mode {
+        ModeArg::Full => {
+            let prepared = PreparedBackend::new(
+                backend_choice,
+                &maps.landmarks,
+                Some(maps),
+                scene.volume,
+                &NoProgress,
+            )?;
+            let backend = prepared.nearest()?;
+            let frame = if args.nn == NnArg::Exact {
+                reference.clone()
+            } else {
+                render(
+                    scene.volume,
+                    scene.camera,
+                    &Mode::Full {
+                        backend: &*backend,
+                        colours: &colouring.landmark_colours,
+                    },
+                    scene.settings,
+                )?
+            };
+            (frame, format!("full {}", backend.name()))
+        }
+        ModeArg::Position => {
+            let positions = maps.positions(embedding, PositionRule::MaxInfluence)?;
+            let frame = render(
+                scene.volume,
+                scene.camera,
+                &Mode::Position {
+                    positions: &positions,
+                    raster: &colouring.raster,
+                    filter: RasterFilter::Nearest,
+                },
+                scene.settings,
+            )?;
+            (frame, "position".to_string())
+        }
+    };
+    let p = psnr(&reference.image, &frame.image)?;
+    let differing = differing_pixel_share(&reference.image, &frame.image, 0)?;
+    let mode_name = match mode {
+        ModeArg::Full => "full",
+        ModeArg::Position => "position",
+    };
+    let path = cell_path(&args.out, level, mode_name);
+    save_png(&frame.image, &path)?;
+    let seconds = frame.stats.wall_seconds;
+    eprintln!(
+        "level {level} {name}: {seconds:.3} s, PSNR vs exact {}",
+        format_db(p)
+    );
+    let cell = GridCell {
+        image: frame.image,
+        caption: vec![
+            format!("level {level} ({} landmarks)", embedding.len()),
+            name.clone(),
+            format!("{:.0} ms (CPU)", seconds * 1e3),
+            format!("PSNR vs exact {}", format_db(p)),
+        ],
+    };
+    let entry = serde_json::json!({
+        "level": level,
+        "landmarks": embedding.len(),
+        "mode": mode,
+        "nn": (mode == ModeArg::Full).then_some(args.nn),
+        "frame_seconds": seconds,
+        "psnr_vs_exact_db": p.is_finite().then_some(p),
+        "identical_to_exact": p.is_infinite(),
+        "differing_pixel_share_vs_exact": differing,
+        "image": path,
+    });
+    Ok((cell, entry))
 }

@@ -9,6 +9,7 @@ pub mod preprocess;
 mod progress;
 mod render;
 
+use crate::pipeline::options::parse_floats;
 use anyhow::Result;
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
@@ -143,22 +144,6 @@ pub struct ViewArgs {
     tsne: preprocess::EmbeddingArgs,
 }
 
-/// `N` finite comma-separated numbers.
-pub(crate) fn parse_floats<const N: usize>(s: &str) -> Result<[f32; N], String> {
-    let v: Vec<f32> = s
-        .split(',')
-        .map(|p| {
-            p.trim()
-                .parse::<f32>()
-                .map_err(|_| format!("{p:?} is not a number"))
-        })
-        .collect::<Result<_, _>>()?;
-    v.try_into()
-        .ok()
-        .filter(|a: &[f32; N]| a.iter().all(|x| x.is_finite()))
-        .ok_or_else(|| format!("expected {N} comma-separated numbers, got {s:?}"))
-}
-
 /// `view --mode` values.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 enum ViewModeArg {
@@ -227,7 +212,7 @@ fn export(args: &ExportArgs) -> Result<()> {
 
 fn export_level(args: &ExportArgs, volume: &crate::volume::Volume) -> Result<()> {
     use anyhow::Context;
-    let loaded = preprocess::load_or_build(volume, &args.hierarchy, args.data.seed)?;
+    let loaded = args.hierarchy.load_or_build(volume, args.data.seed)?;
     let h = &loaded.hierarchy;
     let view = crate::dr::embedding::LevelView::new(h, args.level).with_context(|| {
         format!(
@@ -317,7 +302,8 @@ fn export_level(args: &ExportArgs, volume: &crate::volume::Volume) -> Result<()>
 
 #[cfg(feature = "viewer")]
 fn view(args: ViewArgs) -> Result<()> {
-    use crate::app::level::{HierarchyLevels, LevelSource, RenderMode, RendererMode};
+    use crate::app::level::{RenderMode, RendererMode};
+    use crate::pipeline::level::{HierarchyLevels, LazyHierarchyLevels, LevelSource};
     use std::sync::Arc;
     let volume = Arc::new(args.data.load_normalised()?);
     anyhow::ensure!(
@@ -346,10 +332,16 @@ fn view(args: ViewArgs) -> Result<()> {
     let seed = args.hierarchy.hsne_seed.unwrap_or(args.data.seed);
     let levels: Option<Arc<dyn LevelSource>> = if mode == RenderMode::Channel {
         // The preview needs no hierarchy: it is loaded (or built) when a level is first shown.
-        let (v, h, data_seed) = (volume.clone(), args.hierarchy.clone(), args.data.seed);
-        Some(Arc::new(crate::app::level::LazyHierarchyLevels::new(
+        let (v, params, store) = (
             volume.clone(),
-            Box::new(move || preprocess::load_or_build(&v, &h, data_seed)),
+            args.hierarchy.params(args.data.seed),
+            args.hierarchy.store(),
+        );
+        Some(Arc::new(LazyHierarchyLevels::new(
+            volume.clone(),
+            Box::new(move || {
+                crate::pipeline::load_or_build(&v, &params, &store, &progress::Bars::default())
+            }),
             args.tsne.params(seed),
             crate::tf::raster::DEFAULT_RESOLUTION,
             args.hierarchy.levels,
@@ -357,7 +349,7 @@ fn view(args: ViewArgs) -> Result<()> {
     } else {
         // The hierarchy and embeddings come from the same cache as `render`'s, so both see
         // the same level.
-        let loaded = preprocess::load_or_build(&volume, &args.hierarchy, args.data.seed)?;
+        let loaded = args.hierarchy.load_or_build(&volume, args.data.seed)?;
         anyhow::ensure!(
             (1..=loaded.hierarchy.levels.len()).contains(&args.level),
             "--level {} does not exist in the viewer: the hierarchy has landmark levels 1 to {}",

@@ -2,17 +2,15 @@
 
 use super::progress::Bars;
 use super::DataArgs;
-use crate::dr::cache::{self, CacheError};
-use crate::dr::embedding::{embed_level, knn_classifier_accuracy, EmbedSeconds, LevelView};
-use crate::dr::hierarchy::BuildSeconds;
+use crate::dr::embedding::{knn_classifier_accuracy, LevelView};
 use crate::dr::influence::{influence_map, DEFAULT_THRESHOLD};
 use crate::dr::knn::KnnBackend;
-use crate::dr::tsne::{Embedding, Repulsion, TsneParams};
-use crate::dr::{build_hierarchy, Hierarchy, HierarchyParams};
+use crate::dr::tsne::{Repulsion, TsneParams};
+use crate::dr::{Hierarchy, HierarchyParams};
+use crate::pipeline::{self, Loaded, LoadedEmbedding, Store};
 use crate::volume::Volume;
 use anyhow::{Context, Result};
 use std::path::PathBuf;
-use std::time::Instant;
 
 /// Hierarchy options shared by every subcommand that needs one.
 #[derive(Debug, Clone, clap::Args)]
@@ -167,127 +165,38 @@ pub struct PreprocessArgs {
     json: bool,
 }
 
-/// A hierarchy and where it came from.
-pub struct Loaded {
-    /// The hierarchy.
-    pub hierarchy: Hierarchy,
-    /// Cache file.
-    pub path: PathBuf,
-    /// Seconds per stage when it was built now; `None` when loaded.
-    pub built: Option<BuildSeconds>,
-    /// Seconds spent loading or building.
-    pub seconds: f64,
-    /// Its cache key.
-    pub key: u64,
-    /// The cache folder.
-    pub dir: PathBuf,
-    /// Whether cached results were to be ignored.
-    pub rebuild: bool,
-}
-
-/// Loads the cached hierarchy of `volume` or builds and caches it.
-pub fn load_or_build(volume: &Volume, args: &HierarchyArgs, seed: u64) -> Result<Loaded> {
-    let params = args.params(seed);
-    let clock = Instant::now();
-    let key = cache::key(
-        volume.attributes_slice(),
-        volume.dims(),
-        volume.channel_count(),
-        &params,
-    );
-    let dir = args.cache.clone().unwrap_or_else(cache::default_dir);
-    let path = cache::path_for(&dir, key);
-    if !args.rebuild {
-        match cache::load(&path, key) {
-            Ok(hierarchy) => {
-                return Ok(Loaded {
-                    hierarchy,
-                    path,
-                    built: None,
-                    seconds: clock.elapsed().as_secs_f64(),
-                    key,
-                    dir,
-                    rebuild: false,
-                })
-            }
-            Err(CacheError::Missing(_)) => {}
-            Err(e) => eprintln!("warning: {e}; rebuilding it"),
-        }
+impl HierarchyArgs {
+    /// The store of `--cache` and `--rebuild`.
+    pub fn store(&self) -> Store {
+        Store::new(self.cache.clone(), self.rebuild)
     }
-    let (hierarchy, seconds) = build_hierarchy(
-        volume.attributes_slice(),
-        volume.channel_count(),
-        Some(volume.dims()),
-        &params,
-        &Bars::default(),
-    )
-    .context("building the HSNE hierarchy")?;
-    if let Some(reason) = &hierarchy.stopped {
-        eprintln!("note: {reason}");
+
+    /// The cached hierarchy of `volume` under these options, or its build (with bars);
+    /// `seed` is used when --hsne-seed is not given.
+    pub fn load_or_build(&self, volume: &Volume, seed: u64) -> Result<Loaded> {
+        Ok(pipeline::load_or_build(
+            volume,
+            &self.params(seed),
+            &self.store(),
+            &Bars::default(),
+        )?)
     }
-    cache::save(&hierarchy, key, &path).context("saving the hierarchy to the cache")?;
-    Ok(Loaded {
-        hierarchy,
-        path,
-        built: Some(seconds),
-        seconds: clock.elapsed().as_secs_f64(),
-        key,
-        dir,
-        rebuild: args.rebuild,
-    })
 }
 
-/// An embedding and where it came from.
-pub struct LoadedEmbedding {
-    /// The embedding.
-    pub embedding: Embedding,
-    /// Cache file.
-    pub path: PathBuf,
-    /// Seconds spent embedding now; `None` when loaded from the cache.
-    pub built_seconds: Option<EmbedSeconds>,
-}
-
-/// Loads the cached embedding of `level` (0 = flat baseline) or computes and caches it.
+/// The cached embedding of `level` (0 = flat baseline), or its computation (with bars).
 pub fn load_or_embed(
     volume: &Volume,
     loaded: &Loaded,
     level: usize,
     params: &TsneParams,
 ) -> Result<LoadedEmbedding> {
-    let key = cache::embedding_key(loaded.key, level, params);
-    let path = cache::embedding_path_for(&loaded.dir, level, key);
-    if !loaded.rebuild {
-        match cache::load_embedding(&path, key) {
-            Ok(embedding) if embedding.positions.len() == loaded.hierarchy.points(level) => {
-                return Ok(LoadedEmbedding {
-                    embedding,
-                    path,
-                    built_seconds: None,
-                })
-            }
-            Ok(_) => eprintln!(
-                "warning: cached embedding {} has the wrong size; rebuilding it",
-                path.display()
-            ),
-            Err(CacheError::Missing(_)) => {}
-            Err(e) => eprintln!("warning: {e}; rebuilding it"),
-        }
-    }
-    let (embedding, seconds) = embed_level(
-        &loaded.hierarchy,
-        volume.attributes_slice(),
+    Ok(pipeline::load_or_embed(
+        volume,
+        loaded,
         level,
         params,
         &Bars::default(),
-    )
-    .with_context(|| format!("embedding level {level}"))?;
-    cache::save_embedding(&embedding, params, key, &path)
-        .context("saving the embedding to the cache")?;
-    Ok(LoadedEmbedding {
-        embedding,
-        path,
-        built_seconds: Some(seconds),
-    })
+    )?)
 }
 
 /// Share of landmarks whose area of influence (over voxels) is more than half one label.
@@ -321,7 +230,7 @@ pub fn run(args: &PreprocessArgs) -> Result<()> {
             .context("setting the thread count")?;
     }
     let volume = args.data.load_normalised()?;
-    let loaded = load_or_build(&volume, &args.hierarchy, args.data.seed)?;
+    let loaded = args.hierarchy.load_or_build(&volume, args.data.seed)?;
     let h = &loaded.hierarchy;
     let tsne = args
         .embedding

@@ -4,18 +4,6 @@ use crate::dr::Progress;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::sync::RwLock;
 
-/// A spinner with the elapsed time for a step that reports no progress of its own (level
-/// maps, an HNSW build); hidden when stderr is not a terminal. Stop it with `finish`.
-pub fn spinner(message: &str) -> ProgressBar {
-    let bar = ProgressBar::new_spinner().with_message(message.to_string());
-    bar.set_style(
-        ProgressStyle::with_template("{spinner} {msg:40} [{elapsed_precise}]")
-            .expect("valid template"),
-    );
-    bar.enable_steady_tick(std::time::Duration::from_millis(200));
-    bar
-}
-
 /// One bar per stage on stderr; finished stages stay on screen with their time. Hidden when
 /// stderr is not a terminal.
 #[derive(Default)]
@@ -54,6 +42,13 @@ impl Progress for Bars {
             let len = bar.length().unwrap_or(0);
             bar.set_position(len);
             bar.finish();
+        }
+    }
+
+    fn note(&self, text: &str) {
+        match self.bar.read().expect("bar lock").as_ref() {
+            Some(bar) => bar.suspend(|| eprintln!("{text}")),
+            None => eprintln!("{text}"),
         }
     }
 }

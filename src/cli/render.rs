@@ -1,14 +1,16 @@
 //! `hsne-volume render`: one frame of the CPU reference renderer, with its timings and, on
 //! request, its agreement with the exact backend and with the ground truth.
 
-use super::preprocess::{load_or_build, load_or_embed, EmbeddingArgs, HierarchyArgs};
-use super::progress::{spinner, Bars};
+use super::preprocess::{load_or_embed, EmbeddingArgs, HierarchyArgs};
+use super::progress::Bars;
 use super::DataArgs;
 use crate::dr::influence::DEFAULT_THRESHOLD;
 use crate::mapping::{
-    CellListBackend, CellLists, CellParams, HnswBackend, HnswParams, LandmarkSet, LevelMaps,
-    NearestLandmark, PositionRule, DEFAULT_GRAPH_K,
+    CellLists, CellParams, HnswParams, LandmarkSet, LevelMaps, NearestLandmark, PositionRule,
+    DEFAULT_GRAPH_K,
 };
+use crate::pipeline::backend::parse_beam;
+use crate::pipeline::{Backend, PreparedBackend};
 use crate::render::metrics::{differing_pixel_share, ground_truth, psnr, sample_agreement};
 use crate::render::{render, Camera, Frame, Mode, RenderSettings};
 use crate::tf::labels::LabelTf;
@@ -47,14 +49,23 @@ pub enum NnArg {
     CellListDescent,
 }
 
-/// A `--cell-beam` value: 1..=[`crate::mapping::MAX_BEAM`].
-fn parse_beam(text: &str) -> Result<usize, String> {
-    let max = crate::mapping::MAX_BEAM;
-    match text.parse::<usize>() {
-        Ok(b) if (1..=max).contains(&b) => Ok(b),
-        _ => Err(format!(
-            "expected a list length from 1 to {max}, got {text:?}"
-        )),
+impl NnArg {
+    /// The pipeline's backend choice, with the options that apply to it.
+    pub fn backend(self, ef: usize, cell_beam: usize, cell_shortcut: bool) -> Backend {
+        match self {
+            NnArg::Exact => Backend::Exact,
+            NnArg::Hnsw => Backend::Hnsw(HnswParams {
+                ef,
+                ..HnswParams::default()
+            }),
+            NnArg::Cell => Backend::Cell(CellParams {
+                uniform_shortcut: cell_shortcut,
+                beam: cell_beam,
+                ..CellParams::default()
+            }),
+            NnArg::CellList => Backend::CellList,
+            NnArg::CellListDescent => Backend::CellListDescent { beam: cell_beam },
+        }
     }
 }
 
@@ -147,11 +158,11 @@ pub struct RenderArgs {
 }
 
 pub(crate) fn parse_pair(s: &str) -> Result<(f32, f32), String> {
-    super::parse_floats::<2>(s).map(|[a, b]| (a, b))
+    crate::pipeline::options::parse_floats::<2>(s).map(|[a, b]| (a, b))
 }
 
 fn parse_triple(s: &str) -> Result<[f32; 3], String> {
-    super::parse_floats::<3>(s)
+    crate::pipeline::options::parse_floats::<3>(s)
 }
 
 /// What colours the level: one RGBA per landmark and the TF raster of position mode.
@@ -196,12 +207,45 @@ fn colouring(
     })
 }
 
+/// The level's maps; level 0 (the flat baseline, a landmark per voxel) has none, and only
+/// what hnsw and position mode need (each voxel sits at its own embedding position).
+fn level_maps(
+    args: &RenderArgs,
+    volume: &Volume,
+    levels: &[crate::dr::hsne::LandmarkLevel],
+) -> Result<Option<LevelMaps>> {
+    if args.level == 0 {
+        if args.mode == ModeArg::Full && args.nn != NnArg::Hnsw || args.reference {
+            bail!(
+                "level 0 (flat t-SNE, a landmark per voxel) renders with --mode position or \
+                 --mode full --nn hnsw, without --reference (exact search over every voxel is \
+                 out of reach)"
+            );
+        }
+        return Ok(None);
+    }
+    eprintln!("building the level {} maps…", args.level);
+    // The chained influence map is kept only for the weighted rule (it is large on coarse
+    // levels of big volumes).
+    let keep_influence =
+        args.mode == ModeArg::Position && matches!(args.position_rule, PositionRuleArg::Weighted);
+    Ok(Some(LevelMaps::for_level_with(
+        volume,
+        levels,
+        args.level,
+        DEFAULT_THRESHOLD,
+        DEFAULT_GRAPH_K,
+        keep_influence,
+        &Bars::default(),
+    )?))
+}
+
 /// Runs `render`.
 pub fn run(args: &RenderArgs) -> Result<()> {
     let clock = Instant::now();
     let volume = args.data.load_normalised()?;
     let seed = args.hierarchy.hsne_seed.unwrap_or(args.data.seed);
-    let loaded = load_or_build(&volume, &args.hierarchy, args.data.seed)?;
+    let loaded = args.hierarchy.load_or_build(&volume, args.data.seed)?;
     let h = &loaded.hierarchy;
     if args.level > h.levels.len() {
         bail!(
@@ -222,33 +266,7 @@ pub fn run(args: &RenderArgs) -> Result<()> {
     } else {
         &h.levels[args.level - 1].original_voxel
     };
-    // Level 0 has a landmark per voxel: no brute-force maps, only what hnsw and position
-    // mode need (each voxel sits at its own embedding position).
-    let maps = if args.level == 0 {
-        if args.mode == ModeArg::Full && args.nn != NnArg::Hnsw || args.reference {
-            bail!(
-                "level 0 (flat t-SNE, a landmark per voxel) renders with --mode position or \
-                 --mode full --nn hnsw, without --reference (exact search over every voxel is \
-                 out of reach)"
-            );
-        }
-        None
-    } else {
-        eprintln!("building the level {} maps…", args.level);
-        // The chained influence map is kept only for the weighted rule (it is large on
-        // coarse levels of big volumes).
-        let keep_influence = args.mode == ModeArg::Position
-            && matches!(args.position_rule, PositionRuleArg::Weighted);
-        Some(LevelMaps::for_level_with(
-            &volume,
-            &h.levels,
-            args.level,
-            DEFAULT_THRESHOLD,
-            DEFAULT_GRAPH_K,
-            keep_influence,
-            &Bars::default(),
-        )?)
-    };
+    let maps = level_maps(args, &volume, &h.levels)?;
     let flat_landmarks = match &maps {
         None if args.mode == ModeArg::Full => {
             Some(LandmarkSet::from_volume(&volume, original_voxel)?)
@@ -271,57 +289,18 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         .as_ref()
         .map(|m| &m.landmarks)
         .or(flat_landmarks.as_ref());
-    let hnsw = match (args.mode, args.nn, landmarks) {
-        (ModeArg::Full, NnArg::Hnsw, Some(set)) => {
-            let bar = spinner("HNSW index");
-            let index = HnswBackend::build(
-                set,
-                HnswParams {
-                    ef: args.ef,
-                    ..HnswParams::default()
-                },
-            );
-            bar.finish();
-            Some(index?)
-        }
+    // The backend of full mode, and the exact one its answers are checked against.
+    let prepared = match (args.mode, landmarks) {
+        (ModeArg::Full, Some(set)) => Some(PreparedBackend::new(
+            args.nn.backend(args.ef, args.cell_beam, args.cell_shortcut),
+            set,
+            maps.as_ref(),
+            &volume,
+            &Bars::default(),
+        )?),
         _ => None,
     };
-    let cell = match (&maps, args.mode, args.nn) {
-        (Some(m), ModeArg::Full, NnArg::Cell) => Some(m.cell(CellParams {
-            uniform_shortcut: args.cell_shortcut,
-            beam: args.cell_beam,
-            ..CellParams::default()
-        })?),
-        _ => None,
-    };
-    let cell_lists = match (&maps, args.mode, args.nn) {
-        (Some(m), ModeArg::Full, NnArg::CellList | NnArg::CellListDescent) => {
-            // A line for logs, where the bar is hidden.
-            eprintln!("building the per-cell candidate lists…");
-            // The lattice points are answered with the default cell search, whatever
-            // --cell-beam says about the per-sample one.
-            Some(CellLists::build(
-                volume.attributes_slice(),
-                volume.channel_count(),
-                volume.dims(),
-                &m.nearest,
-                &m.cell(CellParams::default())?,
-                &Bars::default(),
-            )?)
-        }
-        _ => None,
-    };
-    let cell_list = match (&maps, &cell_lists) {
-        (Some(m), Some(lists)) => {
-            let backend = CellListBackend::new(&m.landmarks, lists)?;
-            Some(if args.nn == NnArg::CellListDescent {
-                backend.with_descent(&m.search_graph, args.cell_beam)?
-            } else {
-                backend
-            })
-        }
-        _ => None,
-    };
+    let cell_lists = prepared.as_ref().and_then(PreparedBackend::cell_lists);
     let exact = maps.as_ref().map(|m| m.exact());
     let maps_seconds = clock.elapsed().as_secs_f64();
 
@@ -360,14 +339,12 @@ pub fn run(args: &RenderArgs) -> Result<()> {
             },
             &settings,
         )?,
-        ModeArg::Full => match args.nn {
-            NnArg::Exact => full(exact.as_ref().expect("maps exist above level 0"))?,
-            NnArg::Hnsw => full(hnsw.as_ref().expect("built for hnsw"))?,
-            NnArg::Cell => full(cell.as_ref().expect("built for cell"))?,
-            NnArg::CellList | NnArg::CellListDescent => {
-                full(cell_list.as_ref().expect("built for cell-list"))?
-            }
-        },
+        ModeArg::Full => full(
+            &*prepared
+                .as_ref()
+                .expect("prepared for full mode")
+                .nearest()?,
+        )?,
     };
     crate::render::metrics::save_png(&frame.image, &args.out)?;
 
@@ -395,11 +372,36 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         }
         _ => None,
     };
+    report(
+        args,
+        &frame,
+        positions_2d.len(),
+        [prepare_seconds, maps_seconds],
+        cell_lists,
+        maps.as_ref(),
+        &reference,
+        truth,
+    )
+}
+
+/// Prints the frame's summary: JSON on stdout with --json, else one line on stderr.
+/// `seconds` are those of loading (hierarchy, embedding) and of the maps and index.
+#[allow(clippy::too_many_arguments)]
+fn report(
+    args: &RenderArgs,
+    frame: &Frame,
+    landmarks: usize,
+    seconds: [f64; 2],
+    cell_lists: Option<&CellLists>,
+    maps: Option<&LevelMaps>,
+    reference: &serde_json::Value,
+    truth: Option<f64>,
+) -> Result<()> {
     let st = &frame.stats;
     let cpu = |ns: u64| ns as f64 * 1e-9;
     let summary = serde_json::json!({
         "level": args.level,
-        "landmarks": positions_2d.len(),
+        "landmarks": landmarks,
         "mode": args.mode,
         "nn": (args.mode == ModeArg::Full).then_some(args.nn),
         "tf": args.tf,
@@ -409,8 +411,8 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         "threads": st.threads,
         "seconds": {
             "frame": st.wall_seconds,
-            "load_hierarchy_and_embedding": prepare_seconds,
-            "level_maps_and_index": maps_seconds,
+            "load_hierarchy_and_embedding": seconds[0],
+            "level_maps_and_index": seconds[1],
             "cpu_ray_setup": cpu(st.ray_setup_ns),
             "cpu_interpolation": cpu(st.interpolation_ns),
             "cpu_nn": cpu(st.classify_ns),
@@ -422,9 +424,9 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         "rays_hit": st.rays_hit,
         "rays_terminated_early": st.terminated_early,
         "ns_per_sample_cpu": st.ns_per_sample(),
-        "cell_list_mean_len": cell_lists.as_ref().map(CellLists::mean_len),
-        "level_maps_search": maps.as_ref().map(|m| m.search),
-        "level_maps_verification": maps.as_ref().and_then(|m| m.verification),
+        "cell_list_mean_len": cell_lists.map(CellLists::mean_len),
+        "level_maps_search": maps.map(|m| m.search),
+        "level_maps_verification": maps.and_then(|m| m.verification),
         "sample_agreement": reference.get("sample_agreement"),
         "psnr_vs_exact_db": reference.get("psnr_vs_exact_db"),
         "differing_pixel_share_vs_exact": reference.get("differing_pixel_share"),

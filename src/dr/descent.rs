@@ -16,6 +16,7 @@
 //! candidate. The rows are mapped back to the original indices at the end and re-sorted by
 //! (distance, index), so the result is canonical.
 
+pub use super::distance::sq_dist;
 use super::progress::Progress;
 use super::rptree::{self, Leaves};
 use super::walk::WalkRng;
@@ -80,31 +81,6 @@ impl Default for DescentParams {
             tree_from: default_tree_from(),
         }
     }
-}
-
-/// Squared Euclidean distance, summed in a fixed order in 8 lanes (vectorises, and gives the
-/// same bits everywhere).
-#[inline]
-pub fn sq_dist(a: &[f32], b: &[f32]) -> f32 {
-    // Fixed-size chunks let the compiler drop the bounds checks and keep the eight lanes in
-    // vector registers; this is most of the descent's time.
-    let mut acc = [0f32; 8];
-    let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
-    let (ra, rb) = (ca.remainder(), cb.remainder());
-    for (x, y) in ca.zip(cb) {
-        let x: &[f32; 8] = x.try_into().unwrap();
-        let y: &[f32; 8] = y.try_into().unwrap();
-        for l in 0..8 {
-            let t = x[l] - y[l];
-            acc[l] += t * t;
-        }
-    }
-    let mut tail = 0f32;
-    for (x, y) in ra.iter().zip(rb) {
-        let t = x - y;
-        tail += t * t;
-    }
-    ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7])) + tail
 }
 
 fn cmp(a: &(f32, u32), b: &(f32, u32)) -> std::cmp::Ordering {

@@ -8,6 +8,7 @@
 
 pub mod cache;
 pub mod descent;
+pub mod distance;
 pub mod drill;
 pub mod embedding;
 pub mod hierarchy;

@@ -11,6 +11,9 @@ pub trait Progress: Sync {
     fn message(&self, _text: &str) {}
     /// The current stage is complete.
     fn finish(&self) {}
+    /// Something the person should read even without a bar: a damaged cache file being
+    /// rebuilt, a hierarchy that stopped early. Dropped unless the receiver shows it.
+    fn note(&self, _text: &str) {}
 }
 
 /// Reports nothing.

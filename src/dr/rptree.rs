@@ -11,7 +11,7 @@
 //! (seed, tree, node), medians are taken by (projection, index), and subtrees and leaves are
 //! independent, so the result does not depend on the number of threads.
 
-use super::descent::sq_dist;
+use super::distance::sq_dist;
 use super::walk::WalkRng;
 use rayon::prelude::*;
 use std::cmp::Ordering;

@@ -13,24 +13,29 @@
 //! combined in a fixed tree) and breaks ties towards the lower landmark index, so their answers
 //! can be compared bit for bit.
 
+mod brute;
 mod cell;
 mod cell_list;
 mod error;
 mod exact;
+mod graph;
 mod hnsw;
 mod maps;
+mod positions;
 
+pub use brute::{cell_centre_map, nearest_landmark_map};
 pub use cell::{seeded_search, CellBackend, CellParams, SearchCost, MAX_BEAM};
 pub use cell_list::{CellListBackend, CellLists};
 pub use error::MappingError;
 pub use exact::ExactBackend;
+pub use graph::LandmarkGraph;
 pub use hnsw::{HnswBackend, HnswParams};
 pub use maps::{
-    cell_centre_map, every_nth_voxel, max_influence_map, nearest_landmark_map, voxel_positions,
-    weighted_positions, LandmarkGraph, LevelMaps, MapSearch, MapSeconds, MapVerification,
-    PositionRule, DEFAULT_GRAPH_K, DEFAULT_SEARCH_CANDIDATES, DEFAULT_SEARCH_K, EXACT_MAP_PAIRS,
+    every_nth_voxel, max_influence_map, LevelMaps, MapSearch, MapSeconds, MapVerification,
+    DEFAULT_GRAPH_K, DEFAULT_SEARCH_CANDIDATES, DEFAULT_SEARCH_K, EXACT_MAP_PAIRS,
     GRAPH_FROM_LANDMARKS, MAP_REFINE_BEAM, MAP_SEARCH_BEAM, MAP_SEARCH_K, MAP_VERIFY_SAMPLE,
 };
+pub use positions::{voxel_positions, weighted_positions, PositionRule};
 
 use crate::volume::Volume;
 
@@ -444,6 +449,44 @@ pub trait NearestLandmark: Send + Sync {
         for ((s, ctx), o) in samples.chunks_exact(stride).zip(ctxs).zip(out.iter_mut()) {
             *o = self.nearest(s, ctx);
         }
+    }
+}
+
+/// A borrowed backend is a backend: factories hand out boxes that may borrow an index
+/// they keep.
+impl<T: NearestLandmark + ?Sized> NearestLandmark for &T {
+    fn name(&self) -> &'static str {
+        (**self).name()
+    }
+
+    fn landmark_count(&self) -> usize {
+        (**self).landmark_count()
+    }
+
+    fn channels(&self) -> usize {
+        (**self).channels()
+    }
+
+    fn voxel_count(&self) -> Option<usize> {
+        (**self).voxel_count()
+    }
+
+    fn needs_sample(&self, ctx: &CellContext) -> bool {
+        (**self).needs_sample(ctx)
+    }
+
+    fn nearest(&self, sample: &[f32], ctx: &CellContext) -> u32 {
+        (**self).nearest(sample, ctx)
+    }
+
+    fn nearest_batch(
+        &self,
+        samples: &[f32],
+        ctxs: &[CellContext],
+        out: &mut [u32],
+        previous: Option<u32>,
+    ) {
+        (**self).nearest_batch(samples, ctxs, out, previous)
     }
 }
 

@@ -1,21 +1,42 @@
-//! Memory of this process: heap bytes counted by [`CountingAllocator`] (exact, when the binary
-//! installs it), and resident memory read from Linux's /proc. Where neither is available there
-//! is no reading and reports say so instead of inventing one.
+//! Memory of this process: heap bytes counted by [`CountingAllocator`] (exact, once a
+//! benchmark has called [`start_counting`] in a binary that installs it), and resident memory
+//! read from Linux's /proc. Where neither is available there is no reading and reports say so
+//! instead of inventing one.
 
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicIsize, Ordering};
 
-static CURRENT: AtomicUsize = AtomicUsize::new(0);
-static PEAK: AtomicUsize = AtomicUsize::new(0);
+static COUNTING: AtomicBool = AtomicBool::new(false);
+// Signed: memory allocated before counting started may be freed while it runs.
+static CURRENT: AtomicIsize = AtomicIsize::new(0);
+static PEAK: AtomicIsize = AtomicIsize::new(0);
 
-/// The system allocator, counting live heap bytes and their peak. Install it with
-/// `#[global_allocator]`; freed memory then counts as freed even where the C allocator keeps
-/// it resident, so stage peaks are the stage's own.
+/// The system allocator, able to count live heap bytes and their peak. Install it with
+/// `#[global_allocator]`; it only forwards to the system allocator (one relaxed load per call)
+/// until a benchmark that measures memory calls [`start_counting`]. Freed memory then counts
+/// as freed even where the C allocator keeps it resident, so stage peaks are the stage's own.
 pub struct CountingAllocator;
 
+/// Starts counting heap bytes (from zero: what was allocated before is not seen). Only the
+/// benchmark's memory measurements call it, so a viewer session pays no counting.
+pub fn start_counting() {
+    if !COUNTING.swap(true, Ordering::Relaxed) {
+        CURRENT.store(0, Ordering::Relaxed);
+        PEAK.store(1, Ordering::Relaxed);
+    }
+}
+
 fn grew(by: usize) {
-    let now = CURRENT.fetch_add(by, Ordering::Relaxed) + by;
-    PEAK.fetch_max(now, Ordering::Relaxed);
+    if COUNTING.load(Ordering::Relaxed) {
+        let now = CURRENT.fetch_add(by as isize, Ordering::Relaxed) + by as isize;
+        PEAK.fetch_max(now, Ordering::Relaxed);
+    }
+}
+
+fn shrank(by: usize) {
+    if COUNTING.load(Ordering::Relaxed) {
+        CURRENT.fetch_sub(by as isize, Ordering::Relaxed);
+    }
 }
 
 // SAFETY: every call is forwarded unchanged to `System`; only counters are added.
@@ -38,7 +59,7 @@ unsafe impl GlobalAlloc for CountingAllocator {
 
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
         unsafe { System.dealloc(ptr, layout) };
-        CURRENT.fetch_sub(layout.size(), Ordering::Relaxed);
+        shrank(layout.size());
     }
 
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
@@ -47,30 +68,34 @@ unsafe impl GlobalAlloc for CountingAllocator {
             if new_size >= layout.size() {
                 grew(new_size - layout.size());
             } else {
-                CURRENT.fetch_sub(layout.size() - new_size, Ordering::Relaxed);
+                shrank(layout.size() - new_size);
             }
         }
         p
     }
 }
 
-/// Live heap bytes; `None` unless [`CountingAllocator`] is the global allocator.
-pub fn heap_bytes() -> Option<u64> {
-    let peak = PEAK.load(Ordering::Relaxed);
-    (peak > 0).then(|| CURRENT.load(Ordering::Relaxed) as u64)
+/// Whether heap bytes are being counted: [`CountingAllocator`] is the global allocator and
+/// [`start_counting`] was called.
+fn counted() -> bool {
+    COUNTING.load(Ordering::Relaxed) && PEAK.load(Ordering::Relaxed) > 1
 }
 
-/// Peak live heap bytes since the start or the last [`reset_heap_peak`]; `None` unless
-/// [`CountingAllocator`] is the global allocator.
+/// Live heap bytes since counting started; `None` unless they are counted.
+pub fn heap_bytes() -> Option<u64> {
+    counted().then(|| CURRENT.load(Ordering::Relaxed).max(0) as u64)
+}
+
+/// Peak live heap bytes since counting started or the last [`reset_heap_peak`]; `None`
+/// unless they are counted.
 pub fn heap_peak_bytes() -> Option<u64> {
-    let peak = PEAK.load(Ordering::Relaxed);
-    (peak > 0).then_some(peak as u64)
+    counted().then(|| PEAK.load(Ordering::Relaxed).max(0) as u64)
 }
 
 /// Starts a new heap peak from the live bytes now.
 pub fn reset_heap_peak() {
-    if PEAK.load(Ordering::Relaxed) > 0 {
-        PEAK.store(CURRENT.load(Ordering::Relaxed).max(1), Ordering::Relaxed);
+    if counted() {
+        PEAK.store(CURRENT.load(Ordering::Relaxed).max(2), Ordering::Relaxed);
     }
 }
 

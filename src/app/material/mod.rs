@@ -14,10 +14,12 @@
 //! mode; the per-voxel positions and the TF raster in position mode; one channel in the
 //! preview. The bindings a mode does not read get a 16-byte placeholder.
 
-use super::level::{LevelData, LevelState, Levels, RenderMode, RendererMode};
+use super::intent::ViewerSet;
+use super::level::{LevelState, Levels, RenderMode, RendererMode};
 use super::tf::TfColours;
 use super::volume::{DisplayedChannel, LoadedVolume};
 use crate::mapping::CellParams;
+use crate::pipeline::PreparedLevel;
 use crate::render::cpu::corrected;
 use crate::tf::{Rgba, TfRaster};
 use crate::volume::Volume;
@@ -191,7 +193,7 @@ impl Plugin for VolumeMaterialPlugin {
             .add_systems(Startup, spawn_volume_box)
             .init_resource::<ShownRenderer>()
             .init_resource::<NnSettings>()
-            .add_systems(Update, rebuild_volume_material);
+            .add_systems(Update, rebuild_volume_material.in_set(ViewerSet::Upload));
     }
 }
 
@@ -263,7 +265,7 @@ impl Upload {
 
     fn full(
         volume: &Volume,
-        level: &LevelData,
+        level: &PreparedLevel,
         tf: Option<&TfColours>,
         step: f32,
         cell: CellParams,
@@ -299,7 +301,10 @@ impl Upload {
 
     /// What colours `level`: the TF's per-landmark RGBA and raster when `tf` (computed for
     /// this level) is given, the level's own colours until then.
-    fn colours<'a>(level: &'a LevelData, tf: Option<&'a TfColours>) -> (&'a [Rgba], &'a TfRaster) {
+    fn colours<'a>(
+        level: &'a PreparedLevel,
+        tf: Option<&'a TfColours>,
+    ) -> (&'a [Rgba], &'a TfRaster) {
         match tf {
             Some(TfColours {
                 landmark_colours,
@@ -314,7 +319,7 @@ impl Upload {
     /// (position), opacity corrected for the step.
     fn colour_table(
         mode: RenderMode,
-        level: &LevelData,
+        level: &PreparedLevel,
         tf: Option<&TfColours>,
         step: f32,
     ) -> ShaderBuffer {
@@ -327,7 +332,7 @@ impl Upload {
         buffer(&texels)
     }
 
-    fn position(level: &LevelData, tf: Option<&TfColours>, step: f32) -> Self {
+    fn position(level: &PreparedLevel, tf: Option<&TfColours>, step: f32) -> Self {
         let (_, r) = Self::colours(level, tf);
         Self {
             voxel_data: buffer(&level.voxel_positions),
@@ -412,16 +417,15 @@ pub fn rebuild_volume_material(
     mut buffers: ResMut<Assets<ShaderBuffer>>,
     mut materials: ResMut<Assets<VolumeMaterial>>,
     mut shown: Local<Option<(RendererMode, usize, MarchSettings, NnSettings)>>,
-    mut shown_tf: Local<u64>,
+    mut tf_pending: Local<bool>,
     (mut shown_state, nn): (ResMut<ShownRenderer>, Res<NnSettings>),
 ) {
     let now = (*renderer, channel.0, *march, *nn);
+    // A TF change waits here until it can be uploaded.
+    *tf_pending |= tf.is_changed();
     if shown.is_some_and(|s| s == now) {
         // Same data: at most the TF changed.
-        if renderer.mode != RenderMode::Channel
-            && *shown_tf != tf.generation
-            && tf.level == renderer.level
-        {
+        if renderer.mode != RenderMode::Channel && *tf_pending && tf.level == renderer.level {
             if let Some(level) = levels.get(renderer.level) {
                 let table = Upload::colour_table(renderer.mode, &level, Some(&tf), march.step);
                 for handle in &boxes {
@@ -429,7 +433,7 @@ pub fn rebuild_volume_material(
                         m.colour_table = buffers.add(table.clone());
                     }
                 }
-                *shown_tf = tf.generation;
+                *tf_pending = false;
             }
         }
         return;
@@ -437,10 +441,12 @@ pub fn rebuild_volume_material(
     let vol = &volume.0;
     // The TF's colours, when they were computed for the level shown.
     let tf_here = (tf.level == renderer.level).then_some(&*tf);
-    let cell = CellParams {
-        beam: nn.0.beam.clamp(1, crate::mapping::MAX_BEAM),
-        ..nn.0
-    };
+    // The GPU's cell search takes the same validated parameters as the CPU's.
+    let cell = nn.0;
+    if let Err(e) = crate::pipeline::Backend::Cell(cell).validate() {
+        error!("cannot use the NN search settings: {e}");
+        return;
+    }
     let built = match renderer.mode {
         RenderMode::Channel => Ok(Upload::channel(vol, channel.0)),
         mode => match levels.request(renderer.level) {
@@ -477,11 +483,8 @@ pub fn rebuild_volume_material(
             return;
         }
     };
-    *shown_tf = if tf.level == renderer.level {
-        tf.generation
-    } else {
-        0
-    };
+    // Colours of another level are uploaded once they are recomputed for this one.
+    *tf_pending = tf.level != renderer.level;
     shown_state.0 = Some(*renderer);
     *shown = Some(now);
     let dims = vol.dims();

@@ -1,0 +1,145 @@
+//! The view panel: renderer mode, level, the GPU's NN search settings, the ray step and
+//! early termination, and what the frame costs.
+
+use super::{panel_height, OverlayState};
+use crate::app::intent::{OverlayVisible, SetLevel, SetMode};
+use crate::app::level::{LevelState, Levels, RenderMode, RendererMode};
+use crate::app::material::{MarchSettings, NnSettings, ShownRenderer};
+use bevy::ecs::system::SystemParam;
+use bevy::prelude::*;
+use bevy_egui::{egui, EguiContexts};
+
+/// What the view panel reads and sends.
+#[derive(SystemParam)]
+pub struct ViewPanel<'w> {
+    renderer: Res<'w, RendererMode>,
+    levels: Res<'w, Levels>,
+    shown: Res<'w, ShownRenderer>,
+    march: ResMut<'w, MarchSettings>,
+    nn: ResMut<'w, NnSettings>,
+    time: Res<'w, Time<Real>>,
+    modes: MessageWriter<'w, SetMode>,
+    level_requests: MessageWriter<'w, SetLevel>,
+}
+
+/// Draws the view panel.
+pub fn view_panel(
+    mut contexts: EguiContexts,
+    visible: Res<OverlayVisible>,
+    mut state: ResMut<OverlayState>,
+    mut p: ViewPanel,
+) -> Result {
+    let dt = p.time.delta_secs_f64() * 1e3;
+    state.frame_ms = if state.frame_ms == 0.0 {
+        dt
+    } else {
+        0.9 * state.frame_ms + 0.1 * dt
+    };
+    if !visible.0 {
+        return Ok(());
+    }
+    let ctx = contexts.ctx_mut()?;
+    egui::Window::new("hsne-volume")
+        .default_pos([8.0, 8.0])
+        .default_width(360.0)
+        .max_height(panel_height(ctx))
+        .show(ctx, |ui| {
+            ui.heading("hsne-volume");
+            mode_and_level(ui, &mut p);
+            march_settings(ui, &mut p.march);
+            ui.label(format!(
+                "frame {:.1} ms  ·  showing {}",
+                state.frame_ms,
+                match p.shown.0 {
+                    Some(r) if r.mode != RenderMode::Channel =>
+                        format!("{:?}, level {}", r.mode, r.level),
+                    Some(r) => format!("{:?}", r.mode),
+                    None => "nothing yet".into(),
+                }
+            ));
+            ui.label("camera: drag orbit, right-drag pan, wheel zoom; R reset, 1–3 saved views");
+        });
+    Ok(())
+}
+
+fn mode_and_level(ui: &mut egui::Ui, p: &mut ViewPanel) {
+    ui.horizontal(|ui| {
+        ui.label("mode");
+        let mut mode = p.renderer.mode;
+        ui.selectable_value(&mut mode, RenderMode::Channel, "channel");
+        if p.levels.count() > 0 {
+            ui.selectable_value(&mut mode, RenderMode::Full, "full data");
+            ui.selectable_value(&mut mode, RenderMode::Position, "2D position");
+        }
+        if mode != p.renderer.mode {
+            p.modes.write(SetMode(mode));
+        }
+    });
+    if p.levels.count() == 0 {
+        return;
+    }
+    ui.horizontal(|ui| {
+        ui.label("level");
+        let mut l = p.renderer.level;
+        egui::ComboBox::from_id_salt("level")
+            .selected_text(format!("{l}"))
+            .show_ui(ui, |ui| {
+                for i in 1..=p.levels.count() {
+                    ui.selectable_value(&mut l, i, format!("level {i}"));
+                }
+            });
+        if l != p.renderer.level {
+            // The level starts building at once; the old picture stays meanwhile.
+            p.level_requests.write(SetLevel(l));
+        }
+        match p.levels.state(p.renderer.level) {
+            LevelState::Ready => {
+                let n = p
+                    .levels
+                    .get(p.renderer.level)
+                    .map_or(0, |d| d.embedding.len());
+                ui.label(format!("{n} landmarks"));
+            }
+            LevelState::Building(s) => {
+                ui.spinner();
+                ui.label(format!(
+                    "loading the level (hierarchy, embedding, maps)… {s:.0} s"
+                ));
+            }
+            LevelState::Failed(e) => {
+                ui.colored_label(egui::Color32::LIGHT_RED, e);
+            }
+            LevelState::Absent => {}
+        }
+    });
+    ui.horizontal(|ui| {
+        ui.label("NN search (GPU: cell)");
+        let mut cell = p.nn.0;
+        let mut beam = cell.beam as u32;
+        ui.add(egui::Slider::new(&mut beam, 1..=16).text("list"));
+        cell.beam = beam as usize;
+        ui.checkbox(&mut cell.uniform_shortcut, "uniform cells")
+            .on_hover_text("answer cells whose corners share one landmark without a search");
+        ui.checkbox(&mut cell.ray_candidate, "previous sample")
+            .on_hover_text("start from the previous sample's landmark on the ray");
+        if cell != p.nn.0 {
+            p.nn.0 = cell;
+        }
+    });
+    ui.label("(exact and hnsw backends: `hsne-volume render` / `compare`)");
+}
+
+fn march_settings(ui: &mut egui::Ui, march: &mut ResMut<MarchSettings>) {
+    let mut step = march.step;
+    ui.add(
+        egui::Slider::new(&mut step, 0.05..=4.0)
+            .logarithmic(true)
+            .text("step (voxels)"),
+    );
+    let mut tau = march.early_termination;
+    ui.add(egui::Slider::new(&mut tau, 0.5..=1.0).text("early termination"));
+    if step != march.step || tau != march.early_termination {
+        march.step = step;
+        march.early_termination = tau;
+    }
+}

@@ -1,0 +1,325 @@
+//! Index construction of the rendering section: the timed HNSW index, level maps and
+//! per-cell candidate lists of a scale, the backends made from them, and the index table.
+
+use super::scene::{Level, Scene};
+use super::util::{opt, repeat, timed};
+use super::{thesis_index_seconds, Chart, Plan, THESIS_HARDWARE};
+use crate::cli::progress::Bars;
+use crate::dr::hierarchy::Hierarchy;
+use crate::dr::influence::DEFAULT_THRESHOLD;
+use crate::dr::{NoProgress, Progress};
+use crate::mapping::{
+    CellListBackend, CellLists, CellParams, HnswParams, LandmarkSet, LevelMaps, NearestLandmark,
+    DEFAULT_GRAPH_K,
+};
+use crate::pipeline::backend::{Backend, PreparedBackend};
+use crate::report::{chart, Summary, Table};
+use crate::volume::Volume;
+use anyhow::Result;
+
+/// The index table and the bars of its chart, filled scale by scale.
+pub(super) struct Index {
+    table: Table,
+    bars: Vec<(String, f64)>,
+}
+
+impl Index {
+    pub(super) fn new(plan: &Plan) -> Self {
+        Self {
+            table: index_table(plan),
+            bars: Vec::new(),
+        }
+    }
+
+    /// The row of `level` and its bars in the chart.
+    pub(super) fn push(
+        &mut self,
+        level: &Level,
+        hnsw: &Summary,
+        maps: Option<(&Summary, &LevelMaps)>,
+        lists: Option<(&Summary, &CellLists)>,
+    ) {
+        let name = &level.name;
+        self.table.push(vec![
+            name.clone(),
+            level.points.to_string(),
+            hnsw.describe(3, ""),
+            maps.map_or(
+                "— (the flat baseline has no landmark maps)".into(),
+                |(s, _)| s.describe(3, ""),
+            ),
+            maps.map_or("—".into(), |(_, m)| match &m.verification {
+                None => "exact".into(),
+                Some(v) => format!(
+                    "graph: {:.4} / {:.4} (landmark graph recall {:.3})",
+                    v.voxel_agreement, v.cell_agreement, v.graph_recall
+                ),
+            }),
+            lists.map_or("—".into(), |(s, l)| {
+                format!("{} ({:.1})", s.describe(3, ""), l.mean_len())
+            }),
+            opt(thesis_index_seconds(level.scale), |s| format!("{s:.1}")),
+        ]);
+        self.bars.push((format!("{name} HNSW"), hnsw.median));
+        if let Some((s, _)) = maps {
+            self.bars.push((format!("{name} cell maps"), s.median));
+        }
+        if let Some((s, _)) = lists {
+            self.bars.push((format!("{name} cell lists"), s.median));
+        }
+    }
+
+    /// Writes the chart; the table and the chart.
+    pub(super) fn finish(self, plan: &Plan) -> Result<(Table, Chart)> {
+        chart::bars(
+            &plan.args.out.join("index.png"),
+            "Index construction per scale",
+            "seconds",
+            &self.bars,
+        )?;
+        let index_chart = ("index.png".into(), "Index construction (log scale)".into());
+        Ok((self.table, index_chart))
+    }
+}
+
+/// The HNSW index over `set` (the points of a scale), timed.
+pub(super) fn hnsw<'s>(
+    scene: &Scene,
+    set: &'s LandmarkSet,
+) -> Result<(Summary, PreparedBackend<'s>)> {
+    let (plan, volume) = (scene.plan, scene.volume);
+    let hnsw_params = HnswParams {
+        parallel_insert: true,
+        ..HnswParams::default()
+    };
+    repeat(plan.runs, plan.args.repeat_below_seconds, || {
+        timed(|| {
+            let choice = Backend::Hnsw(hnsw_params);
+            Ok(PreparedBackend::new(
+                choice,
+                set,
+                None,
+                volume,
+                &NoProgress,
+            )?)
+        })
+    })
+}
+
+/// The level's maps for the cell backends, timed; none for the flat baseline.
+pub(super) fn level_maps(
+    scene: &Scene,
+    hierarchy: &Hierarchy,
+    level: &Level,
+) -> Result<Option<(Summary, LevelMaps)>> {
+    if level.scale == 0 {
+        return Ok(None);
+    }
+    let plan = scene.plan;
+    let maps = repeat(plan.runs, plan.args.repeat_below_seconds, || {
+        timed(|| {
+            // The trade uses max-influence positions only: no influence map kept.
+            Ok(LevelMaps::for_level_with(
+                scene.volume,
+                &hierarchy.levels,
+                level.scale,
+                DEFAULT_THRESHOLD,
+                DEFAULT_GRAPH_K,
+                false,
+                &Bars::default(),
+            )?)
+        })
+    })?;
+    Ok(Some(maps))
+}
+
+/// The per-cell candidate lists over `maps`, timed; none without maps or --cell-list-beam.
+pub(super) fn cell_lists<'m>(
+    scene: &Scene,
+    level: &Level,
+    maps: Option<&'m LevelMaps>,
+) -> Result<Option<(Summary, PreparedBackend<'m>)>> {
+    let plan = scene.plan;
+    let m = match maps {
+        Some(m) if !plan.cell_list_beams.is_empty() => m,
+        _ => return Ok(None),
+    };
+    eprintln!("bench: {}: per-cell candidate lists", level.name);
+    let lists = repeat(plan.runs, plan.args.repeat_below_seconds, || {
+        timed(|| {
+            let bars = WithoutNotes(Bars::default());
+            Ok(PreparedBackend::new(
+                Backend::CellList,
+                &m.landmarks,
+                Some(m),
+                scene.volume,
+                &bars,
+            )?)
+        })
+    })?;
+    Ok(Some(lists))
+}
+
+/// Progress bars without the factory's notes: the benchmark announces each build itself
+/// (once, not once per timed run).
+struct WithoutNotes(Bars);
+
+impl Progress for WithoutNotes {
+    fn stage(&self, name: &str, total: u64) {
+        self.0.stage(name, total);
+    }
+
+    fn advance(&self, units: u64) {
+        self.0.advance(units);
+    }
+
+    fn message(&self, text: &str) {
+        self.0.message(text);
+    }
+
+    fn finish(&self) {
+        self.0.finish();
+    }
+}
+
+/// The factory's backends over a level's maps that build nothing beyond them (exact, and
+/// cell at each --cell-beam), held so that [`Backends`] can borrow them.
+pub(super) struct Views<'m> {
+    exact: Option<PreparedBackend<'m>>,
+    cells: Vec<(String, PreparedBackend<'m>)>,
+}
+
+impl<'m> Views<'m> {
+    pub(super) fn new(plan: &Plan, volume: &Volume, maps: Option<&'m LevelMaps>) -> Result<Self> {
+        let Some(m) = maps else {
+            return Ok(Self {
+                exact: None,
+                cells: Vec::new(),
+            });
+        };
+        let view =
+            |choice| PreparedBackend::new(choice, &m.landmarks, Some(m), volume, &NoProgress);
+        let cells = plan
+            .args
+            .cell_beam
+            .iter()
+            .map(|&beam| {
+                let params = CellParams {
+                    beam,
+                    ..CellParams::default()
+                };
+                Ok((format!("cell beam {beam}"), view(Backend::Cell(params))?))
+            })
+            .collect::<Result<Vec<_>>>()?;
+        Ok(Self {
+            exact: Some(view(Backend::Exact)?),
+            cells,
+        })
+    }
+}
+
+/// The full-data backends of one scale but hnsw (whose ef is set per row).
+pub(super) struct Backends<'b> {
+    /// Brute force over the landmarks: the accuracy reference (levels only).
+    pub(super) exact: Option<Box<dyn NearestLandmark + 'b>>,
+    /// The cell backend at each --cell-beam.
+    cells: Vec<(String, Box<dyn NearestLandmark + 'b>)>,
+    /// cell-list and its descents, at each --cell-list-beam.
+    lists: Vec<(String, Box<dyn NearestLandmark + 'b>)>,
+}
+
+impl<'b> Backends<'b> {
+    pub(super) fn new(
+        plan: &Plan,
+        views: &'b Views<'b>,
+        maps: Option<&'b LevelMaps>,
+        lists: Option<&'b PreparedBackend<'b>>,
+    ) -> Result<Self> {
+        let exact = views.exact.as_ref().map(|v| v.nearest()).transpose()?;
+        let cells = views
+            .cells
+            .iter()
+            .map(|(label, v)| Ok((label.clone(), v.nearest()?)))
+            .collect::<Result<Vec<_>>>()?;
+        let lists = match (maps, lists) {
+            (Some(m), Some(l)) => plan
+                .cell_list_beams
+                .iter()
+                .map(|&beam| {
+                    Ok(match beam {
+                        0 => ("cell-list".to_string(), l.nearest()?),
+                        // The factory's CellListDescent would build the lists again for
+                        // every list length: the descents share the one timed build.
+                        _ => {
+                            let cell_lists = l.cell_lists().expect("built by the factory");
+                            let descent = CellListBackend::new(&m.landmarks, cell_lists)?
+                                .with_descent(&m.search_graph, beam)?;
+                            (
+                                format!("cell-list descent {beam}"),
+                                Box::new(descent) as Box<dyn NearestLandmark>,
+                            )
+                        }
+                    })
+                })
+                .collect::<Result<Vec<_>>>()?,
+            _ => Vec::new(),
+        };
+        Ok(Self {
+            exact,
+            cells,
+            lists,
+        })
+    }
+
+    /// Every approximate backend but hnsw: cell at each list length, then the cell lists.
+    pub(super) fn approximate(&self) -> Vec<(&str, &dyn NearestLandmark)> {
+        self.cells
+            .iter()
+            .chain(&self.lists)
+            .map(|(l, c)| (l.as_str(), &**c as &dyn NearestLandmark))
+            .collect()
+    }
+
+    /// The backends cheap enough for the thesis's image size: cell-list and its descents,
+    /// then cell at the first list length.
+    pub(super) fn fast(&self) -> Vec<(&str, &dyn NearestLandmark)> {
+        self.lists
+            .iter()
+            .chain(self.cells.first())
+            .map(|(l, c)| (l.as_str(), &**c as &dyn NearestLandmark))
+            .collect()
+    }
+}
+
+fn index_table(plan: &Plan) -> Table {
+    let (threads, runs) = (plan.threads, plan.runs);
+    let mut index_t = Table::new(
+        "index",
+        "Index construction per scale (Fig 5.4 left)",
+        &[
+            "scale",
+            "points",
+            "HNSW over the points (s)",
+            "cell backend maps (s)",
+            "maps search",
+            "cell lists (s, mean landmarks per list)",
+            THESIS_HARDWARE,
+        ],
+    );
+    index_t.note = format!(
+        "HNSW: hnsw_rs, M = 16, ef_construction = 200, parallel insert on {threads} threads, \
+         as the thesis's ANN index. Cell backend maps: the nearest landmark of every voxel \
+         and cell centre, the max-influence landmark and the landmark search graph: brute \
+         force (exact) up to {pairs:.0e} voxel × landmark pairs or below {floor} landmarks, beyond \
+         that an NN-descent graph \
+         over the landmarks and seeded graph searches, checked against brute force on {sample} \
+         evenly spaced voxels and cell centres (agreement given as voxels / cell centres). \
+         Cell lists: the cell-list backend's candidates per trilinear cell, the nearest \
+         landmarks of a 3×3×3 lattice over it (built on the maps). \
+         Median (min–max, runs) of up to {runs} runs.",
+        pairs = crate::mapping::EXACT_MAP_PAIRS,
+        floor = crate::mapping::GRAPH_FROM_LANDMARKS,
+        sample = crate::mapping::MAP_VERIFY_SAMPLE,
+    );
+    index_t
+}

@@ -1,0 +1,83 @@
+//! Brute-force level maps: the exact nearest landmark of every voxel and of every cell centre,
+//! for levels where voxels × landmarks is affordable and as the check of the searched maps.
+
+use super::{interpolate, CellContext, LandmarkSet, VoxelGrid};
+use crate::dr::progress::{NoProgress, Progress};
+use crate::volume::Volume;
+use rayon::prelude::*;
+
+/// The exact nearest landmark (Euclidean in attribute space, ties to the lower index) of every
+/// voxel of the N × `channels` block `attributes`, by parallel brute force.
+pub fn nearest_landmark_map(attributes: &[f32], landmarks: &LandmarkSet) -> Vec<u32> {
+    nearest_landmark_map_with(attributes, landmarks, &NoProgress)
+}
+
+/// Voxels per parallel task of the brute-force maps, and per progress report.
+pub(super) const MAP_CHUNK: usize = 1024;
+
+/// [`nearest_landmark_map`], reporting voxels done to `progress`.
+pub(super) fn nearest_landmark_map_with(
+    attributes: &[f32],
+    landmarks: &LandmarkSet,
+    progress: &dyn Progress,
+) -> Vec<u32> {
+    let d = landmarks.channels().max(1);
+    let mut out = vec![0u32; attributes.len() / d];
+    out.par_chunks_mut(MAP_CHUNK).enumerate().for_each_init(
+        || vec![0.0f32; landmarks.stride()],
+        |q, (chunk, answers)| {
+            for (i, a) in answers.iter_mut().enumerate() {
+                let v = chunk * MAP_CHUNK + i;
+                landmarks.pad_into(&attributes[v * d..(v + 1) * d], q);
+                *a = landmarks.nearest(q).0;
+            }
+            progress.advance(answers.len() as u64);
+        },
+    );
+    out
+}
+
+/// The exact nearest landmark of the centre of every trilinear cell, indexed by the cell's
+/// first corner (its voxel of smallest x, y, z; [`super::CellContext::corners`]`[0]`). The
+/// centre's attributes are the average of the eight corners, computed exactly as the renderer
+/// interpolates. This is the cell backend's extra candidate: in noisy data the corners'
+/// nearest landmarks are scattered, while a sample, an average of corners, lies nearer the
+/// local mean, which the centre's nearest landmark stands for.
+pub fn cell_centre_map(volume: &Volume, landmarks: &LandmarkSet) -> Vec<u32> {
+    cell_centre_map_with(volume, landmarks, &NoProgress)
+}
+
+/// [`cell_centre_map`], reporting cells done to `progress`.
+pub(super) fn cell_centre_map_with(
+    volume: &Volume,
+    landmarks: &LandmarkSet,
+    progress: &dyn Progress,
+) -> Vec<u32> {
+    let grid = VoxelGrid::new(volume.dims());
+    let (attrs, d) = (volume.attributes_slice(), volume.channel_count());
+    let mut out = vec![0u32; volume.voxel_count()];
+    out.par_chunks_mut(MAP_CHUNK).enumerate().for_each_init(
+        || vec![0.0f32; landmarks.stride()],
+        |q, (chunk, answers)| {
+            for (i, a) in answers.iter_mut().enumerate() {
+                interpolate(
+                    attrs,
+                    d,
+                    &cell_centre_context(&grid, chunk * MAP_CHUNK + i),
+                    q,
+                );
+                *a = landmarks.nearest(q).0;
+            }
+            progress.advance(answers.len() as u64);
+        },
+    );
+    out
+}
+
+/// The trilinear context of the centre of the cell whose first corner is voxel `v`.
+#[inline]
+pub(super) fn cell_centre_context(grid: &VoxelGrid, v: usize) -> CellContext {
+    let [x, y, _] = grid.dims();
+    let p = [(v % x) as f32, ((v / x) % y) as f32, (v / (x * y)) as f32];
+    grid.context(p.map(|c| c + 0.5))
+}

@@ -1,0 +1,191 @@
+//! The one place a nearest-landmark backend is chosen, validated and built: `render`,
+//! `compare`, `bench` and the viewer's settings all go through [`Backend`] and
+//! [`PreparedBackend`], as openTSNE picks its kNN index from one table.
+
+use super::PipelineError;
+use crate::dr::Progress;
+use crate::mapping::{
+    CellListBackend, CellLists, CellParams, HnswBackend, HnswParams, LandmarkSet, LevelMaps,
+    NearestLandmark, MAX_BEAM,
+};
+use crate::volume::Volume;
+
+/// A nearest-landmark backend of full-data mode, with its parameters.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Backend {
+    /// Brute force over all landmarks (the accuracy reference).
+    Exact,
+    /// hnsw_rs over the landmarks (the thesis's method).
+    Hnsw(HnswParams),
+    /// The 8 corner voxels' nearest landmarks, then a best-first search on the landmark graph.
+    Cell(CellParams),
+    /// A precomputed candidate list per cell; a sample measures only its cell's list.
+    CellList,
+    /// `CellList`, then a best-first search seeded with the whole list, keeping `beam`
+    /// entries.
+    CellListDescent {
+        /// Entries of the search's candidate list, 1..=[`MAX_BEAM`].
+        beam: usize,
+    },
+}
+
+/// Checks a best-first search's list length: 1..=[`MAX_BEAM`].
+pub fn check_beam(beam: usize) -> Result<usize, String> {
+    if (1..=MAX_BEAM).contains(&beam) {
+        Ok(beam)
+    } else {
+        Err(format!(
+            "expected a list length from 1 to {MAX_BEAM}, got {beam}"
+        ))
+    }
+}
+
+/// Parses a `--cell-beam` value: 1..=[`MAX_BEAM`].
+pub fn parse_beam(text: &str) -> Result<usize, String> {
+    match text.trim().parse::<usize>() {
+        Ok(b) => check_beam(b)
+            .map_err(|_| format!("expected a list length from 1 to {MAX_BEAM}, got {text:?}")),
+        Err(_) => Err(format!(
+            "expected a list length from 1 to {MAX_BEAM}, got {text:?}"
+        )),
+    }
+}
+
+impl Backend {
+    /// Fails with a clear message when a parameter is out of range.
+    pub fn validate(&self) -> Result<(), PipelineError> {
+        let bad = |m: String| Err(PipelineError::Backend(m));
+        match *self {
+            Backend::Hnsw(p) if p.ef == 0 => {
+                bad("the HNSW search beam (ef) must be at least 1".into())
+            }
+            Backend::Hnsw(p) if p.m < 2 => bad("HNSW needs at least 2 links per node (M)".into()),
+            Backend::Cell(p) => check_beam(p.beam)
+                .map_err(|e| PipelineError::Backend(format!("cell list: {e}")))
+                .map(drop),
+            Backend::CellListDescent { beam } => check_beam(beam)
+                .map_err(|e| PipelineError::Backend(format!("cell list: {e}")))
+                .map(drop),
+            _ => Ok(()),
+        }
+    }
+
+    /// Whether the backend needs the level's maps (every backend but HNSW, which only needs
+    /// the landmark rows and so also serves the flat baseline's level 0).
+    pub fn needs_maps(&self) -> bool {
+        !matches!(self, Backend::Hnsw(_))
+    }
+
+    /// Short label for reports: `exact`, `hnsw ef 16`, `cell list 8`, `cell-list`,
+    /// `cell-list descent 4`.
+    pub fn label(&self) -> String {
+        match self {
+            Backend::Exact => "exact".into(),
+            Backend::Hnsw(p) => format!("hnsw ef {}", p.ef),
+            Backend::Cell(p) => format!("cell list {}", p.beam),
+            Backend::CellList => "cell-list".into(),
+            Backend::CellListDescent { beam } => format!("cell-list descent {beam}"),
+        }
+    }
+}
+
+/// A backend with what it needs beyond the level maps (an HNSW index, per-cell candidate
+/// lists), built once and borrowed by every frame.
+pub struct PreparedBackend<'a> {
+    choice: Backend,
+    landmarks: &'a LandmarkSet,
+    maps: Option<&'a LevelMaps>,
+    hnsw: Option<HnswBackend<'a>>,
+    lists: Option<CellLists>,
+}
+
+impl<'a> PreparedBackend<'a> {
+    /// Validates `choice` and builds its index or lists over `landmarks` (the rows of `maps`
+    /// when there are maps; level 0 has none and serves only HNSW).
+    pub fn new(
+        choice: Backend,
+        landmarks: &'a LandmarkSet,
+        maps: Option<&'a LevelMaps>,
+        volume: &Volume,
+        progress: &dyn Progress,
+    ) -> Result<Self, PipelineError> {
+        choice.validate()?;
+        if choice.needs_maps() && maps.is_none() {
+            return Err(PipelineError::Backend(format!(
+                "the {} backend needs the level's maps; a level without them (the flat \
+                 baseline) renders with hnsw",
+                choice.label()
+            )));
+        }
+        let hnsw = match choice {
+            Backend::Hnsw(params) => {
+                progress.stage("HNSW index", 1);
+                let index = HnswBackend::build(landmarks, params)?;
+                progress.advance(1);
+                progress.finish();
+                Some(index)
+            }
+            _ => None,
+        };
+        let lists = match (choice, maps) {
+            (Backend::CellList | Backend::CellListDescent { .. }, Some(m)) => {
+                progress.note("building the per-cell candidate lists…");
+                // The lattice points are answered with the default cell search, whatever the
+                // per-sample search's list length.
+                Some(CellLists::build(
+                    volume.attributes_slice(),
+                    volume.channel_count(),
+                    volume.dims(),
+                    &m.nearest,
+                    &m.cell(CellParams::default())?,
+                    progress,
+                )?)
+            }
+            _ => None,
+        };
+        Ok(Self {
+            choice,
+            landmarks,
+            maps,
+            hnsw,
+            lists,
+        })
+    }
+
+    /// The backend, borrowing what [`Self::new`] built.
+    pub fn nearest(&self) -> Result<Box<dyn NearestLandmark + '_>, PipelineError> {
+        let maps = || self.maps.expect("checked in new");
+        Ok(match self.choice {
+            Backend::Exact => Box::new(maps().exact()),
+            Backend::Hnsw(_) => Box::new(self.hnsw.as_ref().expect("built in new")),
+            Backend::Cell(params) => Box::new(maps().cell(params)?),
+            Backend::CellList => Box::new(CellListBackend::new(
+                self.landmarks,
+                self.lists.as_ref().expect("built in new"),
+            )?),
+            Backend::CellListDescent { beam } => Box::new(
+                CellListBackend::new(self.landmarks, self.lists.as_ref().expect("built in new"))?
+                    .with_descent(&maps().search_graph, beam)?,
+            ),
+        })
+    }
+
+    /// Sets the HNSW search beam (at least 1) without rebuilding the index, so one index
+    /// serves several ef values; does nothing for the other backends.
+    pub fn set_ef(&mut self, ef: usize) {
+        if let (Backend::Hnsw(params), Some(index)) = (&mut self.choice, &mut self.hnsw) {
+            params.ef = ef.max(1);
+            index.set_ef(ef);
+        }
+    }
+
+    /// The choice it was built for.
+    pub fn choice(&self) -> Backend {
+        self.choice
+    }
+
+    /// The per-cell candidate lists, for the cell-list backends.
+    pub fn cell_lists(&self) -> Option<&CellLists> {
+        self.lists.as_ref()
+    }
+}

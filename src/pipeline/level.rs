@@ -1,0 +1,236 @@
+//! One HSNE level prepared for the renderers, and the sources the viewer asks for levels.
+//!
+//! A [`LevelSource`] knows where hierarchies come from; the viewer asks it for a level's
+//! [`PreparedLevel`] the first time the level is shown, on a background task, and never learns
+//! about caches or command lines.
+
+use super::embedding::load_or_embed;
+use super::hierarchy::Loaded;
+use super::PipelineError;
+use crate::dr::drill::DrillDown;
+use crate::dr::influence::DEFAULT_THRESHOLD;
+use crate::dr::tsne::TsneParams;
+use crate::dr::Progress;
+use crate::mapping::{LevelMaps, PositionRule, DEFAULT_GRAPH_K};
+use crate::tf::labels::LabelTf;
+use crate::tf::{Rgba, TfRaster};
+use crate::volume::Volume;
+use std::sync::{Arc, OnceLock};
+
+/// One level, ready for the renderers.
+pub struct PreparedLevel {
+    /// The level's maps: landmark rows, per-voxel and per-cell nearest landmark, search graph,
+    /// max-influence landmark.
+    pub maps: LevelMaps,
+    /// One straight RGBA per landmark (full mode).
+    pub landmark_colours: Vec<Rgba>,
+    /// Per-voxel 2D position: the max-influence landmark's embedding position (position mode).
+    pub voxel_positions: Vec<[f32; 2]>,
+    /// The TF raster over the embedding's bounding box (position mode).
+    pub raster: TfRaster,
+    /// The level's 2D embedding, one position per landmark.
+    pub embedding: Vec<[f32; 2]>,
+    /// Each landmark's weight (the voxels it stands for).
+    pub weights: Vec<f32>,
+}
+
+/// Prepares landmark level `level` of `loaded` (the hierarchy of `volume`): its embedding
+/// (cached), its maps, the labels TF's colours and a raster of `raster_side`² texels, as
+/// `hsne-volume render --tf labels` colours it.
+pub fn prepare_level(
+    volume: &Volume,
+    loaded: &Loaded,
+    level: usize,
+    tsne: &TsneParams,
+    raster_side: usize,
+    progress: &dyn Progress,
+) -> Result<PreparedLevel, PipelineError> {
+    loaded.check_landmark_level(level)?;
+    let levels = &loaded.hierarchy.levels;
+    let embedding = load_or_embed(volume, loaded, level, tsne, progress)?
+        .embedding
+        .positions;
+    // Max-influence positions only, so no chained influence map: at the thesis size level 2's
+    // does not fit in memory beside the hierarchy.
+    let maps = LevelMaps::for_level_with(
+        volume,
+        levels,
+        level,
+        DEFAULT_THRESHOLD,
+        DEFAULT_GRAPH_K,
+        false,
+        progress,
+    )?;
+    let labels = volume.labels().ok_or(PipelineError::NoLabels)?;
+    let landmark_colours =
+        LabelTf::phantom().landmark_colours(labels, maps.landmarks.original_voxel())?;
+    // The same raster as `hsne-volume render --tf labels`.
+    let raster = LabelTf::raster(&embedding, &landmark_colours, raster_side)?;
+    let voxel_positions = maps.positions(&embedding, PositionRule::MaxInfluence)?;
+    Ok(PreparedLevel {
+        maps,
+        landmark_colours,
+        voxel_positions,
+        raster,
+        embedding,
+        weights: levels[level - 1].weights.clone(),
+    })
+}
+
+/// Builds [`PreparedLevel`]s on request (the viewer does not know where hierarchies come from).
+pub trait LevelSource: Send + Sync {
+    /// Number of landmark levels (levels 1..=count exist).
+    fn level_count(&self) -> usize;
+    /// Level `level`'s data; long steps report to `progress`.
+    fn level(&self, level: usize, progress: &dyn Progress) -> Result<PreparedLevel, PipelineError>;
+    /// The drill-down from landmarks `selected` of `level` into level `level − 1`.
+    fn drill_down(
+        &self,
+        level: usize,
+        selected: &[u32],
+        progress: &dyn Progress,
+    ) -> Result<DrillDown, PipelineError>;
+}
+
+/// Levels of a cached HSNE hierarchy, coloured by the labels TF.
+pub struct HierarchyLevels {
+    volume: Arc<Volume>,
+    loaded: Loaded,
+    tsne: TsneParams,
+    raster_side: usize,
+}
+
+impl HierarchyLevels {
+    /// Levels of `loaded` (the hierarchy of `volume`), embedded with `tsne`, with TF rasters
+    /// of `raster_side`² texels. The labels TF needs labelled data.
+    pub fn new(
+        volume: Arc<Volume>,
+        loaded: Loaded,
+        tsne: TsneParams,
+        raster_side: usize,
+    ) -> Result<Self, PipelineError> {
+        if volume.labels().is_none() {
+            return Err(PipelineError::Unavailable(
+                "the viewer colours levels with the labels TF, which needs labelled data (the \
+                 phantom, or --label-file)"
+                    .into(),
+            ));
+        }
+        Ok(Self {
+            volume,
+            loaded,
+            tsne,
+            raster_side,
+        })
+    }
+
+    /// The hierarchy and where it came from.
+    pub fn loaded(&self) -> &Loaded {
+        &self.loaded
+    }
+}
+
+impl LevelSource for HierarchyLevels {
+    fn level_count(&self) -> usize {
+        self.loaded.hierarchy.levels.len()
+    }
+
+    fn level(&self, level: usize, progress: &dyn Progress) -> Result<PreparedLevel, PipelineError> {
+        prepare_level(
+            &self.volume,
+            &self.loaded,
+            level,
+            &self.tsne,
+            self.raster_side,
+            progress,
+        )
+    }
+
+    fn drill_down(
+        &self,
+        level: usize,
+        selected: &[u32],
+        progress: &dyn Progress,
+    ) -> Result<DrillDown, PipelineError> {
+        Ok(crate::dr::drill::drill_down(
+            &self.loaded.hierarchy,
+            self.volume.attributes_slice(),
+            level,
+            selected,
+            &self.tsne,
+            progress,
+        )?)
+    }
+}
+
+/// A loader of the cached hierarchy (or its build), run on first use.
+pub type HierarchyLoader = Box<dyn Fn() -> Result<Loaded, PipelineError> + Send + Sync>;
+
+/// [`HierarchyLevels`] whose hierarchy is loaded or built the first time a level is asked
+/// for, on the level task: the viewer opens at once on the channel preview, and picking full
+/// or position mode starts the hierarchy.
+pub struct LazyHierarchyLevels {
+    volume: Arc<Volume>,
+    load: HierarchyLoader,
+    tsne: TsneParams,
+    raster_side: usize,
+    expected_levels: usize,
+    inner: OnceLock<Result<HierarchyLevels, String>>,
+}
+
+impl LazyHierarchyLevels {
+    /// Levels of the hierarchy `load` returns; `expected_levels` (what was asked for) stands
+    /// for the level count until it is loaded.
+    pub fn new(
+        volume: Arc<Volume>,
+        load: HierarchyLoader,
+        tsne: TsneParams,
+        raster_side: usize,
+        expected_levels: usize,
+    ) -> Self {
+        Self {
+            volume,
+            load,
+            tsne,
+            raster_side,
+            expected_levels,
+            inner: OnceLock::new(),
+        }
+    }
+
+    fn levels(&self) -> Result<&HierarchyLevels, PipelineError> {
+        let inner = self.inner.get_or_init(|| {
+            (self.load)()
+                .and_then(|loaded| {
+                    HierarchyLevels::new(self.volume.clone(), loaded, self.tsne, self.raster_side)
+                })
+                .map_err(|e| super::error_chain(&e))
+        });
+        inner
+            .as_ref()
+            .map_err(|e| PipelineError::Unavailable(e.clone()))
+    }
+}
+
+impl LevelSource for LazyHierarchyLevels {
+    fn level_count(&self) -> usize {
+        match self.inner.get() {
+            Some(Ok(h)) => h.level_count(),
+            Some(Err(_)) => 0,
+            None => self.expected_levels,
+        }
+    }
+
+    fn level(&self, level: usize, progress: &dyn Progress) -> Result<PreparedLevel, PipelineError> {
+        self.levels()?.level(level, progress)
+    }
+
+    fn drill_down(
+        &self,
+        level: usize,
+        selected: &[u32],
+        progress: &dyn Progress,
+    ) -> Result<DrillDown, PipelineError> {
+        self.levels()?.drill_down(level, selected, progress)
+    }
+}
