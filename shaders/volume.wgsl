@@ -329,7 +329,9 @@ fn fragment(in: VertexOutput) -> @location(0) vec4<f32> {
     var acc = vec4<f32>(0.0);
     if t0 < t1 {
         let ds = params.spacing.w;
-        let n = u32(max(ceil((t1 - t0) / ds - 0.5), 0.0));
+        // At most 2^24 samples, as on the CPU (render::cpu::MAX_SAMPLES_PER_RAY): below that
+        // f32(k) is exact, so t advances without drift; the CPU refuses steps that need more.
+        let n = u32(min(max(ceil((t1 - t0) / ds - 0.5), 0.0), 16777216.0));
         let tau = params.march.x;
 #ifdef MODE_FULL
         var previous = NO_ID;

@@ -209,3 +209,170 @@ fn export_without_an_output_or_labels_says_so() {
     common::assert_clean_failure(&out, "needs labelled data");
     assert!(!p.exists());
 }
+
+/// Sets NIfTI header pixdim[i] (little-endian file): pixdim[0..8] live at byte 76.
+fn set_pixdim(bytes: &mut [u8], i: usize, value: f32) {
+    bytes[76 + 4 * i..80 + 4 * i].copy_from_slice(&value.to_le_bytes());
+}
+
+#[test]
+fn nifti_spacing_that_is_not_positive_and_finite_is_refused_naming_the_axis() {
+    for (i, axis, value) in [
+        (1, "x", 0.0),
+        (2, "y", -0.75),
+        (3, "z", f32::NAN),
+        (2, "y", f32::INFINITY),
+        (1, "x", -0.0),
+    ] {
+        let (_d, p) = edited("float64_aniso.nii", "spacing.nii", |b| {
+            set_pixdim(b, i, value)
+        });
+        let needle = format!("pixdim[{i}]");
+        export_fails(&[&p], &needle);
+        let out = common::run(&["info", p.to_str().unwrap()]);
+        common::assert_clean_failure(&out, &needle);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            stderr.contains("spacing.nii") && stderr.contains(&format!("the {axis} spacing")),
+            "pixdim[{i}] = {value}: {stderr}"
+        );
+    }
+}
+
+#[test]
+fn nifti_spacing_of_an_axis_the_file_does_not_have_is_one() {
+    // A 2D file (dim[0] = 2): pixdim[3] does not describe the file, so 0 there is no error and
+    // the z spacing is 1, as for the missing dims.
+    let (_d, p) = edited("float64_aniso.nii", "flat.nii", |b| {
+        set_dims(b, &[2, 5, 12, 1, 1, 1, 1, 1]);
+        set_pixdim(b, 3, 0.0);
+    });
+    let out = common::run(&["info", "--json", p.to_str().unwrap()]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let got: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(got["dims"], serde_json::json!([5, 12, 1]));
+    assert_eq!(got["spacing"], serde_json::json!([0.5, 0.75, 1.0]));
+}
+
+#[test]
+fn raw_sidecar_spacing_that_is_not_positive_is_refused_naming_the_file_and_axis() {
+    let dir = common::tempdir();
+    let json = dir.path().join("v.json");
+    std::fs::write(dir.path().join("v.raw"), vec![0u8; 8]).unwrap();
+    for (spacing, axis) in [
+        ("[1, 0, 1]", "y"),
+        ("[-1, 1, 1]", "x"),
+        ("[1, 1, 1e39]", "z"),
+    ] {
+        std::fs::write(
+            &json,
+            format!(r#"{{"dims": [2, 2, 2], "dtype": "uint8", "spacing": {spacing}}}"#),
+        )
+        .unwrap();
+        export_fails(&[&json], &format!("the {axis} spacing"));
+        let out = common::run(&["info", json.to_str().unwrap()]);
+        common::assert_clean_failure(&out, "v.json");
+    }
+}
+
+#[test]
+fn negative_too_large_and_fractional_labels_are_refused() {
+    let dir = common::tempdir();
+    let out = dir.path().join("labels.npy");
+    let mut ints = vec![0i32; 125];
+    ints[7] = -1;
+    let p = dir.path().join("negative.nii.gz");
+    common::write_nifti(&p, [5, 5, 5], &ints);
+    let got = common::export_labels(&p, &out);
+    common::assert_clean_failure(&got, "negative");
+    common::assert_clean_failure(&got, "negative.nii.gz");
+    let mut wide = vec![0u32; 125];
+    wide[3] = 1 << 31;
+    let p = dir.path().join("wide.nii");
+    common::write_nifti(&p, [5, 5, 5], &wide);
+    common::assert_clean_failure(&common::export_labels(&p, &out), "2147483647");
+    let mut wide = vec![0i64; 125];
+    wide[124] = i64::MAX;
+    let p = dir.path().join("wide64.nii");
+    common::write_nifti(&p, [5, 5, 5], &wide);
+    common::assert_clean_failure(&common::export_labels(&p, &out), "2147483647");
+    let mut floats = vec![0f32; 125];
+    floats[1] = 2.5;
+    let p = dir.path().join("fraction.nii");
+    common::write_nifti(&p, [5, 5, 5], &floats);
+    common::assert_clean_failure(&common::export_labels(&p, &out), "not a whole number");
+    // Above 2^24 float32 cannot tell neighbouring integers apart: refused, not rounded.
+    floats[1] = 16_777_218.0;
+    common::write_nifti(&p, [5, 5, 5], &floats);
+    common::assert_clean_failure(&common::export_labels(&p, &out), "float32");
+    assert!(!out.exists());
+}
+
+#[test]
+fn phantom_sides_whose_product_overflows_are_refused() {
+    // 2^63 · 2^63 · 4 = 2^128 wraps to 0 in unchecked u128 arithmetic.
+    let out = common::run(&[
+        "info",
+        "phantom",
+        "--dims",
+        "9223372036854775808,9223372036854775808,4",
+    ]);
+    common::assert_clean_failure(&out, "would need");
+}
+
+#[test]
+fn header_bitpix_that_contradicts_the_datatype_is_not_trusted() {
+    // float64 data with bitpix 8: the datatype decides how many bytes the voxels take.
+    let (_d, p) = edited("float64_aniso.nii", "bitpix.nii", |b| {
+        b[72..74].copy_from_slice(&8i16.to_le_bytes())
+    });
+    let out = common::run(&["info", "--json", p.to_str().unwrap()]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let want = common::run(&[
+        "info",
+        "--json",
+        common::data("float64_aniso.nii").to_str().unwrap(),
+    ]);
+    let (got, want): (serde_json::Value, serde_json::Value) = (
+        serde_json::from_slice(&out.stdout).unwrap(),
+        serde_json::from_slice(&want.stdout).unwrap(),
+    );
+    assert_eq!(got["ranges"], want["ranges"]);
+}
+
+#[test]
+fn header_vox_offset_that_is_not_a_byte_position_is_refused() {
+    for value in [f32::NAN, -352.0, 400.5] {
+        let (_d, p) = edited("float64_aniso.nii", "offset.nii", |b| {
+            b[108..112].copy_from_slice(&value.to_le_bytes())
+        });
+        export_fails(&[&p], "vox_offset");
+    }
+    // Past the end of the file: truncated.
+    let (_d, p) = edited("float64_aniso.nii", "offset.nii", |b| {
+        b[108..112].copy_from_slice(&1e9f32.to_le_bytes())
+    });
+    export_fails(&[&p], "truncated");
+}
+
+#[test]
+fn raw_sidecar_dims_whose_product_overflows_are_refused() {
+    // 2^63 · 2^63 · 4 = 2^128 wrapped to 0 voxels, which an empty data file then matched.
+    let dir = common::tempdir();
+    let json = dir.path().join("v.json");
+    std::fs::write(
+        &json,
+        r#"{"dims": [9223372036854775808, 9223372036854775808, 4], "dtype": "uint8"}"#,
+    )
+    .unwrap();
+    std::fs::write(dir.path().join("v.raw"), []).unwrap();
+    export_fails(&[&json], "would need");
+}

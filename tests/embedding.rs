@@ -15,6 +15,11 @@ use hsne_volume::volume::Normalisation;
 
 const METHODS: [Repulsion; 2] = [Repulsion::BarnesHut, Repulsion::Fft];
 
+/// The KL estimate is not clamped: with exact Z it is ≥ 0, but Z comes from the approximate
+/// repulsion, whose relative error at the defaults is below 1 % (the unit test
+/// `fft_and_barnes_hut_agree_on_forces`), which moves the estimate by at most ln 0.99.
+const KL_FLOOR: f64 = -0.0101;
+
 fn short(repulsion: Repulsion) -> TsneParams {
     TsneParams {
         exaggeration_iterations: 50,
@@ -84,7 +89,8 @@ fn one_two_and_three_points() {
             let e = embed(&p, &spiral(n), &short(method), "t", &NoProgress).unwrap();
             assert_eq!(e.positions.len(), n);
             assert!(all_finite(&e), "{method:?} n={n}: {:?}", e.positions);
-            assert!(e.kl_divergence.is_finite());
+            eprintln!("{method:?} n={n}: KL {}", e.kl_divergence);
+            assert!(e.kl_divergence.is_finite() && e.kl_divergence >= KL_FLOOR);
             if n >= 2 {
                 assert_ne!(e.positions[0], e.positions[1], "{method:?} n={n}");
             }
@@ -147,7 +153,12 @@ fn isolated_rows_and_a_huge_spread_of_affinities() {
     for method in METHODS {
         let e = embed(&p, &spiral(n), &short(method), "t", &NoProgress).unwrap();
         assert!(all_finite(&e), "{method:?}");
-        assert!(e.kl_divergence.is_finite() && e.kl_divergence >= 0.0);
+        eprintln!("{method:?}: KL {}", e.kl_divergence);
+        assert!(
+            e.kl_divergence.is_finite() && e.kl_divergence >= KL_FLOOR,
+            "{method:?}: KL {}",
+            e.kl_divergence
+        );
     }
 }
 

@@ -139,6 +139,50 @@ fn extremes_duplicates_constant_tiny_and_huge_values() {
     assert!(build_hierarchy(&bad, 5, None, &small_params(2), &NoProgress).is_err());
 }
 
+/// Share of `a`'s level-1 landmarks (original voxels) that are landmarks of `b` too.
+fn level1_shared(a: &Hierarchy, b: &Hierarchy) -> f64 {
+    let theirs: std::collections::HashSet<u32> =
+        b.levels[0].original_voxel.iter().copied().collect();
+    let mine = &a.levels[0].original_voxel;
+    mine.iter().filter(|v| theirs.contains(v)).count() as f64 / mine.len() as f64
+}
+
+#[test]
+fn scales_that_are_not_powers_of_two_keep_the_landmarks() {
+    // Powers of two are undone bit for bit (see the test above); any other scale changes the
+    // rounding of every distance, so only near-ties among neighbours may change.
+    let v = phantom([10, 10, 8], 5);
+    let base = build(v.attributes_slice(), 5, &small_params(2));
+    let reseeded = build(v.attributes_slice(), 5, &small_params(3));
+    // Landmarks are the well-connected voxels, so even another seed shares most of them
+    // (87 % here): the threshold must sit well above that. Measured: 100 % at every scale.
+    let chance = level1_shared(&base, &reseeded);
+    const SHARED: f64 = 0.97;
+    assert!(
+        chance < SHARED,
+        "another seed shares {chance}: the test cannot tell"
+    );
+    for scale in [3.0f32, 0.1, 1e4, 7e-3, 3e13, 3e-14] {
+        let scaled: Vec<f32> = v.attributes_slice().iter().map(|x| x * scale).collect();
+        let h = build(&scaled, 5, &small_params(2));
+        let shared = level1_shared(&base, &h);
+        let back = level1_shared(&h, &base);
+        eprintln!(
+            "scale {scale}: {} vs {} level-1 landmarks, {:.1} % / {:.1} % shared \
+             (another seed: {:.1} %)",
+            h.levels[0].len(),
+            base.levels[0].len(),
+            100.0 * shared,
+            100.0 * back,
+            100.0 * chance
+        );
+        assert!(
+            shared >= SHARED && back >= SHARED,
+            "scale {scale}: {shared} / {back} of level-1 landmarks shared"
+        );
+    }
+}
+
 #[test]
 fn tiny_inputs_k_at_least_n_and_degenerate_levels() {
     for n in [1usize, 2, 10] {

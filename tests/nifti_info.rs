@@ -140,3 +140,85 @@ fn phantom_word_works_as_data() {
     assert_eq!(got["channels"], 5);
     assert_eq!(got["labelled"], true);
 }
+
+#[test]
+fn integer_labels_above_2_pow_24_stay_distinct() {
+    let dir = common::tempdir();
+    let mut labels = vec![3i32; 125];
+    labels[0] = 16_777_216;
+    labels[1] = 16_777_217;
+    labels[2] = i32::MAX;
+    let p = dir.path().join("big_labels.nii.gz");
+    common::write_nifti(&p, [5, 5, 5], &labels);
+    let (_, read) = hsne_volume::volume::nifti_io::read_labels(&p).unwrap();
+    let want: Vec<u32> = labels.iter().map(|&l| l as u32).collect();
+    assert_eq!(read, want);
+    // End to end: exported as int32 .npy, still distinct.
+    let out = dir.path().join("labels.npy");
+    let run = common::export_labels(&p, &out);
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let exported: Vec<i32> = common::npy_values_4byte(&out)
+        .into_iter()
+        .map(i32::from_le_bytes)
+        .collect();
+    assert_eq!(exported, labels);
+}
+
+#[test]
+fn labels_of_every_integer_datatype_and_exact_floats_read_exactly() {
+    use hsne_volume::volume::nifti_io::read_labels;
+    let dir = common::tempdir();
+    let want: Vec<u32> = (0..60).map(|i| i * 2).collect();
+    let p = dir.path().join("l.nii");
+    macro_rules! check {
+        ($ty:ty) => {{
+            let values: Vec<$ty> = want.iter().map(|&l| l as $ty).collect();
+            common::write_nifti(&p, [5, 4, 3], &values);
+            let (info, got) = read_labels(&p).unwrap();
+            assert_eq!(got, want, "{}", stringify!($ty));
+            assert_eq!(info.dims, [5, 4, 3]);
+        }};
+    }
+    check!(u8);
+    check!(i8);
+    check!(u16);
+    check!(i16);
+    check!(u32);
+    check!(i32);
+    check!(u64);
+    check!(i64);
+    check!(f32);
+    check!(f64);
+    // float64 holds every label up to 2^31 - 1 exactly.
+    let mut wide = vec![0f64; 60];
+    wide[5] = 2_147_483_647.0;
+    wide[6] = 16_777_217.0;
+    common::write_nifti(&p, [5, 4, 3], &wide);
+    let (_, got) = read_labels(&p).unwrap();
+    assert_eq!((got[5], got[6]), (2_147_483_647, 16_777_217));
+}
+
+#[test]
+fn a_hdr_img_pair_reads_like_a_single_file() {
+    use hsne_volume::volume::nifti_io::read_volume;
+    let dir = common::tempdir();
+    let values: Vec<f32> = (0..60).map(|i| i as f32 * 0.5 - 7.0).collect();
+    let single = dir.path().join("one.nii");
+    let pair = dir.path().join("two.hdr");
+    common::write_nifti(&single, [5, 4, 3], &values);
+    common::write_nifti(&pair, [5, 4, 3], &values);
+    assert!(dir.path().join("two.img").is_file());
+    let (a, b) = (
+        read_volume(&single, false).unwrap(),
+        read_volume(&pair, false).unwrap(),
+    );
+    assert_eq!(a.attributes(), b.attributes());
+    assert_eq!(a.attributes_slice(), &values[..]);
+    std::fs::remove_file(dir.path().join("two.img")).unwrap();
+    let err = read_volume(&pair, false).unwrap_err().to_string();
+    assert!(err.contains("two.img"), "{err}");
+}

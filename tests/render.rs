@@ -178,6 +178,7 @@ fn sharp_boundary_matches_hand_computed_colours_in_every_mode() {
     // Ground truth: nearest voxel x = round(sample): -0.25..3.25 → voxels 0..3 (A).
     let label_tf = LabelTf {
         colours: colours.to_vec(),
+        sparse: Default::default(),
     };
     let f = ground_truth(&volume, &camera, &label_tf, &s).unwrap();
     for px in f.image.pixels() {

@@ -24,29 +24,69 @@ fn skip(reason: &str) {
     eprintln!("SKIPPED: viewer screenshot test: {reason}");
 }
 
-/// Runs the viewer with `args`, under xvfb-run when there is no DISPLAY. `None` = skipped.
-fn run_viewer(args: &[&str]) -> Option<std::process::Output> {
-    let bin = env!("CARGO_BIN_EXE_hsne-volume");
+/// Folders where Vulkan loaders look for driver manifests (ICDs).
+const ICD_DIRS: [&str; 4] = [
+    "/usr/share/vulkan/icd.d",
+    "/etc/vulkan/icd.d",
+    "/usr/local/share/vulkan/icd.d",
+    "/usr/local/etc/vulkan/icd.d",
+];
+
+/// Whether a Vulkan driver is installed: a manifest named by `VK_ICD_FILENAMES` /
+/// `VK_DRIVER_FILES`, or one in the loader's standard folders (lavapipe's
+/// `lvp_icd.*.json`, NVIDIA's `nvidia_icd.json`, …).
+fn vulkan_driver() -> Option<String> {
+    for var in ["VK_DRIVER_FILES", "VK_ICD_FILENAMES"] {
+        if let Some(v) = std::env::var_os(var) {
+            if std::env::split_paths(&v).any(|p| p.is_file()) {
+                return Some(format!("{var}={}", v.to_string_lossy()));
+            }
+        }
+    }
+    ICD_DIRS.iter().find_map(|d| {
+        std::fs::read_dir(d).ok()?.flatten().find_map(|e| {
+            let p = e.path();
+            (p.extension().is_some_and(|x| x == "json")).then(|| p.display().to_string())
+        })
+    })
+}
+
+/// Why the viewer cannot run here, decided before it is started: no display (and no
+/// xvfb-run), or no Vulkan driver. `None`: it can run, and any failure is a failure.
+fn cannot_run() -> Option<String> {
     let has_display = std::env::var_os("DISPLAY").is_some();
     if !has_display && !on_path("xvfb-run") {
-        skip("no DISPLAY and no xvfb-run (install xvfb)");
+        return Some("no DISPLAY and no xvfb-run (install xvfb)".into());
+    }
+    if vulkan_driver().is_none() {
+        return Some(format!(
+            "no Vulkan driver manifest in {} (install mesa-vulkan-drivers)",
+            ICD_DIRS.join(", ")
+        ));
+    }
+    None
+}
+
+/// Runs the viewer with `args`, under xvfb-run when there is no DISPLAY. `None` = skipped,
+/// which is decided before the run (see [`cannot_run`]): once started, a crash, a shader
+/// error or a timeout fails the test.
+fn run_viewer(args: &[&str]) -> Option<std::process::Output> {
+    if let Some(reason) = cannot_run() {
+        skip(&reason);
         return None;
     }
+    let bin = env!("CARGO_BIN_EXE_hsne-volume");
+    let has_display = std::env::var_os("DISPLAY").is_some();
     let runtime = common::tempdir();
     #[cfg(unix)]
     {
         use std::os::unix::fs::PermissionsExt;
         std::fs::set_permissions(runtime.path(), std::fs::Permissions::from_mode(0o700)).unwrap();
     }
-    let mut cmd = if has_display {
-        Command::new("timeout")
-    } else {
-        let mut c = Command::new("timeout");
-        c.args(["600", "xvfb-run", "-a", "-s", "-screen 0 1280x720x24"]);
-        c
-    };
-    if has_display {
-        cmd.arg("600");
+    let mut cmd = Command::new("timeout");
+    cmd.arg("600");
+    if !has_display {
+        cmd.args(["xvfb-run", "-a", "-s", "-screen 0 1280x720x24"]);
     }
     let out = cmd
         .arg(bin)
@@ -54,17 +94,22 @@ fn run_viewer(args: &[&str]) -> Option<std::process::Output> {
         .env("XDG_RUNTIME_DIR", runtime.path())
         .output()
         .expect("timeout/xvfb-run start");
-    if !out.status.success() {
-        let stderr = String::from_utf8_lossy(&out.stderr);
-        let lower = stderr.to_lowercase();
-        if lower.contains("adapter") || lower.contains("unable to find a gpu") {
-            skip(&format!(
-                "no GPU adapter (install mesa-vulkan-drivers): {stderr}"
-            ));
-            return None;
-        }
-        panic!("viewer failed ({}): {stderr}", out.status);
-    }
+    assert!(
+        out.status.success(),
+        "viewer failed ({}{}): {}",
+        out.status,
+        if out.status.code() == Some(124) {
+            ", timed out after 600 s"
+        } else {
+            ""
+        },
+        String::from_utf8_lossy(&out.stderr)
+    );
+    // Bevy logs a shader that does not compile (and other render failures) as an error and
+    // goes on drawing the overlay without the volume: that is a failure too.
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    let errors: Vec<&str> = stderr.lines().filter(|l| l.contains("ERROR")).collect();
+    assert!(errors.is_empty(), "the viewer logged errors: {errors:#?}");
     Some(out)
 }
 
@@ -150,9 +195,18 @@ fn psnr(a: &image::RgbImage, b: &image::RgbImage) -> f64 {
     }
 }
 
+/// Orbit cameras (azimuth, elevation in degrees) the GPU is checked against the CPU at: the
+/// default view, one from below and one from high above the other side.
+const CAMERAS: [&str; 3] = ["35,25", "125,-20", "250,60"];
+
+/// Least PSNR of the GPU against the CPU renderer; lavapipe measures about 69 dB (the
+/// comparison lines of `benches/results/2026-12-15-lavapipe-viewer`).
+const GPU_VS_CPU_DB: f64 = 60.0;
+
 /// Renders the 24³ phantom's level 1 in `mode` with `hsne-volume render` (CPU) and with the
-/// viewer's material (GPU, same camera, TF, step and background) and returns the PSNR.
-fn gpu_vs_cpu(mode: &str) -> Option<f64> {
+/// viewer's material (GPU, same camera at `orbit`, TF, step and background) and returns the
+/// PSNR.
+fn gpu_vs_cpu(mode: &str, orbit: &str) -> Option<f64> {
     let dir = common::tempdir();
     let cache = dir.path().join("cache");
     let (cpu, gpu) = (dir.path().join("cpu.png"), dir.path().join("gpu.png"));
@@ -178,7 +232,7 @@ fn gpu_vs_cpu(mode: &str) -> Option<f64> {
         &[
             &["render"][..],
             &common_args,
-            &["--orbit", "35,25", "--out", cpu.to_str().unwrap()],
+            &["--orbit", orbit, "--out", cpu.to_str().unwrap()],
         ]
         .concat(),
     );
@@ -193,7 +247,7 @@ fn gpu_vs_cpu(mode: &str) -> Option<f64> {
             &common_args,
             &[
                 "--camera-orbit",
-                "35,25",
+                orbit,
                 "--overlay",
                 "false",
                 "--background",
@@ -206,20 +260,29 @@ fn gpu_vs_cpu(mode: &str) -> Option<f64> {
         ]
         .concat(),
     )?;
-    let frame_time = String::from_utf8_lossy(&out.stderr)
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    let frame_time = stderr
         .lines()
         .find(|l| l.starts_with("frame time"))
-        .unwrap_or("frame time: not logged")
+        .unwrap_or_else(|| panic!("the viewer logged no frame time: {stderr}"))
         .to_string();
     let p = psnr(&screenshot_pixels(&cpu), &screenshot_pixels(&gpu));
-    eprintln!("{mode} mode, GPU vs CPU at 160×120: PSNR {p:.1} dB; GPU {frame_time}");
+    eprintln!(
+        "comparison: {mode} mode, orbit {orbit}, GPU vs CPU at 160×120: PSNR {p:.1} dB; GPU \
+         {frame_time}"
+    );
     Some(p)
 }
 
 #[test]
 fn gpu_position_mode_matches_the_cpu_renderer() {
-    if let Some(p) = gpu_vs_cpu("position") {
-        assert!(p >= 35.0, "position mode PSNR {p:.1} dB < 35 dB");
+    for orbit in CAMERAS {
+        if let Some(p) = gpu_vs_cpu("position", orbit) {
+            assert!(
+                p >= GPU_VS_CPU_DB,
+                "position mode, orbit {orbit}: PSNR {p:.1} dB < {GPU_VS_CPU_DB} dB"
+            );
+        }
     }
 }
 
@@ -228,8 +291,13 @@ fn gpu_position_mode_matches_the_cpu_renderer() {
 /// total, which cut full-data rays short.)
 #[test]
 fn gpu_full_mode_matches_the_cpu_renderer() {
-    if let Some(p) = gpu_vs_cpu("full") {
-        assert!(p >= 35.0, "full mode PSNR {p:.1} dB < 35 dB");
+    for orbit in CAMERAS {
+        if let Some(p) = gpu_vs_cpu("full", orbit) {
+            assert!(
+                p >= GPU_VS_CPU_DB,
+                "full mode, orbit {orbit}: PSNR {p:.1} dB < {GPU_VS_CPU_DB} dB"
+            );
+        }
     }
 }
 
@@ -308,20 +376,41 @@ fn scripted_session_records_a_comparison_grid() {
     // Full and position mode differ (the 2D-position artefact), and so do the levels.
     assert!(psnr(&f1, &p1) < 60.0 && psnr(&f2, &p2) < 60.0);
     assert!(psnr(&f1, &f2) < 60.0);
-    // Each full-data cell agrees with the CPU's exact render (its caption's PSNR, logged).
-    for line in log.lines().filter(|l| l.contains("comparison: level")) {
+    // Each full-data cell agrees with the CPU's exact render (its caption's PSNR, logged);
+    // a missing or unreadable line fails.
+    let lines: Vec<&str> = log
+        .lines()
+        .filter(|l| l.contains("comparison: level"))
+        .collect();
+    let full: Vec<&&str> = lines.iter().filter(|l| l.contains(" full:")).collect();
+    assert_eq!(
+        full.len(),
+        2,
+        "one full-data comparison line per level: {lines:?}"
+    );
+    for line in full {
         eprintln!("{line}");
-        if line.contains(" full:") {
-            let db: f64 = line
-                .rsplit("exact ")
-                .next()
-                .and_then(|s| s.split_whitespace().next())
-                .and_then(|s| s.parse().ok())
-                .unwrap_or(f64::INFINITY);
-            assert!(db >= 35.0, "GPU full mode vs CPU exact: {line}");
-        }
+        let db = line
+            .rsplit("exact ")
+            .next()
+            .and_then(|s| s.split_whitespace().next())
+            .map(|s| match s {
+                "∞" => f64::INFINITY,
+                s => s.trim_end_matches("dB").parse().unwrap_or(f64::NAN),
+            })
+            .unwrap_or(f64::NAN);
+        assert!(
+            db >= FULL_CELL_VS_EXACT_DB,
+            "GPU full mode vs CPU exact: {line}"
+        );
     }
 }
+
+/// Least PSNR of a comparison grid's GPU full-data cell against the CPU's exact render. The
+/// GPU searches (the cell backend) where the reference is exact, and the script's widget
+/// recolours one class, so wrong answers at class borders show: lavapipe measures 38.8 dB at
+/// level 1 and 40.0 dB at level 2 (`benches/results/2026-12-15-lavapipe-viewer`).
+const FULL_CELL_VS_EXACT_DB: f64 = 35.0;
 
 /// Drill-down, scripted, from the channel preview (whose hierarchy loads on demand): paint a
 /// widget on level 2, drill into the level-1 landmarks under it

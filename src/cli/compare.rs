@@ -158,7 +158,7 @@ pub fn run(args: &CompareArgs) -> Result<()> {
                     "--tf labels needs labelled data (the phantom, or --label-file); give --tf \
                      FILE",
                 )?;
-                LabelTf::phantom().landmark_colours(labels, original)?
+                LabelTf::for_labels(labels).landmark_colours(labels, original)?
             }
             Some((tf, src_embedding, src_map)) => {
                 carry_tf(tf, src_embedding, SourceMap::Landmarks(src_map), original)?

@@ -10,6 +10,14 @@ mod progress;
 mod render;
 
 use crate::pipeline::options::parse_floats;
+
+/// The version and the fingerprint of the sources the binary was built from (see `build.rs`).
+const VERSION: &str = concat!(
+    env!("CARGO_PKG_VERSION"),
+    " (sources ",
+    env!("HSNE_VOLUME_SOURCE_HASH"),
+    ")"
+);
 use anyhow::Result;
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
@@ -23,7 +31,7 @@ pub use data::DataArgs;
 /// files (.nii, .nii.gz; several files are the channels of one volume and must share a grid),
 /// a raw file with a JSON sidecar (.json or .raw), or the word `phantom`.
 #[derive(Debug, Parser)]
-#[command(name = "hsne-volume", version, about, long_about = None)]
+#[command(name = "hsne-volume", version = VERSION, about, long_about = None)]
 #[command(args_conflicts_with_subcommands = true)]
 pub struct Cli {
     #[command(subcommand)]
@@ -300,8 +308,38 @@ fn export_level(args: &ExportArgs, volume: &crate::volume::Volume) -> Result<()>
     Ok(())
 }
 
+/// Refuses `view` options that would otherwise be changed silently or break the renderer.
+fn check_view_options(args: &ViewArgs) -> Result<()> {
+    use crate::render::cpu::MIN_STEP;
+    anyhow::ensure!(
+        args.step.is_finite() && args.step >= MIN_STEP,
+        "--step must be finite and at least {MIN_STEP} voxels, got {}",
+        args.step
+    );
+    anyhow::ensure!(
+        args.fov > 0.0 && args.fov < 180.0,
+        "--fov must lie in (0, 180) degrees"
+    );
+    anyhow::ensure!(
+        args.early_termination > 0.0 && args.early_termination <= 1.0,
+        "--early-termination must lie in (0, 1] (1 never stops a ray early), got {}",
+        args.early_termination
+    );
+    anyhow::ensure!(
+        args.background.iter().all(|c| (0.0..=1.0).contains(c)),
+        "--background takes R,G,B each in 0..1, got {:?}",
+        args.background
+    );
+    anyhow::ensure!(
+        args.frames >= 1,
+        "--frames must be at least 1 (the frame of --screenshot)"
+    );
+    Ok(())
+}
+
 #[cfg(feature = "viewer")]
 fn view(args: ViewArgs) -> Result<()> {
+    check_view_options(&args)?;
     use crate::app::level::{RenderMode, RendererMode};
     use crate::pipeline::level::{HierarchyLevels, LazyHierarchyLevels, LevelSource};
     use std::sync::Arc;
@@ -312,14 +350,8 @@ fn view(args: ViewArgs) -> Result<()> {
         args.channel,
         volume.channel_count()
     );
-    anyhow::ensure!(
-        args.step.is_finite() && args.step > 0.0,
-        "--step must be positive"
-    );
-    anyhow::ensure!(
-        args.fov > 0.0 && args.fov < 180.0,
-        "--fov must lie in (0, 180) degrees"
-    );
+    crate::render::cpu::check_step(args.step, volume.dims())
+        .map_err(|e| anyhow::anyhow!("--step: {e}"))?;
     let script = match &args.script {
         Some(s) => crate::app::script::parse(s).map_err(|e| anyhow::anyhow!("--script: {e}"))?,
         None => Vec::new(),
@@ -367,7 +399,7 @@ fn view(args: ViewArgs) -> Result<()> {
         volume,
         crate::app::ViewerOptions {
             screenshot: args.screenshot,
-            screenshot_frame: args.frames.max(1),
+            screenshot_frame: args.frames,
             window_size: args.size,
             channel: args.channel,
             renderer: RendererMode {
@@ -391,6 +423,7 @@ fn view(args: ViewArgs) -> Result<()> {
 }
 
 #[cfg(not(feature = "viewer"))]
-fn view(_args: ViewArgs) -> Result<()> {
+fn view(args: ViewArgs) -> Result<()> {
+    check_view_options(&args)?;
     anyhow::bail!("this build has no viewer: rebuild with the default `viewer` feature")
 }

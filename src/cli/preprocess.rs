@@ -70,9 +70,21 @@ pub struct EmbeddingArgs {
     /// Repulsion: auto (Barnes–Hut below 10,000 points, FFT interpolation above), bh or fft.
     #[arg(long, value_enum, default_value_t = RepulsionArg::Auto)]
     pub repulsion: RepulsionArg,
-    /// Learning rate (default: max(points / 12, 200)).
-    #[arg(long)]
+    /// Learning rate, a finite number above 0 (default: max(points / 12, 200)).
+    #[arg(long, value_parser = parse_learning_rate)]
     pub learning_rate: Option<f64>,
+}
+
+/// `--learning-rate`: refused at parse time by the core's own rule ([`TsneParams::validate`]).
+fn parse_learning_rate(s: &str) -> Result<f64, String> {
+    let v: f64 = s.trim().parse().map_err(|e| format!("{e}"))?;
+    TsneParams {
+        learning_rate: Some(v),
+        ..TsneParams::default()
+    }
+    .validate()
+    .map(|()| v)
+    .map_err(|e| e.to_string())
 }
 
 /// `--repulsion` values.
@@ -200,22 +212,30 @@ pub fn load_or_embed(
 }
 
 /// Share of landmarks whose area of influence (over voxels) is more than half one label.
+/// Each landmark keeps only the labels its area touches, so memory follows the influence
+/// map, never the label values (a label may be 2³¹).
 pub fn label_purity(hierarchy: &Hierarchy, level: usize, labels: &[u32]) -> f64 {
     let map = influence_map(&hierarchy.levels, level, DEFAULT_THRESHOLD);
-    let classes = labels.iter().copied().max().unwrap_or(0) as usize + 1;
     let landmarks = hierarchy.points(level);
-    let mut mass = vec![0f64; landmarks * classes];
+    let mut mass: Vec<Vec<(u32, f64)>> = vec![Vec::new(); landmarks];
     for (v, &label) in labels.iter().enumerate() {
         let (ls, ws) = map.rows.row(v);
         for (&l, &w) in ls.iter().zip(ws) {
-            mass[l as usize * classes + label as usize] += w as f64;
+            let classes = &mut mass[l as usize];
+            match classes.iter_mut().find(|(c, _)| *c == label) {
+                Some((_, m)) => *m += w as f64,
+                None => classes.push((label, w as f64)),
+            }
         }
     }
+    // Summed in label order, as a dense per-label table would sum them.
+    mass.iter_mut()
+        .for_each(|m| m.sort_unstable_by_key(|&(c, _)| c));
     let dominated = mass
-        .chunks_exact(classes)
+        .iter()
         .filter(|m| {
-            let total: f64 = m.iter().sum();
-            total > 0.0 && m.iter().cloned().fold(0.0, f64::max) > 0.5 * total
+            let total: f64 = m.iter().map(|(_, w)| w).sum();
+            total > 0.0 && m.iter().map(|(_, w)| *w).fold(0.0, f64::max) > 0.5 * total
         })
         .count();
     dominated as f64 / landmarks as f64

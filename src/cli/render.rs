@@ -184,7 +184,7 @@ fn colouring(
             let labels = volume.labels().context(
                 "--tf labels needs labelled data (the phantom, or --label-file); give --tf FILE",
             )?;
-            let tf = LabelTf::phantom();
+            let tf = LabelTf::for_labels(labels);
             let landmark_colours = tf.landmark_colours(labels, original_voxel)?;
             let raster = LabelTf::raster(embedding, &landmark_colours, r)?;
             Colouring {
@@ -366,8 +366,8 @@ pub fn run(args: &RenderArgs) -> Result<()> {
     }
     // The ground-truth frame costs a whole render: only for the JSON summary that shows it.
     let truth = match volume.labels() {
-        Some(_) if args.json && args.tf == "labels" => {
-            let gt = ground_truth(&volume, &camera, &LabelTf::phantom(), &settings)?;
+        Some(labels) if args.json && args.tf == "labels" => {
+            let gt = ground_truth(&volume, &camera, &LabelTf::for_labels(labels), &settings)?;
             Some(psnr(&gt.image, &frame.image)?)
         }
         _ => None,

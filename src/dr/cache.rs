@@ -172,7 +172,12 @@ fn put_json<T: serde::Serialize>(w: &mut impl Write, v: &T) -> std::io::Result<(
 type PayloadWriter = CrcWriter<BufWriter<std::fs::File>>;
 type PayloadReader = CrcReader<BufReader<std::fs::File>>;
 
-/// Writes a checksummed file atomically (temporary file, then rename).
+/// Writes a checksummed file atomically: into a temporary file of its own (see
+/// [`crate::volume::temporary_path`]: unique per writer, so two processes or threads saving
+/// one key at once never write into one file), synced to disk, then renamed over `path` (and the folder synced), so a
+/// reader sees either the old file, no file, or the whole new one. Concurrent writers of one
+/// key each rename a complete file; the last rename wins, and as the content depends only on
+/// the key, either is right.
 fn write_file(
     path: &Path,
     magic: &[u8; 8],
@@ -186,9 +191,9 @@ fn write_file(
     if let Some(dir) = path.parent() {
         std::fs::create_dir_all(dir).map_err(io)?;
     }
-    let tmp = path.with_extension("partial");
+    let tmp = crate::volume::temporary_path(path, "");
     let result = (|| -> std::io::Result<()> {
-        let mut file = std::fs::File::create(&tmp)?;
+        let mut file = std::fs::File::create_new(&tmp)?;
         file.write_all(&[0u8; HEADER_LEN as usize])?;
         let mut w = CrcWriter {
             inner: BufWriter::new(file),
@@ -206,12 +211,20 @@ fn write_file(
         file.write_all(&len.to_le_bytes())?;
         file.write_all(&crc.to_le_bytes())?;
         file.sync_all()
-    })();
+    })()
+    .and_then(|()| std::fs::rename(&tmp, path));
     if let Err(e) = result {
         let _ = std::fs::remove_file(&tmp);
         return Err(io(e));
     }
-    std::fs::rename(&tmp, path).map_err(io)
+    // The rename itself reaches the disk with the folder's entry; where a folder cannot be
+    // synced (some file systems refuse), the rename still happened.
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        if let Ok(d) = std::fs::File::open(dir) {
+            let _ = d.sync_all();
+        }
+    }
+    Ok(())
 }
 
 /// Saves `h` under `key`, atomically (temporary file, then rename).
@@ -376,9 +389,61 @@ fn read_file<T>(
     Ok(parsed)
 }
 
+/// What the rest of the crate takes for granted of a hierarchy: its arrays agree in length
+/// and every index points inside what it indexes. `save` only writes hierarchies that hold
+/// it; checking it on load means that a file with a valid checksum but other content is
+/// refused as corrupt instead of trusted (and panicking later).
+fn check_consistent(h: &Hierarchy) -> Result<(), String> {
+    let knn = &h.knn;
+    if knn.n != h.voxels {
+        return Err(format!(
+            "kNN graph of {} points for {} voxels",
+            knn.n, h.voxels
+        ));
+    }
+    let entries = knn.n.checked_mul(knn.k);
+    if entries != Some(knn.neighbours.len()) || entries != Some(knn.sq_distances.len()) {
+        return Err("kNN graph arrays do not hold n × k entries".into());
+    }
+    if knn.neighbours.iter().any(|&j| j as usize >= knn.n) {
+        return Err("kNN neighbour index out of range".into());
+    }
+    let mut below = h.voxels;
+    for (i, l) in h.levels.iter().enumerate() {
+        let (scale, m) = (i + 1, l.len());
+        if l.previous_index.len() != m || l.weights.len() != m {
+            return Err(format!("level {scale}: landmark arrays differ in length"));
+        }
+        if l.previous_index.iter().any(|&p| p as usize >= below)
+            || l.original_voxel.iter().any(|&v| v as usize >= h.voxels)
+        {
+            return Err(format!("level {scale}: landmark index out of range"));
+        }
+        if l.influence.row_ptr.len() != below + 1 || l.influence.ncols != m {
+            return Err(format!(
+                "level {scale}: influence matrix is not {below} × {m}"
+            ));
+        }
+        if l.transition.row_ptr.len() != m + 1 || l.transition.ncols != m {
+            return Err(format!("level {scale}: transition matrix is not {m} × {m}"));
+        }
+        below = m;
+    }
+    Ok(())
+}
+
 /// Loads the hierarchy cached at `path` if it was saved under `key`; verifies the checksum
-/// before returning anything.
+/// and the hierarchy's consistency before returning anything.
 pub fn load(path: &Path, key: u64) -> Result<Hierarchy, CacheError> {
+    let h = read_hierarchy(path, key)?;
+    check_consistent(&h).map_err(|why| CacheError::Corrupt {
+        path: path.to_path_buf(),
+        why,
+    })?;
+    Ok(h)
+}
+
+fn read_hierarchy(path: &Path, key: u64) -> Result<Hierarchy, CacheError> {
     read_file(path, HIERARCHY_MAGIC, key, |r, len| {
         let params: HierarchyParams = get_json(r, len)?;
         let voxels = get_u64(r)? as usize;

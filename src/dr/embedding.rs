@@ -7,7 +7,8 @@ use super::sparse::Csr;
 use super::tsne::{self, Embedding, TsneError, TsneParams};
 use std::time::Instant;
 
-/// Perplexity of the flat baseline (the thesis's comparison).
+/// Perplexity of the flat baseline (the thesis's comparison); k instead when the kNN graph
+/// has fewer than 30 neighbours per voxel (a row cannot spread over more than k).
 pub const FLAT_PERPLEXITY: f64 = 30.0;
 
 /// The points of one scale as a level: level 0 is every voxel, level s ≥ 1 its landmarks.
@@ -67,14 +68,15 @@ impl<'a> LevelView<'a> {
 }
 
 /// P of `level`: the level's transition matrix symmetrised (METHOD.md section 3), or at level
-/// 0 the kNN graph's Gaussian rows at perplexity 30.
+/// 0 the kNN graph's Gaussian rows at perplexity 30 (or k, when k < 30).
 pub fn level_affinities(hierarchy: &Hierarchy, level: usize) -> Result<Csr, TsneError> {
     LevelView::new(hierarchy, level).ok_or(TsneError::NoSuchLevel {
         level,
         levels: hierarchy.levels.len(),
     })?;
     Ok(if level == 0 {
-        tsne::affinities_from_knn(&hierarchy.knn, FLAT_PERPLEXITY)
+        let k = hierarchy.knn.k as f64;
+        tsne::affinities_from_knn(&hierarchy.knn, FLAT_PERPLEXITY.min(k).max(1.0))?
     } else {
         tsne::affinities_from_transition(&hierarchy.levels[level - 1].transition)
     })
@@ -116,6 +118,7 @@ pub fn embed_level(
     params: &TsneParams,
     progress: &dyn Progress,
 ) -> Result<(Embedding, EmbedSeconds), TsneError> {
+    params.validate()?;
     let clock = Instant::now();
     progress.stage(&format!("level {level}: affinities"), 1);
     let p = level_affinities(hierarchy, level)?;
@@ -157,16 +160,28 @@ pub fn knn_classifier_accuracy(points: &[f32], dims: usize, labels: &[u32], k: u
         ..KnnParams::default()
     };
     let (graph, _, _) = knn::build(points, dims, None, &params, &super::NoProgress);
-    let classes = labels.iter().copied().max().unwrap_or(0) as usize + 1;
-    let mut votes = vec![0u32; classes];
+    // Votes from the k neighbours' labels only, so time and memory do not grow with the
+    // label values (a label may be 2³¹).
+    let mut votes: Vec<u32> = Vec::with_capacity(k);
     let correct = (0..n)
         .filter(|&i| {
-            votes.iter_mut().for_each(|v| *v = 0);
-            for &j in graph.row(i).0 {
-                votes[labels[j as usize] as usize] += 1;
+            votes.clear();
+            votes.extend(graph.row(i).0.iter().map(|&j| labels[j as usize]));
+            votes.sort_unstable();
+            // The most frequent label, ties to the smallest (and 0 without neighbours).
+            let mut best = (0usize, 0u32);
+            let mut run = 0usize;
+            for (t, &l) in votes.iter().enumerate() {
+                run = if t > 0 && votes[t - 1] == l {
+                    run + 1
+                } else {
+                    1
+                };
+                if run > best.0 {
+                    best = (run, l);
+                }
             }
-            let best = (0..classes).max_by_key(|&c| (votes[c], std::cmp::Reverse(c)));
-            best == Some(labels[i] as usize)
+            best.1 == labels[i]
         })
         .count();
     correct as f64 / n as f64

@@ -2,7 +2,7 @@
 
 use super::hsne::{build_levels, HsneParams, LandmarkLevel, LevelSeconds, StopReason};
 use super::knn::{self, KnnGraph, KnnParams, KnnReport, KnnSeconds};
-use super::markov::{self, CalibrationReport};
+use super::markov::{self, CalibrationError, CalibrationReport};
 use super::progress::Progress;
 use std::time::Instant;
 
@@ -11,7 +11,8 @@ use std::time::Instant;
 pub struct HierarchyParams {
     /// kNN graph.
     pub knn: KnnParams,
-    /// Perplexity of the scale-0 rows; `None` = k/3 (HDILib's choice).
+    /// Perplexity of the scale-0 rows, between 1 and k (the k actually used, at most N − 1;
+    /// anything else is refused); `None` = k/3 (HDILib's choice), raised to 1 when k < 3.
     pub perplexity: Option<f64>,
     /// Random walks and scales.
     pub hsne: HsneParams,
@@ -31,6 +32,10 @@ pub enum HierarchyError {
         /// Channels.
         channels: usize,
     },
+    /// The scale-0 rows cannot be calibrated: a perplexity outside [1, k] or a distance that
+    /// is not finite and non-negative.
+    #[error("scale 0: {0}")]
+    Calibration(#[from] CalibrationError),
 }
 
 /// Seconds per stage of one build (not stored in the cache).
@@ -106,6 +111,10 @@ pub fn build_hierarchy(
     if bad > 0 {
         return Err(HierarchyError::NonFinite(bad));
     }
+    if let Some(perplexity) = params.perplexity {
+        // Refused before the kNN graph is built; k is the one knn::build will use.
+        markov::check_perplexity(perplexity, params.knn.k.min(voxels - 1))?;
+    }
     let rescaled: Option<Vec<f32>> =
         exact_rescale(attributes).map(|s| attributes.iter().map(|v| v * s).collect());
     let data = rescaled.as_deref().unwrap_or(attributes);
@@ -117,9 +126,9 @@ pub fn build_hierarchy(
     seconds.knn = clock.elapsed().as_secs_f64();
 
     let clock = Instant::now();
-    let perplexity = params.perplexity.unwrap_or(graph.k as f64 / 3.0);
+    let perplexity = params.perplexity.unwrap_or((graph.k as f64 / 3.0).max(1.0));
     progress.stage("scale 0: Markov chain", 1);
-    let (t0, calibration) = markov::transition_matrix(&graph, perplexity);
+    let (t0, calibration) = markov::transition_matrix(&graph, perplexity)?;
     progress.finish();
     seconds.markov_chain = clock.elapsed().as_secs_f64();
 

@@ -63,7 +63,7 @@ pub fn prepare_level(
     )?;
     let labels = volume.labels().ok_or(PipelineError::NoLabels)?;
     let landmark_colours =
-        LabelTf::phantom().landmark_colours(labels, maps.landmarks.original_voxel())?;
+        LabelTf::for_labels(labels).landmark_colours(labels, maps.landmarks.original_voxel())?;
     // The same raster as `hsne-volume render --tf labels`.
     let raster = LabelTf::raster(&embedding, &landmark_colours, raster_side)?;
     let voxel_positions = maps.positions(&embedding, PositionRule::MaxInfluence)?;

@@ -26,6 +26,11 @@
 //! sample), summed over all threads, so the stage seconds add up to CPU time, not wall time.
 
 use super::camera::Camera;
+use super::settings::check_settings;
+pub use super::settings::{
+    check_step, corrected, sample_t, RenderSettings, DEFAULT_EARLY_TERMINATION, DEFAULT_STEP,
+    MAX_IMAGE_SIDE, MAX_SAMPLES_PER_RAY, MIN_STEP,
+};
 use super::RenderError;
 use crate::mapping::{interpolate, padded_len, CellContext, NearestLandmark, VoxelGrid};
 use crate::tf::{RasterFilter, Rgba, TfRaster};
@@ -35,47 +40,9 @@ use image::RgbImage;
 use rayon::prelude::*;
 use std::time::Instant;
 
-/// The default step, in voxels (the thesis setting).
-pub const DEFAULT_STEP: f32 = 0.5;
-/// Rays stop once their accumulated opacity reaches this.
-pub const DEFAULT_EARLY_TERMINATION: f32 = 0.99;
-/// Largest image side.
-pub const MAX_IMAGE_SIDE: u32 = 16384;
-
 const TILE: u32 = 16;
 const FIRST_CHUNK: usize = 8;
 const MAX_CHUNK: usize = 64;
-
-/// Frame settings besides camera and mode.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct RenderSettings {
-    /// Image width in pixels.
-    pub width: u32,
-    /// Image height in pixels.
-    pub height: u32,
-    /// Step between samples in voxels, > 0.
-    pub step: f32,
-    /// Accumulated opacity at which a ray stops, in (0, 1]; 1.0 never stops a ray early.
-    pub early_termination: f32,
-    /// RGB behind the volume.
-    pub background: [f32; 3],
-    /// Keep the landmark (full mode) or voxel (nearest-voxel mode) of every composited sample,
-    /// for [`super::metrics::sample_agreement`].
-    pub record_samples: bool,
-}
-
-impl Default for RenderSettings {
-    fn default() -> Self {
-        Self {
-            width: 512,
-            height: 512,
-            step: DEFAULT_STEP,
-            early_termination: DEFAULT_EARLY_TERMINATION,
-            background: [0.0; 3],
-            record_samples: false,
-        }
-    }
-}
 
 /// What colours a sample.
 #[derive(Clone, Copy)]
@@ -188,25 +155,6 @@ pub struct Frame {
     pub stats: RenderStats,
     /// Per-sample ids when [`RenderSettings::record_samples`] was set.
     pub samples: Option<SampleIds>,
-}
-
-/// Straight RGBA → premultiplied RGBA with the opacity corrected for a step of `step` voxels;
-/// non-finite values count as 0 and everything is clamped to [0, 1].
-pub fn corrected(c: Rgba, step: f32) -> [f32; 4] {
-    let clean = |x: f32| {
-        if x.is_finite() {
-            x.clamp(0.0, 1.0)
-        } else {
-            0.0
-        }
-    };
-    let a = clean(c[3]);
-    let a = if step == 1.0 {
-        a
-    } else {
-        1.0 - (1.0 - a).powf(step)
-    };
-    [clean(c[0]) * a, clean(c[1]) * a, clean(c[2]) * a, a]
 }
 
 /// The voxel grid and the ray–box test.
@@ -328,10 +276,9 @@ impl<'a> Prepared<'a> {
                 if labels.len() != n {
                     return Err(mismatch("labels vs voxels", n, labels.len()));
                 }
-                // Labels past the palette are transparent: pad the table up to the largest.
-                let max = labels.iter().copied().max().unwrap_or(0) as usize;
-                let mut table: Vec<[f32; 4]> = fix(colours);
-                table.resize(table.len().max(max + 1), [0.0; 4]);
+                // Labels past the palette are transparent (looked up, never padded to: a label
+                // may be as large as 2³¹).
+                let table: Vec<[f32; 4]> = fix(colours);
                 Prepared::NearestVoxel { labels, table }
             }
         })
@@ -454,7 +401,7 @@ impl Marcher<'_> {
         while k < n {
             let m = chunk.min((n - k) as usize);
             for (i, p) in s.points[..m].iter_mut().enumerate() {
-                let t = t0 + ((k + i as u64) as f32 + 0.5) * self.step;
+                let t = sample_t(t0, k + i as u64, self.step);
                 *p = (o + d * t).into();
             }
             self.classify(m, s, &mut previous, stats, lap);
@@ -552,7 +499,10 @@ impl Marcher<'_> {
                     .zip(&s.points[..m])
                 {
                     *id = self.grid.cells.nearest_voxel(*p);
-                    *c = table[labels[*id as usize] as usize];
+                    *c = table
+                        .get(labels[*id as usize] as usize)
+                        .copied()
+                        .unwrap_or([0.0; 4]);
                 }
                 lap.lap(&mut stats.classify_ns);
             }
@@ -570,29 +520,6 @@ struct TileOut {
     stats: RenderStats,
 }
 
-fn check_settings(s: &RenderSettings) -> Result<(), RenderError> {
-    let bad = |why: String| Err(RenderError::BadSettings(why));
-    if s.width == 0 || s.height == 0 || s.width > MAX_IMAGE_SIDE || s.height > MAX_IMAGE_SIDE {
-        return bad(format!(
-            "image size {}×{} (each side must be 1..={MAX_IMAGE_SIDE})",
-            s.width, s.height
-        ));
-    }
-    if !(s.step.is_finite() && s.step > 0.0) {
-        return bad(format!("step {} (must be positive and finite)", s.step));
-    }
-    if !(s.early_termination > 0.0 && s.early_termination.is_finite()) {
-        return bad(format!(
-            "early termination {} (must be in (0, 1]; 1 disables it)",
-            s.early_termination
-        ));
-    }
-    if s.background.iter().any(|c| !c.is_finite()) {
-        return bad("background colour must be finite".into());
-    }
-    Ok(())
-}
-
 /// Renders one frame of `volume` seen by `camera`, coloured by `mode`.
 pub fn render(
     volume: &Volume,
@@ -602,8 +529,9 @@ pub fn render(
 ) -> Result<Frame, RenderError> {
     let clock = Instant::now();
     check_settings(settings)?;
-    let rays = camera.rays(settings.width, settings.height)?;
     let dims = volume.dims();
+    check_step(settings.step, dims).map_err(RenderError::BadSettings)?;
+    let rays = camera.rays(settings.width, settings.height)?;
     let spacing = Vec3::from(volume.spacing());
     let stride = padded_len(volume.channel_count());
     let marcher = Marcher {

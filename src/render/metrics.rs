@@ -103,12 +103,43 @@ pub fn ground_truth(
     settings: &RenderSettings,
 ) -> Result<Frame, RenderError> {
     let labels = volume.labels().ok_or(RenderError::NoLabels)?;
+    if label_tf.sparse.is_empty() {
+        return render(
+            volume,
+            camera,
+            &Mode::NearestVoxel {
+                labels,
+                colours: &label_tf.colours,
+            },
+            settings,
+        );
+    }
+    // Labels beyond the dense table: renumber them after it, in the TF's order.
+    let dense = label_tf.colours.len() as u32;
+    let rank: std::collections::HashMap<u32, u32> = label_tf
+        .sparse
+        .keys()
+        .enumerate()
+        .map(|(i, &l)| (l, dense + i as u32))
+        .collect();
+    let ids: Vec<u32> = labels
+        .iter()
+        .map(|&l| {
+            if l < dense {
+                l
+            } else {
+                rank.get(&l).copied().unwrap_or(u32::MAX)
+            }
+        })
+        .collect();
+    let mut colours = label_tf.colours.clone();
+    colours.extend(label_tf.sparse.values().copied());
     render(
         volume,
         camera,
         &Mode::NearestVoxel {
-            labels,
-            colours: &label_tf.colours,
+            labels: &ids,
+            colours: &colours,
         },
         settings,
     )

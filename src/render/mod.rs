@@ -9,6 +9,7 @@ pub mod camera;
 pub mod cpu;
 pub mod grid;
 pub mod metrics;
+pub mod settings;
 
 pub use camera::{Camera, Projection};
 pub use cpu::{render, Frame, Mode, RenderSettings, RenderStats, SampleIds};

@@ -8,6 +8,7 @@
 //! ([`LabelTf::voxel_colours`]), drive the ground-truth render.
 
 use super::{Bounds, Rgba, TfError, TfRaster, TRANSPARENT};
+use std::collections::BTreeMap;
 
 /// Distinct colours for the first classes (the phantom's seven, in label order: background,
 /// tissue A, tissue B, shell, vessel, rare cells, tissue A variant); later classes get hues
@@ -43,9 +44,15 @@ pub fn palette(classes: usize) -> Vec<[f32; 3]> {
 /// One RGBA per class label.
 #[derive(Debug, Clone, PartialEq)]
 pub struct LabelTf {
-    /// Indexed by label; labels past the end are transparent.
+    /// Indexed by label; labels past the end (and not in `sparse`) are transparent.
     pub colours: Vec<Rgba>,
+    /// Colours of labels of [`DENSE_LABELS`] and above, which a dense table cannot hold (label
+    /// values may reach 2³¹).
+    pub sparse: BTreeMap<u32, Rgba>,
 }
+
+/// Labels below this get a slot in the dense colour table; larger ones are kept sparse.
+pub const DENSE_LABELS: u32 = 1 << 16;
 
 impl LabelTf {
     /// Opacity of every non-background phantom class in [`Self::phantom`]: low enough that the
@@ -67,7 +74,36 @@ impl LabelTf {
                 [rgb[0], rgb[1], rgb[2], a]
             })
             .collect();
-        Self { colours }
+        Self {
+            colours,
+            sparse: BTreeMap::new(),
+        }
+    }
+
+    /// The labels TF of a label volume: every label present gets a distinct palette colour at
+    /// [`Self::PHANTOM_OPACITY`], and label 0 (background) is transparent. Labels below
+    /// [`DENSE_LABELS`] keep the palette slot of their value, so the phantom's labels get
+    /// exactly [`Self::phantom`]'s colours; larger labels take the palette colour of their
+    /// rank among the labels present. Memory grows with the labels present, never with their
+    /// values.
+    pub fn for_labels(labels: &[u32]) -> Self {
+        let mut present: Vec<u32> = labels.to_vec();
+        present.sort_unstable();
+        present.dedup();
+        let dense_max = present.iter().copied().filter(|&l| l < DENSE_LABELS).max();
+        let mut tf = match dense_max {
+            Some(m) => Self::uniform(m as usize + 1, Self::PHANTOM_OPACITY, &[0]),
+            None => Self::uniform(0, Self::PHANTOM_OPACITY, &[0]),
+        };
+        let large: Vec<u32> = present.into_iter().filter(|&l| l >= DENSE_LABELS).collect();
+        let dense_count = tf.colours.len();
+        let colours = palette(dense_count + large.len());
+        for (i, l) in large.into_iter().enumerate() {
+            let rgb = colours[dense_count + i];
+            tf.sparse
+                .insert(l, [rgb[0], rgb[1], rgb[2], Self::PHANTOM_OPACITY]);
+        }
+        tf
     }
 
     /// The phantom's labels TF: every class in its palette colour at
@@ -79,10 +115,10 @@ impl LabelTf {
 
     /// The RGBA of `label`.
     pub fn colour(&self, label: u32) -> Rgba {
-        self.colours
-            .get(label as usize)
-            .copied()
-            .unwrap_or(TRANSPARENT)
+        match self.colours.get(label as usize) {
+            Some(&c) => c,
+            None => self.sparse.get(&label).copied().unwrap_or(TRANSPARENT),
+        }
     }
 
     /// The RGBA of every landmark: the colour of the label of its own voxel.

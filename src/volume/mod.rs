@@ -74,7 +74,12 @@ impl Volume {
         if dims.contains(&0) {
             return Err(VolumeError::ZeroSizedDims { dims });
         }
-        let voxels = dims[0] * dims[1] * dims[2];
+        let Some(voxels) = voxel_count(dims) else {
+            return Err(VolumeError::ShapeMismatch(format!(
+                "a {}×{}×{} grid has more voxels than this machine can count",
+                dims[0], dims[1], dims[2]
+            )));
+        };
         if attributes.nrows() != voxels {
             return Err(VolumeError::ShapeMismatch(format!(
                 "{} attribute rows for a {}×{}×{} grid of {} voxels",
@@ -106,7 +111,7 @@ impl Volume {
                 )));
             }
         }
-        if spacing.iter().any(|s| !s.is_finite() || *s <= 0.0) {
+        if spacing_problem(spacing).is_some() {
             return Err(VolumeError::InvalidSpacing { spacing });
         }
         let non_finite = count_non_finite(attributes.as_slice().unwrap_or(&[]));
@@ -266,6 +271,66 @@ impl Volume {
     }
 }
 
+/// X·Y·Z, or `None` when it overflows `usize`.
+pub fn voxel_count(dims: [usize; 3]) -> Option<usize> {
+    dims.iter().try_fold(1usize, |n, &d| n.checked_mul(d))
+}
+
+/// The first axis (0 = x) whose spacing is not positive and finite, with a sentence naming
+/// it. NIfTI headers and raw sidecars are held to this same rule.
+pub(crate) fn spacing_problem(spacing: [f32; 3]) -> Option<(usize, String)> {
+    let axis = spacing.iter().position(|s| !(s.is_finite() && *s > 0.0))?;
+    Some((
+        axis,
+        format!(
+            "the {} spacing is {}; a voxel spacing must be positive and finite",
+            ["x", "y", "z"][axis],
+            spacing[axis]
+        ),
+    ))
+}
+
+/// A temporary name beside `path` that no other writer uses (this process's id, a
+/// per-process counter and the clock): `.partial-NAME-PID-COUNT-NANOS` with the dots of
+/// `path`'s name made `_`, then `suffix`, the one extension (the nifti writer reads its
+/// format from the name's extensions). Writers write there and rename it over `path`: two
+/// writers of one output at once never share a file, and one killed mid-write leaves only
+/// such a hidden file, which no reader opens.
+pub(crate) fn temporary_path(path: &std::path::Path, suffix: &str) -> std::path::PathBuf {
+    use std::sync::atomic::{AtomicU64, Ordering};
+    static NEXT: AtomicU64 = AtomicU64::new(0);
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.subsec_nanos());
+    path.with_file_name(format!(
+        ".partial-{}-{}-{}-{nanos}{suffix}",
+        name.replace('.', "_"),
+        std::process::id(),
+        NEXT.fetch_add(1, Ordering::Relaxed)
+    ))
+}
+
+/// Opens `path` for reading, refusing anything but a regular file (a FIFO or device would
+/// block or never end).
+pub(crate) fn open_regular(path: &std::path::Path) -> Result<std::fs::File, VolumeError> {
+    let open = |source| VolumeError::Open {
+        path: path.to_path_buf(),
+        source,
+    };
+    let meta = std::fs::metadata(path).map_err(open)?;
+    if !meta.is_file() {
+        return Err(VolumeError::Read {
+            path: path.to_path_buf(),
+            message: "not a regular file".into(),
+        });
+    }
+    std::fs::File::open(path).map_err(open)
+}
+
 /// Refuses NaN/±Inf values (counting them, naming `source`) unless `replace`, which sets them
 /// to 0.
 pub fn handle_non_finite(
@@ -363,6 +428,23 @@ mod tests {
         match Volume::new([2, 2, 1], [1.0; 3], u, names(), bad, None) {
             Err(VolumeError::NonFinite { count, .. }) => assert_eq!(count, 2),
             other => panic!("expected NonFinite, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn temporary_names_are_unique_hidden_and_beside_the_output() {
+        let out = std::path::Path::new("/some/dir/out.nii.gz");
+        let (a, b) = (
+            temporary_path(out, ".nii.gz"),
+            temporary_path(out, ".nii.gz"),
+        );
+        assert_ne!(a, b);
+        for t in [&a, &b] {
+            assert_eq!(t.parent(), out.parent());
+            let name = t.file_name().unwrap().to_string_lossy();
+            assert!(name.starts_with(".partial-out_nii_gz-"), "{name}");
+            assert_eq!(name.matches('.').count(), 3, "{name}");
+            assert!(name.ends_with(".nii.gz"), "{name}");
         }
     }
 

@@ -43,7 +43,8 @@ fn header(descr: &str, shape: &[usize]) -> Vec<u8> {
     out
 }
 
-/// Writes `data` (C order, `shape`) as `.npy`, atomically (temporary file, then rename).
+/// Writes `data` (C order, `shape`) as `.npy`, atomically (a temporary file of its own, then
+/// rename).
 pub fn write<T: NpyElement>(path: &Path, shape: &[usize], data: &[T]) -> Result<(), VolumeError> {
     assert_eq!(
         shape.iter().product::<usize>(),
@@ -54,13 +55,9 @@ pub fn write<T: NpyElement>(path: &Path, shape: &[usize], data: &[T]) -> Result<
         path: path.to_path_buf(),
         message: e.to_string(),
     };
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let tmp = path.with_file_name(format!(".{name}.partial"));
+    let tmp = super::temporary_path(path, "");
     let result = (|| {
-        let mut f = std::io::BufWriter::new(std::fs::File::create(&tmp)?);
+        let mut f = std::io::BufWriter::new(std::fs::File::create_new(&tmp)?);
         f.write_all(&header(T::DESCR, shape))?;
         // Little-endian hosts only write bytes as they are; the crate targets those.
         #[cfg(target_endian = "big")]

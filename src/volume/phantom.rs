@@ -259,12 +259,15 @@ pub fn generate(params: &PhantomParams) -> Result<Volume, VolumeError> {
             "the phantom needs at least one channel".into(),
         ));
     }
-    let voxels = (nx as u128) * (ny as u128) * (nz as u128);
+    // In u128 and checked: three usize sides can overflow even u128.
+    let voxels = (nx as u128)
+        .checked_mul(ny as u128)
+        .and_then(|v| v.checked_mul(nz as u128));
     super::check_allocation(
         &format!("a {nx}×{ny}×{nz} phantom with {} channels", params.channels),
-        voxels.checked_mul(params.channels as u128 * 4 + 4),
+        voxels.and_then(|v| v.checked_mul(params.channels as u128 * 4 + 4)),
     )?;
-    let voxels = voxels as usize;
+    let voxels = voxels.expect("checked by check_allocation") as usize;
     let d = params.channels;
 
     let mut setup_rng = ChaCha8Rng::seed_from_u64(params.seed);

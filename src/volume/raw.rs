@@ -130,10 +130,13 @@ pub fn sidecar_paths(path: &Path) -> (PathBuf, Option<PathBuf>) {
 /// Reads a raw volume given its sidecar or its data file.
 pub fn read_volume(path: &Path, replace_non_finite: bool) -> Result<Volume, VolumeError> {
     let (sidecar_path, data_hint) = sidecar_paths(path);
-    let text = std::fs::read_to_string(&sidecar_path).map_err(|source| VolumeError::Open {
-        path: sidecar_path.clone(),
-        source,
-    })?;
+    let mut text = String::new();
+    super::open_regular(&sidecar_path)?
+        .read_to_string(&mut text)
+        .map_err(|e| VolumeError::Read {
+            path: sidecar_path.clone(),
+            message: e.to_string(),
+        })?;
     let sidecar: RawSidecar = serde_json::from_str(&text).map_err(|e| VolumeError::Format {
         path: sidecar_path.clone(),
         format: "raw-volume sidecar JSON",
@@ -152,12 +155,20 @@ pub fn read_volume(path: &Path, replace_non_finite: bool) -> Result<Volume, Volu
             sidecar_path.display()
         )));
     }
+    // The same rule as for a NIfTI header's pixdim, and said the same way.
+    if let Some((_, problem)) = super::spacing_problem(sidecar.spacing) {
+        return Err(VolumeError::Format {
+            path: sidecar_path.clone(),
+            format: "raw-volume sidecar JSON",
+            message: format!("\"spacing\": {problem}"),
+        });
+    }
+    // Checked: three usize sides and the channel count can overflow even u128.
     let count = sidecar
         .dims
         .iter()
-        .map(|&d| d as u128)
-        .product::<u128>()
-        .checked_mul(sidecar.channels as u128);
+        .chain(std::iter::once(&sidecar.channels))
+        .try_fold(1u128, |n, &d| n.checked_mul(d as u128));
     let elem = sidecar.dtype.size();
     check_allocation(
         &format!(
@@ -169,10 +180,7 @@ pub fn read_volume(path: &Path, replace_non_finite: bool) -> Result<Volume, Volu
         count.and_then(|c| c.checked_mul(elem as u128 + 4)),
     )?;
     let count = count.expect("checked") as usize;
-    let mut file = std::fs::File::open(&data_path).map_err(|source| VolumeError::Open {
-        path: data_path.clone(),
-        source,
-    })?;
+    let mut file = super::open_regular(&data_path)?;
     let have = file.metadata().map(|m| m.len()).unwrap_or(0);
     let need = (count * elem) as u64;
     if have != need {

@@ -71,3 +71,69 @@ pub fn tempdir() -> TempDir {
     std::fs::create_dir_all(&dir).expect("create a temporary folder");
     TempDir(dir)
 }
+
+/// Writes `values` (x fastest, then y, z) as a 3D NIfTI file of their own datatype with the
+/// nifti crate's default header (unit spacing, no scaling); a name ending in `.gz` is
+/// compressed.
+pub fn write_nifti<T>(path: &Path, dims: [usize; 3], values: &[T])
+where
+    T: nifti::DataElement + bytemuck::Pod,
+{
+    use ndarray::ShapeBuilder;
+    let array = ndarray::Array3::from_shape_vec((dims[0], dims[1], dims[2]).f(), values.to_vec())
+        .expect("values cover the grid");
+    nifti::writer::WriterOptions::new(path)
+        .compress(path.extension().is_some_and(|e| e == "gz"))
+        .write_nifti(&array)
+        .expect("write a NIfTI file");
+}
+
+/// The values of a little-endian `.npy` file of 4-byte elements, read past its header.
+pub fn npy_values_4byte(path: &Path) -> Vec<[u8; 4]> {
+    let bytes = std::fs::read(path).expect("read the .npy file");
+    let header = u16::from_le_bytes([bytes[8], bytes[9]]) as usize;
+    bytes[10 + header..]
+        .chunks_exact(4)
+        .map(|c| c.try_into().expect("4 bytes"))
+        .collect()
+}
+
+/// Runs `export int32_3d.nii.gz --label-file LABELS --labels OUT`: the labels of a 5×5×5
+/// grid through the whole command line.
+pub fn export_labels(labels: &Path, out: &Path) -> Output {
+    run(&[
+        "export",
+        data("int32_3d.nii.gz").to_str().unwrap(),
+        "--label-file",
+        labels.to_str().unwrap(),
+        "--labels",
+        out.to_str().unwrap(),
+    ])
+}
+
+/// The hierarchy of a normalised phantom of `dims` and `channels` with `k` neighbours.
+pub fn phantom_hierarchy(
+    dims: [usize; 3],
+    channels: usize,
+    k: usize,
+) -> hsne_volume::dr::Hierarchy {
+    use hsne_volume::volume::{phantom, Normalisation};
+    let mut v = phantom::generate(&phantom::PhantomParams {
+        dims,
+        channels,
+        seed: 5,
+    })
+    .expect("a small phantom");
+    v.normalise(Normalisation::MinMax);
+    let mut p = hsne_volume::dr::HierarchyParams::default();
+    p.knn.k = k;
+    hsne_volume::dr::build_hierarchy(
+        v.attributes_slice(),
+        channels,
+        None,
+        &p,
+        &hsne_volume::dr::NoProgress,
+    )
+    .expect("a hierarchy")
+    .0
+}

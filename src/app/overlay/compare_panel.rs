@@ -30,7 +30,7 @@ pub fn compare_panel(
     let ctx = contexts.ctx_mut()?;
     let height = panel_height(ctx);
     egui::Window::new("comparison grid")
-        .default_pos([8.0, height - 140.0])
+        .default_pos([8.0, (height - 40.0).max(8.0)])
         .default_width(360.0)
         .default_open(false)
         .show(ctx, |ui| {

@@ -75,10 +75,12 @@ pub fn tf_panel(
     let level = p.renderer.level;
     let data = p.levels.get(level);
     let height = panel_height(ctx);
+    let width = ctx.content_rect().width();
+    // On the right, so that it and the view panel on the left leave the middle to the volume.
     egui::Window::new("transfer function")
-        .default_pos([8.0, 230.0])
+        .default_pos([(width - 380.0).max(8.0), 8.0])
         .default_width(360.0)
-        .max_height((height - 230.0).max(200.0))
+        .max_height((height - 40.0).max(200.0))
         .vscroll(true)
         .show(ctx, |ui| {
             let Some(data) = data.as_deref() else {

@@ -89,6 +89,51 @@ impl TsneParams {
         self.learning_rate.unwrap_or((n as f64 / 12.0).max(200.0))
     }
 
+    /// Refuses settings the optimisation cannot run with: a learning rate, exaggeration or
+    /// Barnes–Hut angle that is not a finite positive number (the angle may be 0, exact),
+    /// momenta outside [0, 1) (1 or more makes the steps grow without bound), a negative or
+    /// non-finite minimum gain, and iteration counts whose sum overflows. [`embed`] and
+    /// [`super::embedding::embed_level`] call it before any work.
+    pub fn validate(&self) -> Result<(), TsneError> {
+        let bad = |name: &'static str, value: f64, rule: &'static str| {
+            Err(TsneError::BadParameter { name, value, rule })
+        };
+        if let Some(lr) = self.learning_rate {
+            if !(lr.is_finite() && lr > 0.0) {
+                return bad("learning rate", lr, "a finite number above 0");
+            }
+        }
+        if !(self.exaggeration.is_finite() && self.exaggeration > 0.0) {
+            return bad("exaggeration", self.exaggeration, "a finite number above 0");
+        }
+        for (name, m) in [
+            ("exaggeration momentum", self.exaggeration_momentum),
+            ("momentum", self.momentum),
+        ] {
+            if !(0.0..1.0).contains(&m) {
+                return bad(name, m, "at least 0 and below 1");
+            }
+        }
+        if !(self.theta.is_finite() && self.theta >= 0.0) {
+            return bad("Barnes–Hut angle θ", self.theta, "a finite number ≥ 0");
+        }
+        if !(self.min_gain.is_finite() && self.min_gain >= 0.0) {
+            return bad("minimum gain", self.min_gain, "a finite number ≥ 0");
+        }
+        if self
+            .exaggeration_iterations
+            .checked_add(self.iterations)
+            .is_none()
+        {
+            return bad(
+                "iteration count",
+                self.exaggeration_iterations as f64 + self.iterations as f64,
+                "at most usize::MAX in all",
+            );
+        }
+        Ok(())
+    }
+
     /// The repulsion method used for `n` points.
     pub fn repulsion_for(&self, n: usize) -> Repulsion {
         match self.repulsion {
@@ -122,6 +167,12 @@ pub enum TsneError {
         /// Value.
         value: f32,
     },
+    /// An initial position is NaN or infinite.
+    #[error("initial position {point} is not finite")]
+    BadInitialisation {
+        /// The point.
+        point: usize,
+    },
     /// The hierarchy has no such level.
     #[error("level {level} does not exist: the hierarchy has levels 0 (flat) to {levels}")]
     NoSuchLevel {
@@ -130,9 +181,30 @@ pub enum TsneError {
         /// Highest level.
         levels: usize,
     },
-    /// A position became NaN or infinite (never expected; reported rather than returned).
-    #[error("the embedding became non-finite at iteration {0}")]
-    NonFinite(usize),
+    /// A parameter the optimisation cannot run with (see [`TsneParams::validate`]).
+    #[error("the t-SNE {name} is {value}; it must be {rule}")]
+    BadParameter {
+        /// Which parameter.
+        name: &'static str,
+        /// Its value.
+        value: f64,
+        /// What it must be.
+        rule: &'static str,
+    },
+    /// The flat baseline's affinities could not be calibrated.
+    #[error("the flat t-SNE affinities: {0}")]
+    Calibration(#[from] markov::CalibrationError),
+    /// The optimisation diverged (typically a learning rate far too large): positions became
+    /// NaN or infinite, or spread beyond `DIVERGED_SPREAD` (6.7e7), where every similarity
+    /// has vanished. Checked after every iteration, in release builds too.
+    #[error(
+        "the t-SNE optimisation diverged by iteration {iteration}: the positions became NaN, \
+         infinite or so far apart that every similarity vanished (try a smaller learning rate)"
+    )]
+    Diverged {
+        /// Iterations done when it was noticed.
+        iteration: usize,
+    },
 }
 
 /// A 2D embedding and how it was reached.
@@ -192,9 +264,9 @@ pub fn affinities_from_transition(t: &Csr) -> Csr {
 
 /// The flat baseline's P over all voxels: Gaussian rows over the kNN graph calibrated to
 /// `perplexity` (the thesis compares with perplexity 30), symmetrised and normalised.
-pub fn affinities_from_knn(graph: &KnnGraph, perplexity: f64) -> Csr {
-    let (t, _) = markov::transition_matrix(graph, perplexity);
-    affinities_from_transition(&t)
+pub fn affinities_from_knn(graph: &KnnGraph, perplexity: f64) -> Result<Csr, TsneError> {
+    let (t, _) = markov::transition_matrix(graph, perplexity)?;
+    Ok(affinities_from_transition(&t))
 }
 
 fn check(p: &Csr, init: &[[f32; 2]]) -> Result<(), TsneError> {
@@ -204,6 +276,12 @@ fn check(p: &Csr, init: &[[f32; 2]]) -> Result<(), TsneError> {
             cols: p.ncols,
             points: init.len(),
         });
+    }
+    if let Some(point) = init
+        .iter()
+        .position(|p| !(p[0].is_finite() && p[1].is_finite()))
+    {
+        return Err(TsneError::BadInitialisation { point });
     }
     for r in 0..p.nrows() {
         let (cs, vs) = p.row(r);
@@ -267,7 +345,24 @@ fn kl_divergence(p: &Csr, y: &[[f64; 2]], z: f64) -> f64 {
             acc
         })
         .collect();
-    per_row.iter().sum::<f64>().max(0.0)
+    // Not clamped at 0: with exact Z this is ≥ 0 (Gibbs), but Z comes from the approximate
+    // repulsion (about 1 % relative error at the defaults), so a near-perfect embedding may
+    // come out slightly negative, by about ln(1 − that error). It is reported as it is.
+    per_row.iter().sum::<f64>()
+}
+
+/// Spread (RMS distance from the centre) above which an embedding has diverged: at d² = 1/ε
+/// the 1 in the Student-t kernel 1 / (1 + d²) is down to the last bit of f64, the kernel has
+/// lost its unit scale (a sane embedding of 10⁷ points spans about 10³). A learning rate far too large throws the points
+/// there in one step; they stay finite but frozen and meaningless.
+const DIVERGED_SPREAD: f64 = 6.7e7; // ≈ 1 / √ε(f64)
+
+/// True when positions with this mean and mean squared norm are NaN, infinite or spread
+/// beyond [`DIVERGED_SPREAD`] (checked every iteration, in release builds too: O(N)).
+fn diverged(mean: [f64; 2], mean_square: f64) -> bool {
+    let variance = mean_square - mean[0] * mean[0] - mean[1] * mean[1];
+    !(mean[0].is_finite() && mean[1].is_finite() && variance.is_finite())
+        || variance > DIVERGED_SPREAD * DIVERGED_SPREAD
 }
 
 fn sign(x: f64) -> i8 {
@@ -294,6 +389,7 @@ pub fn embed(
     name: &str,
     progress: &dyn Progress,
 ) -> Result<Embedding, TsneError> {
+    params.validate()?;
     check(p, init)?;
     let n = init.len();
     let method = params.repulsion_for(n);
@@ -344,17 +440,17 @@ pub fn embed(
                     }
                 });
             // Re-centre in a fixed order so the result does not depend on the thread count.
-            let mean = y
-                .iter()
-                .fold([0.0f64; 2], |m, p| [m[0] + p[0], m[1] + p[1]]);
-            let mean = [mean[0] / n as f64, mean[1] / n as f64];
+            let [sx, sy, squares] = y.iter().fold([0.0f64; 3], |m, p| {
+                [m[0] + p[0], m[1] + p[1], m[2] + p[0] * p[0] + p[1] * p[1]]
+            });
+            let mean = [sx / n as f64, sy / n as f64];
+            if diverged(mean, squares / n as f64) {
+                return Err(TsneError::Diverged { iteration: it + 1 });
+            }
             y.par_iter_mut().for_each(|p| {
                 p[0] -= mean[0];
                 p[1] -= mean[1];
             });
-            if cfg!(debug_assertions) && y.iter().any(|p| !(p[0].is_finite() && p[1].is_finite())) {
-                return Err(TsneError::NonFinite(it + 1));
-            }
             progress.advance(1);
         }
         progress.finish();
@@ -364,7 +460,7 @@ pub fn embed(
         .iter()
         .any(|p| !(p[0].is_finite() && p[1].is_finite()))
     {
-        return Err(TsneError::NonFinite(total));
+        return Err(TsneError::Diverged { iteration: total });
     }
     Ok(Embedding {
         positions,
@@ -442,8 +538,28 @@ mod tests {
                 gap > 2.0 * spread,
                 "{repulsion:?}: gap {gap}, spread {spread}"
             );
-            assert!(e.kl_divergence.is_finite() && e.kl_divergence >= 0.0);
+            // Not clamped: Z's error (< 1 %, next test) may move it below 0 by ln 0.99.
+            assert!(
+                e.kl_divergence.is_finite() && e.kl_divergence >= 0.99f64.ln(),
+                "{repulsion:?}: KL {}",
+                e.kl_divergence
+            );
         }
+    }
+
+    #[test]
+    fn kl_divergence_is_reported_as_it_is_even_when_negative() {
+        // Two points: P = Q = ½ each way with the exact Z = 2 q̃, so KL = 0. A Z that is 1 %
+        // too small (the size of the approximate repulsion's error) makes every q 1 % too
+        // large and the estimate ln 0.99 < 0: reported, not clamped to 0.
+        let p = Csr::from_rows(vec![vec![(1, 0.5)], vec![(0, 0.5)]], 2);
+        let y = [[0.0, 0.0], [0.3, -0.4]];
+        let exact_z = 2.0 / (1.0 + 0.25);
+        let kl = kl_divergence(&p, &y, exact_z);
+        assert!(kl.abs() < 1e-12, "exact Z: {kl}");
+        let kl = kl_divergence(&p, &y, exact_z * 0.99);
+        assert!((kl - 0.99f64.ln()).abs() < 1e-12, "Z 1 % low: {kl}");
+        assert!(kl < 0.0);
     }
 
     #[test]

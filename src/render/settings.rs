@@ -1,0 +1,131 @@
+//! Frame settings and their bounds, shared by the CPU renderer and the viewer's GPU one: the
+//! step and its limits, the ray parameter of each sample, and the step-corrected opacity.
+
+use super::RenderError;
+use crate::tf::Rgba;
+
+/// The default step, in voxels (the thesis setting).
+pub const DEFAULT_STEP: f32 = 0.5;
+/// Rays stop once their accumulated opacity reaches this.
+pub const DEFAULT_EARLY_TERMINATION: f32 = 0.99;
+/// Largest image side.
+pub const MAX_IMAGE_SIDE: u32 = 16384;
+/// Smallest step, in voxels: below it a ray takes thousands of samples per voxel, and a step
+/// near 0 would take effectively forever.
+pub const MIN_STEP: f32 = 1e-3;
+/// Most samples one ray may take (2²⁴): the longest path through the box divided by the step
+/// must stay below it, so every frame is bounded. The GPU caps its rays at the same count.
+pub const MAX_SAMPLES_PER_RAY: u64 = 1 << 24;
+
+/// The `k`-th sample's ray parameter, `t0 + (k + ½)·step`, computed in f64 so that it keeps
+/// advancing past 2²⁴ samples, where `k as f32` would stop changing.
+#[inline]
+pub fn sample_t(t0: f32, k: u64, step: f32) -> f32 {
+    (t0 as f64 + (k as f64 + 0.5) * step as f64) as f32
+}
+
+/// Checks `step` against the bounds every renderer shares: finite, at least [`MIN_STEP`], and
+/// at most [`MAX_SAMPLES_PER_RAY`] samples along the longest path through a `dims` box.
+pub fn check_step(step: f32, dims: [usize; 3]) -> Result<(), String> {
+    if !(step.is_finite() && step >= MIN_STEP) {
+        return Err(format!(
+            "step {step} voxels (must be finite and at least {MIN_STEP})"
+        ));
+    }
+    let diagonal = dims
+        .iter()
+        .map(|&d| (d as f64 + 1.0).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    let samples = (diagonal / step as f64).ceil();
+    if samples > MAX_SAMPLES_PER_RAY as f64 {
+        return Err(format!(
+            "step {step} voxels would take up to {samples:.0} samples per ray through this \
+             {}×{}×{} volume (at most {MAX_SAMPLES_PER_RAY}); use a step of at least {:.4}",
+            dims[0],
+            dims[1],
+            dims[2],
+            diagonal / MAX_SAMPLES_PER_RAY as f64
+        ));
+    }
+    Ok(())
+}
+
+/// Frame settings besides camera and mode.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct RenderSettings {
+    /// Image width in pixels.
+    pub width: u32,
+    /// Image height in pixels.
+    pub height: u32,
+    /// Step between samples in voxels, at least [`MIN_STEP`].
+    pub step: f32,
+    /// Accumulated opacity at which a ray stops, in (0, 1]; 1.0 never stops a ray early.
+    pub early_termination: f32,
+    /// RGB behind the volume.
+    pub background: [f32; 3],
+    /// Keep the landmark (full mode) or voxel (nearest-voxel mode) of every composited sample,
+    /// for [`super::metrics::sample_agreement`].
+    pub record_samples: bool,
+}
+
+impl Default for RenderSettings {
+    fn default() -> Self {
+        Self {
+            width: 512,
+            height: 512,
+            step: DEFAULT_STEP,
+            early_termination: DEFAULT_EARLY_TERMINATION,
+            background: [0.0; 3],
+            record_samples: false,
+        }
+    }
+}
+
+/// Straight RGBA → premultiplied RGBA with the opacity corrected for a step of `step` voxels;
+/// non-finite values count as 0 and everything is clamped to [0, 1].
+pub fn corrected(c: Rgba, step: f32) -> [f32; 4] {
+    let clean = |x: f32| {
+        if x.is_finite() {
+            x.clamp(0.0, 1.0)
+        } else {
+            0.0
+        }
+    };
+    let a = clean(c[3]);
+    // 1 − (1 − a)^Δs as −expm1(Δs·ln(1 − a)): exact for tiny a and Δs, where 1 − a rounds to
+    // 1 in f32 and the power form gives 0.
+    let a = if step == 1.0 {
+        a
+    } else {
+        -(step as f64 * (-(a as f64)).ln_1p()).exp_m1() as f32
+    };
+    [clean(c[0]) * a, clean(c[1]) * a, clean(c[2]) * a, a]
+}
+
+/// Fails with [`RenderError::BadSettings`] when a frame setting is out of range.
+pub(super) fn check_settings(s: &RenderSettings) -> Result<(), RenderError> {
+    let bad = |why: String| Err(RenderError::BadSettings(why));
+    if s.width == 0 || s.height == 0 || s.width > MAX_IMAGE_SIDE || s.height > MAX_IMAGE_SIDE {
+        return bad(format!(
+            "image size {}×{} (each side must be 1..={MAX_IMAGE_SIDE})",
+            s.width, s.height
+        ));
+    }
+    if !(s.step.is_finite() && s.step >= MIN_STEP) {
+        return bad(format!(
+            "step {} (must be finite and at least {MIN_STEP} voxels)",
+            s.step
+        ));
+    }
+    if !(s.early_termination > 0.0 && s.early_termination.is_finite()) {
+        return bad(format!(
+            "early termination {} (must be in (0, 1]; 1 disables it)",
+            s.early_termination
+        ));
+    }
+    if s.background.iter().any(|c| !c.is_finite()) {
+        return bad("background colour must be finite".into());
+    }
+    Ok(())
+}
