@@ -113,6 +113,17 @@ fn run_viewer(args: &[&str]) -> Option<std::process::Output> {
     Some(out)
 }
 
+/// Whether a pixel differs from the viewer's default clear colour (a near-black grey): the
+/// volume, or the overlay, is drawn there.
+fn far_from_background(p: &image::Rgb<u8>) -> bool {
+    let background = image::Rgb([16u8, 16, 20]);
+    p.0.iter()
+        .zip(background.0)
+        .map(|(a, b)| (*a as i32 - b as i32).abs())
+        .sum::<i32>()
+        > 40
+}
+
 fn screenshot_pixels(path: &Path) -> image::RgbImage {
     image::open(path)
         .expect("screenshot is a readable PNG")
@@ -146,15 +157,7 @@ fn viewer_window_screenshot_shows_the_volume() {
         img.width(),
         img.height()
     );
-    // The clear colour is a near-black grey; the volume is drawn in the ramp's colours.
-    let background = image::Rgb([16u8, 16, 20]);
-    let far = |p: &image::Rgb<u8>| {
-        p.0.iter()
-            .zip(background.0)
-            .map(|(a, b)| (*a as i32 - b as i32).abs())
-            .sum::<i32>()
-            > 40
-    };
+    let far = far_from_background;
     let drawn = img.pixels().filter(|p| far(p)).count() as f64 / img.pixels().len() as f64;
     let mut colours: Vec<[u8; 3]> = img.pixels().map(|p| p.0).collect();
     colours.sort_unstable();
@@ -484,4 +487,48 @@ fn scripted_drill_down_and_back() {
         pu > 45.0,
         "backing up did not restore the level's picture ({pu:.1} dB)"
     );
+}
+
+/// Unlabelled data (the phantom's attributes as a NIfTI written by `hsne-volume phantom`,
+/// without its label file) opens in 2D-position mode with the default colours: every
+/// landmark by its place in the embedding. The volume shows, the corners stay background.
+#[test]
+fn unlabelled_data_opens_in_position_mode_with_the_embedding_colours() {
+    let dir = common::tempdir();
+    let data = common::write_phantom_attributes(dir.path(), "24,24,24", "8");
+    let cache = dir.path().join("cache");
+    let shot = dir.path().join("unlabelled.png");
+    let Some(_) = run_viewer(&[
+        "view",
+        data.to_str().unwrap(),
+        "--levels",
+        "2",
+        "--cache",
+        cache.to_str().unwrap(),
+        "--mode",
+        "position",
+        "--overlay",
+        "false",
+        "--size",
+        "160x120",
+        "--frames",
+        "6",
+        "--screenshot",
+        shot.to_str().unwrap(),
+    ]) else {
+        return;
+    };
+    let img = screenshot_pixels(&shot);
+    let far = far_from_background;
+    let drawn = img.pixels().filter(|p| far(p)).count() as f64 / img.pixels().len() as f64;
+    eprintln!(
+        "unlabelled position mode: {:.1} % of pixels drawn",
+        drawn * 100.0
+    );
+    assert!(
+        drawn > 0.05,
+        "only {:.1} % of pixels show the volume",
+        drawn * 100.0
+    );
+    assert!(!far(img.get_pixel(0, 0)) && !far(img.get_pixel(img.width() - 1, img.height() - 1)));
 }

@@ -43,10 +43,11 @@ pub struct CompareArgs {
     /// Nearest-landmark backend of full mode (every cell's PSNR is against `exact`).
     #[arg(long, value_enum, default_value_t = NnArg::Cell)]
     nn: NnArg,
-    /// Transfer function: `labels` (per ground-truth class; needs labelled data), or a JSON
-    /// preset painted on the embedding of --tf-level and carried to the other levels through
-    /// original voxels.
-    #[arg(long, default_value = "labels")]
+    /// Transfer function: `auto` (the labels TF on labelled data, else every landmark coloured
+    /// by its place in its level's embedding, background transparent), `labels` (per
+    /// ground-truth class; needs labelled data), or a JSON preset painted on the embedding of
+    /// --tf-level and carried to the other levels through original voxels.
+    #[arg(long, default_value = "auto")]
     tf: String,
     /// Level the --tf preset was painted on (default: the first compared level).
     #[arg(long)]
@@ -124,7 +125,7 @@ pub fn run(args: &CompareArgs) -> Result<()> {
 
     // A preset is painted on one level; the others get its colours through original voxels.
     let source = match args.tf.as_str() {
-        "labels" => None,
+        "labels" | "auto" => None,
         file => {
             let tf = Preset::load(Path::new(file))?.transfer_function();
             tf.validate()?;
@@ -153,10 +154,15 @@ pub fn run(args: &CompareArgs) -> Result<()> {
             LevelMaps::for_level(&volume, levels, level, DEFAULT_THRESHOLD, DEFAULT_GRAPH_K)?;
         let original = maps.landmarks.original_voxel();
         let landmark_colours = match &source {
+            // Each level's own default colours: the labels TF, or on unlabelled data the
+            // embedding colour map.
+            None if args.tf == "auto" => {
+                crate::pipeline::level::default_colours(&volume, &embedding, original)?
+            }
             None => {
                 let labels = volume.labels().context(
                     "--tf labels needs labelled data (the phantom, or --label-file); give --tf \
-                     FILE",
+                     auto or FILE",
                 )?;
                 LabelTf::for_labels(labels).landmark_colours(labels, original)?
             }

@@ -97,10 +97,13 @@ pub struct RenderArgs {
     /// Nearest-landmark backend of full mode.
     #[arg(long, value_enum, default_value_t = NnArg::Cell)]
     nn: NnArg,
-    /// Transfer function: `labels` (one colour per ground-truth class of the landmarks' own
-    /// voxels; needs labelled data), `empty` (nothing visible: the thesis's timing setting), or
-    /// a JSON preset file painted on this level's embedding.
-    #[arg(long, default_value = "labels")]
+    /// Transfer function: `auto` (`labels` on labelled data, else `embedding`), `labels` (one
+    /// colour per ground-truth class of the landmarks' own voxels; needs labelled data),
+    /// `embedding` (every landmark coloured by its place in the embedding, at low opacity; the
+    /// background — voxels with every attribute at its channel's minimum — transparent),
+    /// `empty` (nothing visible: the thesis's timing setting), or a JSON preset file painted on
+    /// this level's embedding.
+    #[arg(long, default_value = "auto")]
     tf: String,
     /// Image size, WIDTHxHEIGHT.
     #[arg(long, default_value = "512x512", value_parser = super::data::parse_size)]
@@ -180,9 +183,36 @@ fn colouring(
     let bounds = Bounds::of_points(embedding).context("the embedding has no extent")?;
     let r = args.raster;
     Ok(match args.tf.as_str() {
+        "auto" | "embedding" => {
+            if args.tf == "embedding" && volume.labels().is_some() {
+                // Asked for explicitly: the embedding colour map even on labelled data.
+                let background = crate::tf::unlabelled::background_voxels(
+                    volume.attributes_slice(),
+                    volume.channel_count(),
+                );
+                let landmark_colours = crate::tf::unlabelled::embedding_colours(
+                    embedding,
+                    original_voxel,
+                    &background,
+                )?;
+                let raster = LabelTf::raster(embedding, &landmark_colours, r)?;
+                return Ok(Colouring {
+                    landmark_colours,
+                    raster,
+                });
+            }
+            let landmark_colours =
+                crate::pipeline::level::default_colours(volume, embedding, original_voxel)?;
+            let raster = LabelTf::raster(embedding, &landmark_colours, r)?;
+            Colouring {
+                landmark_colours,
+                raster,
+            }
+        }
         "labels" => {
             let labels = volume.labels().context(
-                "--tf labels needs labelled data (the phantom, or --label-file); give --tf FILE",
+                "--tf labels needs labelled data (the phantom, or --label-file); give --tf \
+                 auto, embedding or FILE",
             )?;
             let tf = LabelTf::for_labels(labels);
             let landmark_colours = tf.landmark_colours(labels, original_voxel)?;
@@ -366,7 +396,7 @@ pub fn run(args: &RenderArgs) -> Result<()> {
     }
     // The ground-truth frame costs a whole render: only for the JSON summary that shows it.
     let truth = match volume.labels() {
-        Some(labels) if args.json && args.tf == "labels" => {
+        Some(labels) if args.json && (args.tf == "labels" || args.tf == "auto") => {
             let gt = ground_truth(&volume, &camera, &LabelTf::for_labels(labels), &settings)?;
             Some(psnr(&gt.image, &frame.image)?)
         }

@@ -13,6 +13,7 @@ use crate::dr::tsne::TsneParams;
 use crate::dr::Progress;
 use crate::mapping::{LevelMaps, PositionRule, DEFAULT_GRAPH_K};
 use crate::tf::labels::LabelTf;
+use crate::tf::unlabelled;
 use crate::tf::{Rgba, TfRaster};
 use crate::volume::Volume;
 use std::sync::{Arc, OnceLock};
@@ -35,8 +36,8 @@ pub struct PreparedLevel {
 }
 
 /// Prepares landmark level `level` of `loaded` (the hierarchy of `volume`): its embedding
-/// (cached), its maps, the labels TF's colours and a raster of `raster_side`² texels, as
-/// `hsne-volume render --tf labels` colours it.
+/// (cached), its maps, its [`default_colours`] and a raster of `raster_side`² texels, as
+/// `hsne-volume render --tf auto` colours it.
 pub fn prepare_level(
     volume: &Volume,
     loaded: &Loaded,
@@ -61,9 +62,7 @@ pub fn prepare_level(
         false,
         progress,
     )?;
-    let labels = volume.labels().ok_or(PipelineError::NoLabels)?;
-    let landmark_colours =
-        LabelTf::for_labels(labels).landmark_colours(labels, maps.landmarks.original_voxel())?;
+    let landmark_colours = default_colours(volume, &embedding, maps.landmarks.original_voxel())?;
     // The same raster as `hsne-volume render --tf labels`.
     let raster = LabelTf::raster(&embedding, &landmark_colours, raster_side)?;
     let voxel_positions = maps.positions(&embedding, PositionRule::MaxInfluence)?;
@@ -74,6 +73,23 @@ pub fn prepare_level(
         raster,
         embedding,
         weights: levels[level - 1].weights.clone(),
+    })
+}
+
+/// The colours a level opens with: the labels TF on labelled data, else every landmark by its
+/// place in the embedding with the background transparent ([`crate::tf::unlabelled`]).
+pub fn default_colours(
+    volume: &Volume,
+    embedding: &[[f32; 2]],
+    original_voxel: &[u32],
+) -> Result<Vec<Rgba>, PipelineError> {
+    Ok(match volume.labels() {
+        Some(labels) => LabelTf::for_labels(labels).landmark_colours(labels, original_voxel)?,
+        None => {
+            let background =
+                unlabelled::background_voxels(volume.attributes_slice(), volume.channel_count());
+            unlabelled::embedding_colours(embedding, original_voxel, &background)?
+        }
     })
 }
 
@@ -102,20 +118,13 @@ pub struct HierarchyLevels {
 
 impl HierarchyLevels {
     /// Levels of `loaded` (the hierarchy of `volume`), embedded with `tsne`, with TF rasters
-    /// of `raster_side`² texels. The labels TF needs labelled data.
+    /// of `raster_side`² texels, opened with [`default_colours`].
     pub fn new(
         volume: Arc<Volume>,
         loaded: Loaded,
         tsne: TsneParams,
         raster_side: usize,
     ) -> Result<Self, PipelineError> {
-        if volume.labels().is_none() {
-            return Err(PipelineError::Unavailable(
-                "the viewer colours levels with the labels TF, which needs labelled data (the \
-                 phantom, or --label-file)"
-                    .into(),
-            ));
-        }
         Ok(Self {
             volume,
             loaded,

@@ -18,6 +18,7 @@ mod error;
 pub mod labels;
 pub mod preset;
 pub mod raster;
+pub mod unlabelled;
 
 pub use error::TfError;
 pub use raster::{Bounds, RasterFilter, TfRaster};

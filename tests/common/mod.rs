@@ -137,3 +137,23 @@ pub fn phantom_hierarchy(
     .expect("a hierarchy")
     .0
 }
+
+/// Writes the phantom (`dims`, `channels`) as NIfTI into `dir` with `hsne-volume phantom` and
+/// returns its attribute file, which carries no labels.
+pub fn write_phantom_attributes(dir: &Path, dims: &str, channels: &str) -> PathBuf {
+    let out = run(&[
+        "phantom",
+        "--out",
+        dir.to_str().unwrap(),
+        "--dims",
+        dims,
+        "--channels",
+        channels,
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    dir.join("phantom_attributes.nii.gz")
+}

@@ -28,9 +28,10 @@ pub fn compare_panel(
         return Ok(());
     }
     let ctx = contexts.ctx_mut()?;
-    let height = panel_height(ctx);
+    // Pinned to the bottom left, below the view panel, clear of the volume's middle.
     egui::Window::new("comparison grid")
-        .default_pos([8.0, (height - 40.0).max(8.0)])
+        .anchor(egui::Align2::LEFT_BOTTOM, [8.0, -8.0])
+        .max_height(panel_height(ctx))
         .default_width(360.0)
         .default_open(false)
         .show(ctx, |ui| {
