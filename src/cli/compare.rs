@@ -17,7 +17,7 @@ use crate::tf::carry::{carry_tf, SourceMap};
 use crate::tf::labels::LabelTf;
 use crate::tf::preset::Preset;
 use crate::tf::{RasterFilter, Rgba, TfRaster};
-use anyhow::{bail, Context, Result};
+use anyhow::{bail, Result};
 use std::path::{Path, PathBuf};
 
 /// Arguments of `compare`.
@@ -143,6 +143,13 @@ pub fn run(args: &CompareArgs) -> Result<()> {
         }
     };
 
+    if args.tf == "labels" && volume.labels().is_none() {
+        bail!("--tf labels needs labelled data (the phantom, or --label-file); give --tf auto or FILE");
+    }
+    // Worked out once for every level: the labels TF, or the embedding colour map.
+    let defaults = source
+        .is_none()
+        .then(|| crate::pipeline::DefaultColours::of(&volume));
     let mut cells = Vec::new();
     let mut summary = Vec::new();
     for &level in &compare_levels {
@@ -156,16 +163,10 @@ pub fn run(args: &CompareArgs) -> Result<()> {
         let landmark_colours = match &source {
             // Each level's own default colours: the labels TF, or on unlabelled data the
             // embedding colour map.
-            None if args.tf == "auto" => {
-                crate::pipeline::level::default_colours(&volume, &embedding, original)?
-            }
-            None => {
-                let labels = volume.labels().context(
-                    "--tf labels needs labelled data (the phantom, or --label-file); give --tf \
-                     auto or FILE",
-                )?;
-                LabelTf::for_labels(labels).landmark_colours(labels, original)?
-            }
+            None => defaults
+                .as_ref()
+                .expect("made when there is no preset")
+                .landmark_colours(&volume, &embedding, original)?,
             Some((tf, src_embedding, src_map)) => {
                 carry_tf(tf, src_embedding, SourceMap::Landmarks(src_map), original)?
             }

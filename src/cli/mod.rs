@@ -393,7 +393,7 @@ fn view(args: ViewArgs) -> Result<()> {
             loaded,
             args.tsne.params(seed),
             crate::tf::raster::DEFAULT_RESOLUTION,
-        )?))
+        )))
     };
     crate::app::run(
         volume,

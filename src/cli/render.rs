@@ -10,7 +10,7 @@ use crate::mapping::{
     DEFAULT_GRAPH_K,
 };
 use crate::pipeline::backend::parse_beam;
-use crate::pipeline::{Backend, PreparedBackend};
+use crate::pipeline::{Backend, DefaultColours, PreparedBackend};
 use crate::render::metrics::{differing_pixel_share, ground_truth, psnr, sample_agreement};
 use crate::render::{render, Camera, Frame, Mode, RenderSettings};
 use crate::tf::labels::LabelTf;
@@ -184,25 +184,12 @@ fn colouring(
     let r = args.raster;
     Ok(match args.tf.as_str() {
         "auto" | "embedding" => {
-            if args.tf == "embedding" && volume.labels().is_some() {
-                // Asked for explicitly: the embedding colour map even on labelled data.
-                let background = crate::tf::unlabelled::background_voxels(
-                    volume.attributes_slice(),
-                    volume.channel_count(),
-                );
-                let landmark_colours = crate::tf::unlabelled::embedding_colours(
-                    embedding,
-                    original_voxel,
-                    &background,
-                )?;
-                let raster = LabelTf::raster(embedding, &landmark_colours, r)?;
-                return Ok(Colouring {
-                    landmark_colours,
-                    raster,
-                });
-            }
-            let landmark_colours =
-                crate::pipeline::level::default_colours(volume, embedding, original_voxel)?;
+            let colours = if args.tf == "auto" {
+                DefaultColours::of(volume)
+            } else {
+                DefaultColours::embedding(volume)
+            };
+            let landmark_colours = colours.landmark_colours(volume, embedding, original_voxel)?;
             let raster = LabelTf::raster(embedding, &landmark_colours, r)?;
             Colouring {
                 landmark_colours,

@@ -42,13 +42,11 @@ pub fn check_beam(beam: usize) -> Result<usize, String> {
 
 /// Parses a `--cell-beam` value: 1..=[`MAX_BEAM`].
 pub fn parse_beam(text: &str) -> Result<usize, String> {
-    match text.trim().parse::<usize>() {
-        Ok(b) => check_beam(b)
-            .map_err(|_| format!("expected a list length from 1 to {MAX_BEAM}, got {text:?}")),
-        Err(_) => Err(format!(
-            "expected a list length from 1 to {MAX_BEAM}, got {text:?}"
-        )),
-    }
+    text.trim()
+        .parse::<usize>()
+        .ok()
+        .and_then(|b| check_beam(b).ok())
+        .ok_or_else(|| format!("expected a list length from 1 to {MAX_BEAM}, got {text:?}"))
 }
 
 impl Backend {

@@ -36,13 +36,14 @@ pub struct PreparedLevel {
 }
 
 /// Prepares landmark level `level` of `loaded` (the hierarchy of `volume`): its embedding
-/// (cached), its maps, its [`default_colours`] and a raster of `raster_side`² texels, as
+/// (cached), its maps, its `colours` and a raster of `raster_side`² texels, as
 /// `hsne-volume render --tf auto` colours it.
 pub fn prepare_level(
     volume: &Volume,
     loaded: &Loaded,
     level: usize,
     tsne: &TsneParams,
+    colours: &DefaultColours,
     raster_side: usize,
     progress: &dyn Progress,
 ) -> Result<PreparedLevel, PipelineError> {
@@ -62,8 +63,9 @@ pub fn prepare_level(
         false,
         progress,
     )?;
-    let landmark_colours = default_colours(volume, &embedding, maps.landmarks.original_voxel())?;
-    // The same raster as `hsne-volume render --tf labels`.
+    let landmark_colours =
+        colours.landmark_colours(volume, &embedding, maps.landmarks.original_voxel())?;
+    // The same raster as `hsne-volume render --tf auto`.
     let raster = LabelTf::raster(&embedding, &landmark_colours, raster_side)?;
     let voxel_positions = maps.positions(&embedding, PositionRule::MaxInfluence)?;
     Ok(PreparedLevel {
@@ -76,21 +78,50 @@ pub fn prepare_level(
     })
 }
 
-/// The colours a level opens with: the labels TF on labelled data, else every landmark by its
-/// place in the embedding with the background transparent ([`crate::tf::unlabelled`]).
-pub fn default_colours(
-    volume: &Volume,
-    embedding: &[[f32; 2]],
-    original_voxel: &[u32],
-) -> Result<Vec<Rgba>, PipelineError> {
-    Ok(match volume.labels() {
-        Some(labels) => LabelTf::for_labels(labels).landmark_colours(labels, original_voxel)?,
-        None => {
-            let background =
-                unlabelled::background_voxels(volume.attributes_slice(), volume.channel_count());
-            unlabelled::embedding_colours(embedding, original_voxel, &background)?
+/// The colours levels open with, worked out once per volume: the labels TF on labelled data,
+/// else every landmark by its place in the embedding with the background transparent
+/// ([`crate::tf::unlabelled`]).
+pub enum DefaultColours {
+    /// The labels TF of the volume's labels.
+    Labels(LabelTf),
+    /// The embedding colour map, with these voxels background.
+    Embedding(Vec<bool>),
+}
+
+impl DefaultColours {
+    /// The labels TF when `volume` has labels, else the embedding colour map.
+    pub fn of(volume: &Volume) -> Self {
+        match volume.labels() {
+            Some(labels) => Self::Labels(LabelTf::for_labels(labels)),
+            None => Self::embedding(volume),
         }
-    })
+    }
+
+    /// The embedding colour map, labels or not.
+    pub fn embedding(volume: &Volume) -> Self {
+        Self::Embedding(unlabelled::background_voxels(
+            volume.attributes_slice(),
+            volume.channel_count(),
+        ))
+    }
+
+    /// The colours of a level's landmarks (`original_voxel`, at `embedding`) of `volume`.
+    pub fn landmark_colours(
+        &self,
+        volume: &Volume,
+        embedding: &[[f32; 2]],
+        original_voxel: &[u32],
+    ) -> Result<Vec<Rgba>, PipelineError> {
+        Ok(match self {
+            Self::Labels(tf) => {
+                let labels = volume.labels().ok_or(PipelineError::NoLabels)?;
+                tf.landmark_colours(labels, original_voxel)?
+            }
+            Self::Embedding(background) => {
+                unlabelled::embedding_colours(embedding, original_voxel, background)?
+            }
+        })
+    }
 }
 
 /// Builds [`PreparedLevel`]s on request (the viewer does not know where hierarchies come from).
@@ -114,23 +145,20 @@ pub struct HierarchyLevels {
     loaded: Loaded,
     tsne: TsneParams,
     raster_side: usize,
+    colours: DefaultColours,
 }
 
 impl HierarchyLevels {
     /// Levels of `loaded` (the hierarchy of `volume`), embedded with `tsne`, with TF rasters
-    /// of `raster_side`² texels, opened with [`default_colours`].
-    pub fn new(
-        volume: Arc<Volume>,
-        loaded: Loaded,
-        tsne: TsneParams,
-        raster_side: usize,
-    ) -> Result<Self, PipelineError> {
-        Ok(Self {
+    /// of `raster_side`² texels, opened with the volume's [`DefaultColours`].
+    pub fn new(volume: Arc<Volume>, loaded: Loaded, tsne: TsneParams, raster_side: usize) -> Self {
+        Self {
+            colours: DefaultColours::of(&volume),
             volume,
             loaded,
             tsne,
             raster_side,
-        })
+        }
     }
 
     /// The hierarchy and where it came from.
@@ -150,6 +178,7 @@ impl LevelSource for HierarchyLevels {
             &self.loaded,
             level,
             &self.tsne,
+            &self.colours,
             self.raster_side,
             progress,
         )
@@ -210,7 +239,7 @@ impl LazyHierarchyLevels {
     fn levels(&self) -> Result<&HierarchyLevels, PipelineError> {
         let inner = self.inner.get_or_init(|| {
             (self.load)()
-                .and_then(|loaded| {
+                .map(|loaded| {
                     HierarchyLevels::new(self.volume.clone(), loaded, self.tsne, self.raster_side)
                 })
                 .map_err(|e| super::error_chain(&e))

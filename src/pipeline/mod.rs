@@ -23,7 +23,7 @@ pub mod store;
 pub use backend::{Backend, PreparedBackend};
 pub use embedding::{load_or_embed, LoadedEmbedding};
 pub use hierarchy::{load_or_build, Loaded};
-pub use level::{prepare_level, LevelSource, PreparedLevel};
+pub use level::{prepare_level, DefaultColours, LevelSource, PreparedLevel};
 pub use store::Store;
 
 use crate::dr::cache::CacheError;
