@@ -42,6 +42,10 @@ struct VolumeParams {
     raster_bounds: vec4<f32>,
     // TF raster texels: width, height
     raster_size: vec4<u32>,
+    // xyz: lowest corner of the foreground's box in voxel coordinates (masked volumes)
+    foreground_lo: vec4<f32>,
+    // xyz: highest corner of it
+    foreground_hi: vec4<f32>,
 }
 
 @group(#{MATERIAL_BIND_GROUP}) @binding(0) var<uniform> params: VolumeParams;
@@ -67,13 +71,22 @@ struct VolumeParams {
 @group(#{MATERIAL_BIND_GROUP}) @binding(5) var<storage, read> landmark_graph: array<u32>;
 #endif
 
+#ifdef MASKED
+// Per grid voxel: its attribute row, NO_ID outside the mask (Foreground::row_table).
+@group(#{MATERIAL_BIND_GROUP}) @binding(6) var<storage, read> voxel_rows: array<u32>;
+#endif
+
 const NO_ID: u32 = 0xffffffffu;
 
 // The eight voxels around a sample and their trilinear weights (VoxelGrid::context):
-// corner c has bit 0 = +x, bit 1 = +y, bit 2 = +z.
+// corner c has bit 0 = +x, bit 1 = +y, bit 2 = +z. `corners` index the attribute rows
+// (voxel_data), `voxels` the grid (voxel_ids); they differ only in a masked volume.
 struct Cell {
     corners: array<u32, 8>,
+    voxels: array<u32, 8>,
     weights: array<f32, 8>,
+    // Bit c set: corner c is the voxel nearest to the sample (VoxelGrid::nearest_voxel).
+    nearest: u32,
 }
 
 // Lower corner index and fraction along one axis, clamp-to-edge; an axis one voxel thick has
@@ -105,10 +118,42 @@ fn cell_at(p: vec3<f32>) -> Cell {
         let by = (c >> 1u) & 1u;
         let bz = (c >> 2u) & 1u;
         cell.corners[c] = base + bx * off.x + by * off.y + bz * off.z;
+        cell.voxels[c] = cell.corners[c];
         cell.weights[c] = wx[bx] * wy[by] * wz[bz];
     }
+    // The nearest voxel rounds each axis half up, as the CPU's nearest_voxel does.
+    cell.nearest = u32(ax.y >= 0.5) | (u32(ay.y >= 0.5) << 1u) | (u32(az.y >= 0.5) << 2u);
     return cell;
 }
+
+#ifdef MASKED
+// SampleGrid::context: false when the sample's nearest voxel is outside the mask (empty
+// space); else the corners become rows, outside corners weight 0 on the nearest voxel's row,
+// the other weights renormalised.
+fn mask_cell(cell: ptr<function, Cell>) -> bool {
+    let nearest = voxel_rows[(*cell).voxels[(*cell).nearest]];
+    if nearest == NO_ID {
+        return false;
+    }
+    var total = 0.0;
+    for (var c = 0u; c < 8u; c++) {
+        let r = voxel_rows[(*cell).voxels[c]];
+        if r == NO_ID {
+            (*cell).corners[c] = nearest;
+            (*cell).weights[c] = 0.0;
+        } else {
+            (*cell).corners[c] = r;
+            total += (*cell).weights[c];
+        }
+    }
+    if total > 0.0 && total != 1.0 {
+        for (var c = 0u; c < 8u; c++) {
+            (*cell).weights[c] = (*cell).weights[c] / total;
+        }
+    }
+    return true;
+}
+#endif
 
 // sRGB display value → linear, so that the sRGB render target stores the display value the
 // CPU renderer writes.
@@ -212,7 +257,7 @@ fn uniform_landmark() -> u32 {
     var id = NO_ID;
     for (var c = 0u; c < 8u; c++) {
         if cur.weights[c] > 0.0 {
-            let n = voxel_ids[cur.corners[c]].x;
+            let n = voxel_ids[cur.voxels[c]].x;
             if id == NO_ID {
                 id = n;
             } else if id != n {
@@ -235,10 +280,10 @@ fn cell_search(previous: u32) -> u32 {
     interpolate_sample();
     pool_len = 0u;
     for (var c = 0u; c < 8u; c++) {
-        offer(voxel_ids[cur.corners[c]].x);
+        offer(voxel_ids[cur.voxels[c]].x);
     }
     if (flags & 4u) != 0u {
-        offer(voxel_ids[cur.corners[0]].y);
+        offer(voxel_ids[cur.voxels[0]].y);
     }
     if (flags & 2u) != 0u && previous < params.search.x {
         offer(previous);
@@ -331,7 +376,37 @@ fn fragment(in: VertexOutput) -> @location(0) vec4<f32> {
         let ds = params.spacing.w;
         // At most 2^24 samples, as on the CPU (render::cpu::MAX_SAMPLES_PER_RAY): below that
         // f32(k) is exact, so t advances without drift; the CPU refuses steps that need more.
-        let n = u32(min(max(ceil((t1 - t0) / ds - 0.5), 0.0), 16777216.0));
+        var n = u32(min(max(ceil((t1 - t0) / ds - 0.5), 0.0), 16777216.0));
+        var k0 = 0u;
+#ifdef MASKED
+        // Grid::sample_range: only the samples that may lie in the foreground's box, one of
+        // margin each side.
+        var f0 = 0.0;
+        var f1 = 3.0e38;
+        for (var a = 0u; a < 3u; a++) {
+            let lo = params.foreground_lo[a];
+            let hi = params.foreground_hi[a];
+            if d[a] == 0.0 {
+                if o[a] < lo || o[a] > hi {
+                    f1 = -1.0;
+                }
+                continue;
+            }
+            let inv = 1.0 / d[a];
+            let ta = (lo - o[a]) * inv;
+            let tb = (hi - o[a]) * inv;
+            f0 = max(f0, min(ta, tb));
+            f1 = min(f1, max(ta, tb));
+        }
+        if f0 < f1 {
+            let s0 = max((f0 - t0) / ds - 0.5, 0.0);
+            let s1 = max((f1 - t0) / ds - 0.5, 0.0);
+            k0 = min(u32(max(floor(s0) - 1.0, 0.0)), n);
+            n = max(min(u32(min(ceil(s1) + 1.0, 16777216.0)), n), k0);
+        } else {
+            n = 0u;
+        }
+#endif
         let tau = params.march.x;
 #ifdef MODE_FULL
         var previous = NO_ID;
@@ -341,9 +416,14 @@ fn fragment(in: VertexOutput) -> @location(0) vec4<f32> {
         var peak = 0.0;
 #endif
 #endif
-        for (var k = 0u; k < n; k++) {
+        for (var k = k0; k < n; k++) {
             let t = t0 + (f32(k) + 0.5) * ds;
-            let cell = cell_at(o + d * t);
+            var cell = cell_at(o + d * t);
+#ifdef MASKED
+            if !mask_cell(&cell) {
+                continue;
+            }
+#endif
 #ifdef MODE_FULL
             cur = cell;
             let id = cell_search(previous);

@@ -211,7 +211,7 @@ fn map_and_cell_list_builds_report_every_voxel_to_their_progress() {
     let lists = CellLists::build(
         volume.attributes_slice(),
         volume.channel_count(),
-        volume.dims(),
+        hsne_volume::mapping::SampleGrid::of(&volume),
         &maps.nearest,
         &search,
         &r,
@@ -221,7 +221,7 @@ fn map_and_cell_list_builds_report_every_voxel_to_their_progress() {
     let quiet = CellLists::build(
         volume.attributes_slice(),
         volume.channel_count(),
-        volume.dims(),
+        hsne_volume::mapping::SampleGrid::of(&volume),
         &maps.nearest,
         &search,
         &NoProgress,

@@ -892,7 +892,7 @@ fn cell_lists_of(volume: &Volume, maps: &LevelMaps) -> hsne_volume::mapping::Cel
     hsne_volume::mapping::CellLists::build(
         volume.attributes_slice(),
         volume.channel_count(),
-        volume.dims(),
+        hsne_volume::mapping::SampleGrid::of(volume),
         &maps.nearest,
         &search,
         &NoProgress,

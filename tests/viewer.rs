@@ -210,13 +210,15 @@ const GPU_VS_CPU_DB: f64 = 60.0;
 /// viewer's material (GPU, same camera at `orbit`, TF, step and background) and returns the
 /// PSNR.
 fn gpu_vs_cpu(mode: &str, orbit: &str) -> Option<f64> {
+    gpu_vs_cpu_on(&["phantom", "--dims", "24,24,24"], mode, orbit)
+}
+
+/// [`gpu_vs_cpu`] on the data that `data` (DATA arguments and data options) names.
+fn gpu_vs_cpu_on(data: &[&str], mode: &str, orbit: &str) -> Option<f64> {
     let dir = common::tempdir();
     let cache = dir.path().join("cache");
     let (cpu, gpu) = (dir.path().join("cpu.png"), dir.path().join("gpu.png"));
     let common_args = [
-        "phantom",
-        "--dims",
-        "24,24,24",
         "--levels",
         "2",
         "--cache",
@@ -234,6 +236,7 @@ fn gpu_vs_cpu(mode: &str, orbit: &str) -> Option<f64> {
     let out = common::run(
         &[
             &["render"][..],
+            data,
             &common_args,
             &["--orbit", orbit, "--out", cpu.to_str().unwrap()],
         ]
@@ -247,6 +250,7 @@ fn gpu_vs_cpu(mode: &str, orbit: &str) -> Option<f64> {
     let out = run_viewer(
         &[
             &["view"][..],
+            data,
             &common_args,
             &[
                 "--camera-orbit",
@@ -271,8 +275,9 @@ fn gpu_vs_cpu(mode: &str, orbit: &str) -> Option<f64> {
         .to_string();
     let p = psnr(&screenshot_pixels(&cpu), &screenshot_pixels(&gpu));
     eprintln!(
-        "comparison: {mode} mode, orbit {orbit}, GPU vs CPU at 160×120: PSNR {p:.1} dB; GPU \
-         {frame_time}"
+        "comparison: {mode} mode, orbit {orbit}, {}, GPU vs CPU at 160×120: PSNR {p:.1} dB; \
+         GPU {frame_time}",
+        data.join(" ")
     );
     Some(p)
 }
@@ -531,4 +536,24 @@ fn unlabelled_data_opens_in_position_mode_with_the_embedding_colours() {
         drawn * 100.0
     );
     assert!(!far(img.get_pixel(0, 0)) && !far(img.get_pixel(img.width() - 1, img.height() - 1)));
+}
+
+/// A masked volume (the 10³ phantom in an 18³ grid of zeros, `--mask auto`): the GPU's
+/// row table, empty-space rule and ray skipping match the CPU renderer's in both modes.
+#[test]
+fn gpu_matches_the_cpu_on_a_masked_volume() {
+    let dir = common::tempdir();
+    let data = dir.path().join("padded.nii.gz");
+    hsne_volume::volume::nifti_io::write_attributes(&common::padded_phantom(), &data).unwrap();
+    let args = [data.to_str().unwrap(), "--mask", "auto"];
+    for mode in ["full", "position"] {
+        for orbit in &CAMERAS[..2] {
+            if let Some(p) = gpu_vs_cpu_on(&args, mode, orbit) {
+                assert!(
+                    p >= GPU_VS_CPU_DB,
+                    "masked, {mode} mode, orbit {orbit}: PSNR {p:.1} dB < {GPU_VS_CPU_DB} dB"
+                );
+            }
+        }
+    }
 }

@@ -1,7 +1,10 @@
 //! The DATA arguments shared by every subcommand.
 
 use crate::volume::phantom::PhantomParams;
-use crate::volume::{load_sources, DataSource, LoadOptions, Normalisation, Volume};
+use crate::volume::region::prepare_grid;
+use crate::volume::{
+    load_sources, DataSource, GridOptions, LoadOptions, MaskSource, Normalisation, Volume,
+};
 use anyhow::{Context, Result};
 use std::path::PathBuf;
 use std::time::Duration;
@@ -32,6 +35,28 @@ pub struct DataArgs {
     /// Per-channel normalisation applied before any analysis.
     #[arg(long, value_enum, default_value_t = NormaliseArg::Minmax)]
     pub normalise: NormaliseArg,
+    /// Model only the foreground: `auto` (background = voxels with every attribute at its
+    /// channel's minimum, e.g. a scan's zero fill), `otsu` (background = attribute norm at or
+    /// below Otsu's threshold, for noisy backgrounds), or a 3D NIfTI on the data's grid whose
+    /// nonzero voxels are inside. Only foreground voxels enter the kNN graph, hierarchy,
+    /// embeddings, level maps and GPU buffers; the rest is empty space in both renderers.
+    #[arg(long, value_name = "FILE|auto|otsu")]
+    pub mask: Option<String>,
+    /// Keep only this box of voxels, half-open ranges per axis (an empty bound is the grid's
+    /// edge: `:,20:80,` crops y only). Applied first, then --downsample, then --mask.
+    #[arg(long, value_name = "X0:X1,Y0:Y1,Z0:Z1", value_parser = parse_crop)]
+    pub crop: Option<CropSpec>,
+    /// Average blocks of F×F×F voxels into one (spacing × F; labels take the block's most
+    /// common label; a mask file keeps a block when half of it is inside).
+    #[arg(long, value_name = "F", default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=1024))]
+    pub downsample: u32,
+}
+
+/// A parsed `--crop`: per axis the optional lower and upper bound.
+pub type CropSpec = [(Option<usize>, Option<usize>); 3];
+
+fn parse_crop(s: &str) -> Result<CropSpec, String> {
+    crate::volume::region::parse_crop(s)
 }
 
 /// `--normalise` values.
@@ -77,7 +102,8 @@ impl DataArgs {
         }
     }
 
-    /// Loads the data as stored (no normalisation), with a spinner while it reads.
+    /// Loads the data as stored (no normalisation), cropped, downsampled and masked, with a
+    /// spinner while it reads.
     pub fn load_raw(&self) -> Result<Volume> {
         let sources = self.sources();
         let names: Vec<String> = sources.iter().map(DataSource::describe).collect();
@@ -90,7 +116,25 @@ impl DataArgs {
         spinner.enable_steady_tick(Duration::from_millis(120));
         let result = load_sources(&sources, &self.options());
         spinner.finish_and_clear();
-        result.with_context(|| format!("loading {}", names.join(", ")))
+        let volume = result.with_context(|| format!("loading {}", names.join(", ")))?;
+        let (volume, mask) = prepare_grid(volume, &self.grid_options())
+            .context("cropping, downsampling or masking the data")?;
+        if let Some(mask) = mask {
+            eprintln!("{mask}");
+        }
+        Ok(volume)
+    }
+
+    /// `--crop`, `--downsample` and `--mask` as the volume module takes them.
+    pub fn grid_options(&self) -> GridOptions {
+        GridOptions {
+            crop: self.crop,
+            downsample: self.downsample as usize,
+            mask: self
+                .mask
+                .as_deref()
+                .map_or(MaskSource::None, MaskSource::parse),
+        }
     }
 
     /// Loads the data and applies `--normalise`.

@@ -8,8 +8,8 @@ use anyhow::Result;
 pub struct InfoArgs {
     #[command(flatten)]
     data: DataArgs,
-    /// Print JSON with the keys dims, voxels, channels, spacing, spacing_unit,
-    /// channel_names, ranges.
+    /// Print JSON with the keys dims, voxels (modelled: the foreground's when masked),
+    /// grid_voxels, masked, channels, spacing, spacing_unit, channel_names, ranges, labelled.
     #[arg(long)]
     json: bool,
 }
@@ -22,6 +22,8 @@ pub fn run(args: &InfoArgs) -> Result<()> {
         let doc = serde_json::json!({
             "dims": volume.dims(),
             "voxels": volume.voxel_count(),
+            "grid_voxels": volume.grid_voxel_count(),
+            "masked": volume.foreground().is_some(),
             "channels": volume.channel_count(),
             "spacing": volume.spacing(),
             "spacing_unit": volume.spacing_unit(),
@@ -35,7 +37,15 @@ pub fn run(args: &InfoArgs) -> Result<()> {
     let [x, y, z] = volume.dims();
     let s = volume.spacing();
     println!("dims      {x} × {y} × {z}");
-    println!("voxels    {}", volume.voxel_count());
+    if volume.foreground().is_some() {
+        println!(
+            "voxels    {} modelled of {} (masked)",
+            volume.voxel_count(),
+            volume.grid_voxel_count()
+        );
+    } else {
+        println!("voxels    {}", volume.voxel_count());
+    }
     println!("channels  {}", volume.channel_count());
     println!(
         "spacing   {} × {} × {} ({:?})",

@@ -247,7 +247,8 @@ fn export_level(args: &ExportArgs, volume: &crate::volume::Volume) -> Result<()>
     }
     if let Some(path) = &args.landmarks {
         let ids: Vec<i64> = (0..view.len())
-            .map(|i| view.original_voxel(i) as i64)
+            // Grid voxels, also in a masked volume (whose hierarchy indexes its rows).
+            .map(|i| volume.voxel_of_row(view.original_voxel(i) as usize) as i64)
             .collect();
         write(
             path,

@@ -1,7 +1,7 @@
 //! Brute-force level maps: the exact nearest landmark of every voxel and of every cell centre,
 //! for levels where voxels × landmarks is affordable and as the check of the searched maps.
 
-use super::{interpolate, CellContext, LandmarkSet, VoxelGrid};
+use super::{interpolate, CellContext, LandmarkSet, SampleGrid};
 use crate::dr::progress::{NoProgress, Progress};
 use crate::volume::Volume;
 use rayon::prelude::*;
@@ -38,7 +38,10 @@ pub(super) fn nearest_landmark_map_with(
 }
 
 /// The exact nearest landmark of the centre of every trilinear cell, indexed by the cell's
-/// first corner (its voxel of smallest x, y, z; [`super::CellContext::corners`]`[0]`). The
+/// first corner (its voxel of smallest x, y, z; [`super::CellContext::cell`]), one entry per
+/// grid voxel. In a masked volume the centre averages the cell's inside corners
+/// ([`SampleGrid::cell_centre`]); a cell with no corner inside gets landmark 0 (no sample
+/// ever asks for it). The
 /// centre's attributes are the average of the eight corners, computed exactly as the renderer
 /// interpolates. This is the cell backend's extra candidate: in noisy data the corners'
 /// nearest landmarks are scattered, while a sample, an average of corners, lies nearer the
@@ -53,19 +56,17 @@ pub(super) fn cell_centre_map_with(
     landmarks: &LandmarkSet,
     progress: &dyn Progress,
 ) -> Vec<u32> {
-    let grid = VoxelGrid::new(volume.dims());
+    let grid = SampleGrid::of(volume);
     let (attrs, d) = (volume.attributes_slice(), volume.channel_count());
-    let mut out = vec![0u32; volume.voxel_count()];
+    let mut out = vec![0u32; volume.grid_voxel_count()];
     out.par_chunks_mut(MAP_CHUNK).enumerate().for_each_init(
         || vec![0.0f32; landmarks.stride()],
         |q, (chunk, answers)| {
             for (i, a) in answers.iter_mut().enumerate() {
-                interpolate(
-                    attrs,
-                    d,
-                    &cell_centre_context(&grid, chunk * MAP_CHUNK + i),
-                    q,
-                );
+                let Some(ctx) = cell_centre_context(&grid, chunk * MAP_CHUNK + i) else {
+                    continue;
+                };
+                interpolate(attrs, d, &ctx, q);
                 *a = landmarks.nearest(q).0;
             }
             progress.advance(answers.len() as u64);
@@ -74,10 +75,11 @@ pub(super) fn cell_centre_map_with(
     out
 }
 
-/// The trilinear context of the centre of the cell whose first corner is voxel `v`.
+/// The trilinear context of the centre of the cell whose first corner is voxel `v`, `None`
+/// when all its corners are outside the mask.
 #[inline]
-pub(super) fn cell_centre_context(grid: &VoxelGrid, v: usize) -> CellContext {
-    let [x, y, _] = grid.dims();
+pub(super) fn cell_centre_context(grid: &SampleGrid, v: usize) -> Option<CellContext> {
+    let [x, y, _] = grid.cells.dims();
     let p = [(v % x) as f32, ((v / x) % y) as f32, (v / (x * y)) as f32];
-    grid.context(p.map(|c| c + 0.5))
+    grid.cell_centre(grid.cells.context(p.map(|c| c + 0.5)))
 }

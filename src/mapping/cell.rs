@@ -385,7 +385,8 @@ impl<'a> CellBackend<'a> {
             });
         }
         if let Some(cells) = cell_nearest {
-            if cells.len() != voxel_nearest.len() {
+            // One cell per grid voxel: as many as the rows, or more in a masked volume.
+            if cells.len() < voxel_nearest.len() {
                 return Err(MappingError::LengthMismatch {
                     what: "per-cell vs per-voxel nearest landmarks",
                     expected: voxel_nearest.len(),
@@ -480,8 +481,7 @@ impl<'a> CellBackend<'a> {
             .iter()
             .map(|&c| Some(self.voxel_nearest[c as usize]));
         let extra = [
-            self.cell_nearest
-                .map(|cells| cells[ctx.corners[0] as usize]),
+            self.cell_nearest.map(|cells| cells[ctx.cell as usize]),
             previous.filter(|&p| self.params.ray_candidate && (p as usize) < self.landmarks.len()),
         ];
         // A list of `beam` entries; greedy descent when `beam` is 1.
@@ -544,6 +544,10 @@ impl NearestLandmark for CellBackend<'_> {
 
     fn voxel_count(&self) -> Option<usize> {
         Some(self.voxel_nearest.len())
+    }
+
+    fn cell_count(&self) -> Option<usize> {
+        self.cell_nearest.map(<[u32]>::len)
     }
 
     fn needs_sample(&self, ctx: &CellContext) -> bool {

@@ -13,7 +13,7 @@
 
 use super::{
     interpolate, padded_len, seeded_search, sq_dist, CellBackend, CellContext, LandmarkGraph,
-    LandmarkSet, MappingError, NearestLandmark, VoxelGrid,
+    LandmarkSet, MappingError, NearestLandmark, SampleGrid,
 };
 use crate::dr::Progress;
 use rayon::prelude::*;
@@ -28,24 +28,27 @@ pub struct CellLists {
 }
 
 impl CellLists {
-    /// Builds the lists of every cell of a `dims` grid of `attributes` (N × `channels`),
-    /// answering the non-corner lattice points with `search` and the corners with
-    /// `voxel_nearest`, reporting cells done to `progress` (one stage).
+    /// Builds the lists of every cell of `grid` over `attributes` (one row of `channels` per
+    /// modelled voxel), answering the non-corner lattice points with `search` and the corners
+    /// with `voxel_nearest` (one per row), reporting cells done to `progress` (one stage). In
+    /// a masked volume only inside corners and lattice points in the foreground count; a
+    /// cell with no corner inside has an empty list, and no sample asks for it.
     pub fn build(
         attributes: &[f32],
         channels: usize,
-        dims: [usize; 3],
+        grid: SampleGrid<'_>,
         voxel_nearest: &[u32],
         search: &CellBackend<'_>,
         progress: &dyn Progress,
     ) -> Result<Self, MappingError> {
-        let grid = VoxelGrid::new(dims);
+        let dims = grid.cells.dims();
         let n: usize = dims.iter().product();
-        if voxel_nearest.len() != n || attributes.len() != n * channels {
+        let rows = voxel_nearest.len();
+        if attributes.len() != rows * channels || (!grid.is_masked() && rows != n) {
             return Err(MappingError::LengthMismatch {
                 what: "cell lists: voxels vs grid",
                 expected: n,
-                found: voxel_nearest.len(),
+                found: rows,
             });
         }
         let stride = padded_len(channels);
@@ -59,23 +62,28 @@ impl CellLists {
                 || vec![0f32; stride],
                 |sample, v| {
                     let (x, y, z) = (v % gx, (v / gx) % gy, v / (gx * gy));
-                    let base = grid.context([x as f32, y as f32, z as f32]);
+                    let base = grid.cells.context([x as f32, y as f32, z as f32]);
                     let mut list: Vec<u32> = base
                         .corners
                         .iter()
-                        .map(|&c| voxel_nearest[c as usize])
+                        .filter_map(|&c| grid.row_of_voxel(c))
+                        .map(|r| voxel_nearest[r as usize])
                         .collect();
+                    if list.is_empty() {
+                        progress.advance(1);
+                        return list;
+                    }
                     for k in 0..27 {
                         let f = [k % 3, (k / 3) % 3, k / 9].map(|i| i as f32 * 0.5);
                         if f.iter().all(|&t| t != 0.5) {
                             continue; // a corner: already exact
                         }
                         let p = [x as f32 + f[0], y as f32 + f[1], z as f32 + f[2]];
-                        let ctx = grid.context(p);
-                        // Only points inside this cell (at the far faces the grid clamps).
-                        if ctx.corners[0] != base.corners[0] {
+                        // Only points inside this cell (at the far faces the grid clamps)
+                        // and in the foreground.
+                        let Some(ctx) = grid.context(p).filter(|c| c.cell == base.cell) else {
                             continue;
-                        }
+                        };
                         interpolate(attributes, channels, &ctx, sample);
                         list.push(search.nearest(sample, &ctx));
                     }
@@ -155,7 +163,7 @@ impl<'a> CellListBackend<'a> {
 
     #[inline(always)]
     fn best(&self, sample: &[f32], ctx: &CellContext, previous: Option<u32>) -> u32 {
-        let list = self.lists.list(ctx.corners[0]);
+        let list = self.lists.list(ctx.cell);
         if let Some((graph, beam)) = self.descent {
             let seeds = list.iter().copied().chain(previous);
             return seeded_search(self.landmarks, graph, sample, seeds, beam).unwrap_or(0);
@@ -228,7 +236,7 @@ impl NearestLandmark for CellListBackend<'_> {
         self.landmarks.channels()
     }
 
-    fn voxel_count(&self) -> Option<usize> {
+    fn cell_count(&self) -> Option<usize> {
         Some(self.lists.offsets.len().saturating_sub(1))
     }
 

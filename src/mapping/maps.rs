@@ -3,12 +3,14 @@
 //! Brute force while voxels × landmarks is affordable, a verified graph search beyond
 //! ([`MapSearch`]).
 
-use super::brute::{cell_centre_context, cell_centre_map_with, nearest_landmark_map_with};
+use super::brute::{
+    cell_centre_context, cell_centre_map_with, nearest_landmark_map_with, MAP_CHUNK,
+};
 use super::cell::seeded_search;
 use super::graph::LandmarkGraph;
 use super::positions::{check_embedding, voxel_positions, weighted_positions, PositionRule};
 use super::{
-    interpolate, CellBackend, CellParams, ExactBackend, LandmarkSet, MappingError, VoxelGrid,
+    interpolate, CellBackend, CellParams, ExactBackend, LandmarkSet, MappingError, SampleGrid,
 };
 use crate::dr::hsne::LandmarkLevel;
 use crate::dr::influence::{influence_map, max_influence_landmarks, InfluenceMap};
@@ -153,24 +155,34 @@ fn refine_voxel_map(
 ) -> (Vec<u32>, usize) {
     let [x, y, z] = volume.dims();
     let (attrs, d) = (volume.attributes_slice(), volume.channel_count());
+    let rows = volume.row_table();
+    let row_of = |v: usize| match rows {
+        None => Some(v),
+        Some(t) => {
+            Some(t[v] as usize).filter(|&r| r != crate::volume::Foreground::OUTSIDE as usize)
+        }
+    };
     let mut out = vec![0u32; previous.len()];
     let changed = out
-        .par_chunks_mut(x.max(1))
+        .par_chunks_mut(MAP_CHUNK)
         .enumerate()
         .map_init(
             || (vec![0.0f32; landmarks.stride()], Vec::with_capacity(27)),
-            |(q, seeds), (row, answers)| {
-                let (j, k) = (row % y.max(1), row / y.max(1));
+            |(q, seeds), (chunk, answers)| {
                 let mut changed = 0;
-                for (i, a) in answers.iter_mut().enumerate() {
-                    let v = row * x + i;
+                for (r, a) in answers.iter_mut().enumerate() {
+                    let v = chunk * MAP_CHUNK + r;
+                    let voxel = volume.voxel_of_row(v);
+                    let (i, j, k) = (voxel % x, (voxel / x) % y, voxel / (x * y));
                     landmarks.pad_into(&attrs[v * d..(v + 1) * d], q);
                     seeds.clear();
                     seeds.push(previous[v]);
                     for kk in k.saturating_sub(1)..(k + 2).min(z) {
                         for jj in j.saturating_sub(1)..(j + 2).min(y) {
                             for ii in i.saturating_sub(1)..(i + 2).min(x) {
-                                seeds.push(previous[ii + x * (jj + y * kk)]);
+                                if let Some(n) = row_of(ii + x * (jj + y * kk)) {
+                                    seeds.push(previous[n]);
+                                }
                             }
                         }
                     }
@@ -197,17 +209,19 @@ fn searched_cell_centre_map(
     beam: usize,
     progress: &dyn Progress,
 ) -> Vec<u32> {
-    let grid = VoxelGrid::new(volume.dims());
+    let grid = SampleGrid::of(volume);
     let x = volume.dims()[0];
     let (attrs, d) = (volume.attributes_slice(), volume.channel_count());
-    let mut out = vec![0u32; volume.voxel_count()];
+    let mut out = vec![0u32; volume.grid_voxel_count()];
     out.par_chunks_mut(x.max(1)).enumerate().for_each_init(
         || vec![0.0f32; landmarks.stride()],
         |q, (row, answers)| {
             let mut previous = None;
             for (i, a) in answers.iter_mut().enumerate() {
                 let v = row * x + i;
-                let ctx = cell_centre_context(&grid, v);
+                let Some(ctx) = cell_centre_context(&grid, v) else {
+                    continue;
+                };
                 interpolate(attrs, d, &ctx, q);
                 let corners = ctx.corners.map(|c| voxel_nearest[c as usize]);
                 let seeds = corners.into_iter().chain(previous);
@@ -231,33 +245,41 @@ fn verify(
 ) -> MapVerification {
     let n = volume.voxel_count();
     let sample = every_nth_voxel(n, n.div_ceil(MAP_VERIFY_SAMPLE));
-    let grid = VoxelGrid::new(volume.dims());
+    let grid = SampleGrid::of(volume);
     let (attrs, d) = (volume.attributes_slice(), volume.channel_count());
+    // The cells checked are those whose lowest corner is a sampled (foreground) voxel.
+    let cells: Vec<u32> = sample
+        .iter()
+        .map(|&r| volume.voxel_of_row(r as usize) as u32)
+        .collect();
     let (exact_voxels, exact_cells): (Vec<u32>, Vec<u32>) = sample
         .par_iter()
+        .zip(&cells)
         .map_init(
             || vec![0.0f32; landmarks.stride()],
-            |q, &v| {
+            |q, (&v, &cell)| {
                 let v = v as usize;
                 landmarks.pad_into(&attrs[v * d..(v + 1) * d], q);
                 let voxel = landmarks.nearest(q).0;
-                interpolate(attrs, d, &cell_centre_context(&grid, v), q);
+                let ctx = cell_centre_context(&grid, cell as usize)
+                    .expect("a cell with an inside corner has a centre");
+                interpolate(attrs, d, &ctx, q);
                 (voxel, landmarks.nearest(q).0)
             },
         )
         .unzip();
-    let share = |exact: &[u32], found: &[u32]| {
-        let same = sample
+    let share = |at: &[u32], exact: &[u32], found: &[u32]| {
+        let same = at
             .iter()
             .zip(exact)
             .filter(|(&v, &e)| found[v as usize] == e)
             .count();
-        same as f64 / sample.len().max(1) as f64
+        same as f64 / at.len().max(1) as f64
     };
     MapVerification {
         sampled: sample.len(),
-        voxel_agreement: share(&exact_voxels, nearest),
-        cell_agreement: share(&exact_cells, cell_nearest),
+        voxel_agreement: share(&sample, &exact_voxels, nearest),
+        cell_agreement: share(&cells, &exact_cells, cell_nearest),
         graph_recall,
     }
 }

@@ -37,7 +37,7 @@ pub use maps::{
 };
 pub use positions::{voxel_positions, weighted_positions, PositionRule};
 
-use crate::volume::Volume;
+use crate::volume::{Foreground, Volume};
 
 /// Lanes of every distance chunk.
 pub const LANES: usize = 8;
@@ -310,10 +310,13 @@ impl LandmarkSet {
 /// and sum to 1. At the volume's faces (and for a one-voxel-thick axis) corners repeat.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct CellContext {
-    /// Voxel index of each corner.
+    /// Attribute row of each corner: its voxel index, or its foreground row in a masked
+    /// volume ([`SampleGrid`]).
     pub corners: [u32; 8],
     /// Trilinear weight of each corner.
     pub weights: [f32; 8],
+    /// Grid voxel of the cell's lowest corner: the cell's index in per-cell maps.
+    pub cell: u32,
 }
 
 /// The voxel grid in voxel coordinates (voxel `(x, y, z)`'s centre at `(x, y, z)`): the
@@ -368,6 +371,7 @@ impl VoxelGrid {
             ctx.corners[c] = (base + bx * off[0] + by * off[1] + bz * off[2]) as u32;
             ctx.weights[c] = wx[bx] * wy[by] * wz[bz];
         }
+        ctx.cell = base as u32;
         ctx
     }
 
@@ -382,6 +386,99 @@ impl VoxelGrid {
         }
         v as u32
     }
+}
+
+/// The grid as the renderers and the per-cell maps sample it: [`VoxelGrid`]'s cells, with
+/// corners translated to attribute rows when the volume is masked.
+///
+/// The rule for a masked volume: a sample whose nearest voxel is outside the mask is empty
+/// space (no context). Otherwise it interpolates over its inside corners only, their
+/// trilinear weights renormalised to sum to 1 (a convex combination of inside voxels, so at
+/// a voxel centre it reproduces that voxel exactly); outside corners get weight 0 and the
+/// nearest voxel's row, so that every corner names a valid row.
+#[derive(Debug, Clone, Copy)]
+pub struct SampleGrid<'a> {
+    /// The cells.
+    pub cells: VoxelGrid,
+    rows: Option<&'a [u32]>,
+}
+
+impl<'a> SampleGrid<'a> {
+    /// The grid of `volume` (its row table when masked).
+    pub fn of(volume: &'a Volume) -> Self {
+        Self {
+            cells: VoxelGrid::new(volume.dims()),
+            rows: volume.row_table(),
+        }
+    }
+
+    /// Is the volume masked?
+    pub fn is_masked(&self) -> bool {
+        self.rows.is_some()
+    }
+
+    /// The context of a sample at voxel-coordinate point `p`, `None` in empty space.
+    #[inline(always)]
+    pub fn context(&self, p: [f32; 3]) -> Option<CellContext> {
+        let ctx = self.cells.context(p);
+        let Some(rows) = self.rows else {
+            return Some(ctx);
+        };
+        let nearest = rows[self.cells.nearest_voxel(p) as usize];
+        (nearest != Foreground::OUTSIDE).then(|| to_rows(ctx, rows, nearest))
+    }
+
+    /// The context of cell `ctx`'s centre for the per-cell maps: any inside corner counts
+    /// (the centre is equidistant from all eight); `None` when every corner is outside.
+    pub fn cell_centre(&self, ctx: CellContext) -> Option<CellContext> {
+        let Some(rows) = self.rows else {
+            return Some(ctx);
+        };
+        let inside = ctx
+            .corners
+            .iter()
+            .map(|&v| rows[v as usize])
+            .find(|&r| r != Foreground::OUTSIDE)?;
+        Some(to_rows(ctx, rows, inside))
+    }
+
+    /// The attribute row of grid voxel `v`, `None` outside the mask.
+    #[inline(always)]
+    pub fn row_of_voxel(&self, v: u32) -> Option<u32> {
+        match self.rows {
+            None => Some(v),
+            Some(rows) => Some(rows[v as usize]).filter(|&r| r != Foreground::OUTSIDE),
+        }
+    }
+
+    /// The attribute row of the voxel nearest to `p`, `None` outside the mask.
+    #[inline(always)]
+    pub fn nearest_row(&self, p: [f32; 3]) -> Option<u32> {
+        self.row_of_voxel(self.cells.nearest_voxel(p))
+    }
+}
+
+/// `ctx`'s corners as rows through `rows`, outside corners at weight 0 on row `fallback`,
+/// the rest renormalised.
+#[inline(always)]
+fn to_rows(mut ctx: CellContext, rows: &[u32], fallback: u32) -> CellContext {
+    let mut total = 0.0f32;
+    for (c, w) in ctx.corners.iter_mut().zip(&mut ctx.weights) {
+        let r = rows[*c as usize];
+        if r == Foreground::OUTSIDE {
+            *c = fallback;
+            *w = 0.0;
+        } else {
+            *c = r;
+            total += *w;
+        }
+    }
+    if total > 0.0 && total != 1.0 {
+        for w in &mut ctx.weights {
+            *w /= total;
+        }
+    }
+    ctx
 }
 
 /// Σ wᵢ · row(cornerᵢ) over the corners of `ctx` with non-zero weight, from the N × `channels`
@@ -420,6 +517,12 @@ pub trait NearestLandmark: Send + Sync {
     /// Voxels of the volume the backend's per-voxel maps index, when it has any (the renderer
     /// refuses a volume of another size).
     fn voxel_count(&self) -> Option<usize> {
+        None
+    }
+
+    /// Cells of the grid the backend's per-cell maps index (one per grid voxel), when it has
+    /// any (the renderer refuses a grid of another size).
+    fn cell_count(&self) -> Option<usize> {
         None
     }
 
@@ -469,6 +572,10 @@ impl<T: NearestLandmark + ?Sized> NearestLandmark for &T {
 
     fn voxel_count(&self) -> Option<usize> {
         (**self).voxel_count()
+    }
+
+    fn cell_count(&self) -> Option<usize> {
+        (**self).cell_count()
     }
 
     fn needs_sample(&self, ctx: &CellContext) -> bool {

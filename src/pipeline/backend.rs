@@ -133,7 +133,7 @@ impl<'a> PreparedBackend<'a> {
                 Some(CellLists::build(
                     volume.attributes_slice(),
                     volume.channel_count(),
-                    volume.dims(),
+                    crate::mapping::SampleGrid::of(volume),
                     &m.nearest,
                     &m.cell(CellParams::default())?,
                     progress,

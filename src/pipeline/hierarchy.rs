@@ -27,12 +27,23 @@ pub struct Loaded {
 
 /// The cache key of `volume`'s hierarchy under `params`.
 pub fn hierarchy_key(volume: &Volume, params: &HierarchyParams) -> u64 {
-    cache::key(
+    let key = cache::key(
         volume.attributes_slice(),
         volume.dims(),
         volume.channel_count(),
         params,
-    )
+    );
+    // A masked volume's key also covers which voxels its rows are: the same rows at other
+    // places are another volume.
+    match volume.foreground() {
+        None => key,
+        Some(f) => {
+            let mut h = crc32fast::Hasher::new();
+            h.update(&key.to_le_bytes());
+            h.update(bytemuck::cast_slice(f.voxels()));
+            key ^ ((h.finalize() as u64) << 32)
+        }
+    }
 }
 
 /// Loads the cached hierarchy of `volume` or builds and caches it. Build stages and notes

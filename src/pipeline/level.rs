@@ -97,8 +97,12 @@ impl DefaultColours {
         }
     }
 
-    /// The embedding colour map, labels or not.
+    /// The embedding colour map, labels or not. In a masked volume the mask has taken the
+    /// background away already: every modelled voxel is coloured.
     pub fn embedding(volume: &Volume) -> Self {
+        if volume.foreground().is_some() {
+            return Self::Embedding(vec![false; volume.voxel_count()]);
+        }
         Self::Embedding(unlabelled::background_voxels(
             volume.attributes_slice(),
             volume.channel_count(),

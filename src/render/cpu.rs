@@ -32,7 +32,7 @@ pub use super::settings::{
     MAX_IMAGE_SIDE, MAX_SAMPLES_PER_RAY, MIN_STEP,
 };
 use super::RenderError;
-use crate::mapping::{interpolate, padded_len, CellContext, NearestLandmark, VoxelGrid};
+use crate::mapping::{interpolate, padded_len, CellContext, NearestLandmark, SampleGrid};
 use crate::tf::{RasterFilter, Rgba, TfRaster};
 use crate::volume::Volume;
 use glam::Vec3;
@@ -157,36 +157,83 @@ pub struct Frame {
     pub samples: Option<SampleIds>,
 }
 
-/// The voxel grid and the ray–box test.
+/// Id recorded for a sample in empty space (outside a volume's mask).
+pub const EMPTY_SAMPLE: u32 = u32::MAX;
+
+/// The voxel grid and the ray–box tests.
 #[derive(Debug, Clone, Copy)]
-struct Grid {
-    cells: VoxelGrid,
+struct Grid<'a> {
+    cells: SampleGrid<'a>,
+    /// The foreground's box in voxel coordinates, when masked: samples outside it are empty
+    /// space, so rays skip them.
+    foreground: Option<([f32; 3], [f32; 3])>,
 }
 
-impl Grid {
-    /// Entry and exit arc lengths of the ray `o + t·d` (unit `d`) through the box, from
-    /// t = 0 on; `None` when it misses.
+impl<'a> Grid<'a> {
+    fn of(volume: &'a Volume) -> Self {
+        let dims = volume.dims();
+        Self {
+            cells: SampleGrid::of(volume),
+            foreground: volume.foreground().map(|f| {
+                let bb = f.bounding_box(dims);
+                (
+                    bb.map(|[lo, _]| lo as f32 - 0.5),
+                    bb.map(|[_, hi]| hi as f32 + 0.5),
+                )
+            }),
+        }
+    }
+
+    /// Entry and exit arc lengths of the ray `o + t·d` (unit `d`) through the volume's box,
+    /// from t = 0 on; `None` when it misses.
     #[inline]
     fn intersect(&self, o: Vec3, d: Vec3) -> Option<(f32, f32)> {
-        let (mut t0, mut t1) = (0.0f32, f32::INFINITY);
-        for a in 0..3 {
-            let (lo, hi) = (-0.5f32, self.cells.dims()[a] as f32 - 0.5);
-            if d[a] == 0.0 {
-                if o[a] < lo || o[a] > hi {
-                    return None;
-                }
-                continue;
-            }
-            let inv = 1.0 / d[a];
-            let (mut ta, mut tb) = ((lo - o[a]) * inv, (hi - o[a]) * inv);
-            if ta > tb {
-                std::mem::swap(&mut ta, &mut tb);
-            }
-            t0 = t0.max(ta);
-            t1 = t1.min(tb);
-        }
-        (t0 < t1).then_some((t0, t1))
+        let dims = self.cells.cells.dims();
+        let lo = [-0.5f32; 3];
+        let hi = dims.map(|n| n as f32 - 0.5);
+        intersect_box(o, d, lo, hi)
     }
+
+    /// The samples `k0..k1` of the ray entering the volume at `t0` with `n` samples of
+    /// `step` that may lie in the foreground (all of them when unmasked). A sample whose
+    /// nearest voxel is outside the foreground's box is outside the mask, so nothing is lost;
+    /// one sample of margin each side absorbs rounding.
+    #[inline]
+    fn sample_range(&self, o: Vec3, d: Vec3, t0: f32, n: u64, step: f32) -> (u64, u64) {
+        let Some((lo, hi)) = self.foreground else {
+            return (0, n);
+        };
+        let Some((f0, f1)) = intersect_box(o, d, lo, hi) else {
+            return (0, 0);
+        };
+        let k = |t: f32| ((t - t0) as f64 / step as f64 - 0.5).max(0.0);
+        let k0 = (k(f0).floor() as u64).saturating_sub(1).min(n);
+        let k1 = ((k(f1).ceil() as u64).saturating_add(1)).min(n);
+        (k0, k1.max(k0))
+    }
+}
+
+/// Entry and exit arc lengths of the ray `o + t·d` through the box `lo..hi`, from t = 0 on.
+#[inline]
+fn intersect_box(o: Vec3, d: Vec3, lo: [f32; 3], hi: [f32; 3]) -> Option<(f32, f32)> {
+    let (mut t0, mut t1) = (0.0f32, f32::INFINITY);
+    for a in 0..3 {
+        let (lo, hi) = (lo[a], hi[a]);
+        if d[a] == 0.0 {
+            if o[a] < lo || o[a] > hi {
+                return None;
+            }
+            continue;
+        }
+        let inv = 1.0 / d[a];
+        let (mut ta, mut tb) = ((lo - o[a]) * inv, (hi - o[a]) * inv);
+        if ta > tb {
+            std::mem::swap(&mut ta, &mut tb);
+        }
+        t0 = t0.max(ta);
+        t1 = t1.min(tb);
+    }
+    (t0 < t1).then_some((t0, t1))
 }
 
 /// The mode with its colour tables corrected and premultiplied once per frame.
@@ -231,6 +278,12 @@ impl<'a> Prepared<'a> {
                 if let Some(v) = backend.voxel_count() {
                     if v != n {
                         return Err(mismatch("backend voxel map vs volume voxels", n, v));
+                    }
+                }
+                if let Some(c) = backend.cell_count() {
+                    let cells = volume.grid_voxel_count();
+                    if c != cells {
+                        return Err(mismatch("backend cell map vs grid voxels", cells, c));
                     }
                 }
                 if colours.len() != backend.landmark_count() {
@@ -362,7 +415,7 @@ impl Lap {
 
 /// Everything one ray needs, shared by all pixels of the frame.
 struct Marcher<'a> {
-    grid: Grid,
+    grid: Grid<'a>,
     prepared: Prepared<'a>,
     step: f32,
     terminate: Option<f32>,
@@ -390,8 +443,8 @@ impl Marcher<'_> {
         let n = (((t1 - t0) as f64 / self.step as f64) - 0.5)
             .ceil()
             .max(0.0) as u64;
+        let (mut k, n) = self.grid.sample_range(o, d, t0, n, self.step);
         lap.lap(&mut stats.ray_setup_ns);
-        let mut k = 0u64;
         let mut previous = None;
         let mut chunk = if self.terminate.is_some() {
             FIRST_CHUNK
@@ -445,9 +498,12 @@ impl Marcher<'_> {
         lap: &mut Lap,
     ) {
         match &self.prepared {
+            Prepared::Full { data, table } if self.grid.cells.is_masked() => {
+                self.classify_masked_full(data, table, m, s, previous, stats, lap);
+            }
             Prepared::Full { data, table } => {
                 for (ctx, p) in s.ctxs[..m].iter_mut().zip(&s.points[..m]) {
-                    *ctx = self.grid.cells.context(*p);
+                    *ctx = self.grid.cells.cells.context(*p);
                 }
                 let samples = &mut s.samples[..m * data.stride];
                 stats.interpolated += data.interpolate_chunk(&s.ctxs[..m], samples);
@@ -467,8 +523,12 @@ impl Marcher<'_> {
                 filter,
             } => {
                 let mut uv = [[0.0f32; 2]; MAX_CHUNK];
-                for (q, p) in uv[..m].iter_mut().zip(&s.points[..m]) {
-                    let ctx = self.grid.cells.context(*p);
+                let mut empty = [false; MAX_CHUNK];
+                for ((q, p), out) in uv[..m].iter_mut().zip(&s.points[..m]).zip(&mut empty) {
+                    let Some(ctx) = self.grid.cells.context(*p) else {
+                        *out = true;
+                        continue;
+                    };
                     let mut e = [0.0f32; 2];
                     for (&c, &w) in ctx.corners.iter().zip(&ctx.weights) {
                         let pos = positions[c as usize];
@@ -478,8 +538,11 @@ impl Marcher<'_> {
                     *q = e;
                 }
                 lap.lap(&mut stats.interpolation_ns);
-                for (c, q) in s.colours[..m].iter_mut().zip(&uv[..m]) {
+                for ((c, q), &out) in s.colours[..m].iter_mut().zip(&uv[..m]).zip(&empty) {
                     *c = [0.0; 4];
+                    if out {
+                        continue;
+                    }
                     if let Some(taps) = raster.taps(*q, *filter) {
                         for (t, w) in taps {
                             let x = texels[t];
@@ -498,15 +561,62 @@ impl Marcher<'_> {
                     .zip(&mut s.ids[..m])
                     .zip(&s.points[..m])
                 {
-                    *id = self.grid.cells.nearest_voxel(*p);
+                    let Some(row) = self.grid.cells.nearest_row(*p) else {
+                        (*id, *c) = (EMPTY_SAMPLE, [0.0; 4]);
+                        continue;
+                    };
+                    *id = row;
                     *c = table
-                        .get(labels[*id as usize] as usize)
+                        .get(labels[row as usize] as usize)
                         .copied()
                         .unwrap_or([0.0; 4]);
                 }
                 lap.lap(&mut stats.classify_ns);
             }
         }
+    }
+}
+
+impl Marcher<'_> {
+    /// Full mode in a masked volume: the samples in the foreground are interpolated and
+    /// searched as one batch (so a backend sees consecutive samples of the ray), those in
+    /// empty space are transparent with id [`EMPTY_SAMPLE`].
+    #[allow(clippy::too_many_arguments)]
+    fn classify_masked_full(
+        &self,
+        data: &FullData<'_>,
+        table: &[[f32; 4]],
+        m: usize,
+        s: &mut Scratch,
+        previous: &mut Option<u32>,
+        stats: &mut RenderStats,
+        lap: &mut Lap,
+    ) {
+        let mut slots = [0usize; MAX_CHUNK];
+        let mut inside = 0;
+        for (i, p) in s.points[..m].iter().enumerate() {
+            if let Some(ctx) = self.grid.cells.context(*p) {
+                s.ctxs[inside] = ctx;
+                slots[inside] = i;
+                inside += 1;
+            }
+        }
+        let samples = &mut s.samples[..inside * data.stride];
+        stats.interpolated += data.interpolate_chunk(&s.ctxs[..inside], samples);
+        lap.lap(&mut stats.interpolation_ns);
+        let mut found = [0u32; MAX_CHUNK];
+        if inside > 0 {
+            data.backend
+                .nearest_batch(samples, &s.ctxs[..inside], &mut found[..inside], *previous);
+            *previous = Some(found[inside - 1]);
+        }
+        s.colours[..m].fill([0.0; 4]);
+        s.ids[..m].fill(EMPTY_SAMPLE);
+        for (&slot, &id) in slots[..inside].iter().zip(&found[..inside]) {
+            s.ids[slot] = id;
+            s.colours[slot] = table[id as usize];
+        }
+        lap.lap(&mut stats.classify_ns);
     }
 }
 
@@ -535,9 +645,7 @@ pub fn render(
     let spacing = Vec3::from(volume.spacing());
     let stride = padded_len(volume.channel_count());
     let marcher = Marcher {
-        grid: Grid {
-            cells: VoxelGrid::new(dims),
-        },
+        grid: Grid::of(volume),
         prepared: Prepared::new(volume, mode, settings.step)?,
         step: settings.step,
         terminate: (settings.early_termination < 1.0).then_some(settings.early_termination),

@@ -21,16 +21,7 @@ pub fn background_voxels(attributes: &[f32], channels: usize) -> Vec<bool> {
     if channels == 0 {
         return Vec::new();
     }
-    let mut lowest = vec![f32::INFINITY; channels];
-    for row in attributes.chunks_exact(channels) {
-        for (m, &x) in lowest.iter_mut().zip(row) {
-            *m = m.min(x);
-        }
-    }
-    attributes
-        .chunks_exact(channels)
-        .map(|row| row.iter().zip(&lowest).all(|(x, m)| x == m))
-        .collect()
+    crate::volume::mask::at_channel_minimum(attributes, channels)
 }
 
 /// The colour of every landmark at `embedding`: the 2D colour map over the embedding's box,

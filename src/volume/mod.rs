@@ -6,16 +6,20 @@
 //! reconstruction — reads whole attribute vectors of one voxel at a time.
 
 mod error;
+pub mod mask;
 mod memory;
 pub mod nifti_io;
 pub mod npy;
 pub mod phantom;
 pub(crate) mod prefetch;
 pub mod raw;
+pub mod region;
 mod source;
 
 pub use error::VolumeError;
+pub use mask::{AutoMask, Foreground, MaskSource, MaskSummary};
 pub use memory::{available_memory_bytes, check_allocation, format_bytes};
+pub use region::GridOptions;
 pub use source::{load_sources, DataSource, LoadOptions};
 
 use ndarray::{Array2, ArrayView1};
@@ -42,9 +46,13 @@ pub struct Volume {
     spacing: [f32; 3],
     spacing_unit: SpacingUnit,
     channel_names: Vec<String>,
-    /// N × D, row `i` is voxel `i = x + X·(y + Y·z)`.
+    /// N × D, row `i` is voxel `i = x + X·(y + Y·z)`; with a mask F × D, one row per
+    /// foreground voxel in voxel order.
     attributes: Array2<f32>,
+    /// One label per row.
     labels: Option<Vec<u32>>,
+    /// The modelled voxels when masked ([`Self::with_mask`]); `None`: every voxel.
+    foreground: Option<Foreground>,
 }
 
 /// How [`Volume::normalise`] rescales each channel.
@@ -133,6 +141,7 @@ impl Volume {
             channel_names,
             attributes,
             labels,
+            foreground: None,
         })
     }
 
@@ -141,9 +150,96 @@ impl Volume {
         self.dims
     }
 
-    /// Number of voxels N = X·Y·Z.
+    /// Number of modelled voxels: the attribute rows, N = X·Y·Z or, masked, the foreground's F.
     pub fn voxel_count(&self) -> usize {
         self.attributes.nrows()
+    }
+
+    /// Number of grid voxels X·Y·Z, masked or not.
+    pub fn grid_voxel_count(&self) -> usize {
+        self.dims.iter().product()
+    }
+
+    /// The foreground when the volume is masked.
+    pub fn foreground(&self) -> Option<&Foreground> {
+        self.foreground.as_ref()
+    }
+
+    /// Per grid voxel its attribute row ([`Foreground::OUTSIDE`] for the background) when
+    /// masked; `None` when row and voxel coincide.
+    pub fn row_table(&self) -> Option<&[u32]> {
+        self.foreground.as_ref().map(Foreground::row_table)
+    }
+
+    /// The grid voxel of attribute row `r`.
+    pub fn voxel_of_row(&self, r: usize) -> usize {
+        match &self.foreground {
+            Some(f) => f.voxels()[r] as usize,
+            None => r,
+        }
+    }
+
+    /// `per_row` (one value per attribute row) laid out on the grid, `outside` on the
+    /// background: what a writer of a per-voxel NIfTI needs.
+    pub fn scatter<T: Copy>(&self, per_row: &[T], outside: T) -> Vec<T> {
+        match &self.foreground {
+            None => per_row.to_vec(),
+            Some(f) => f
+                .row_table()
+                .iter()
+                .map(|&r| {
+                    if r == Foreground::OUTSIDE {
+                        outside
+                    } else {
+                        per_row[r as usize]
+                    }
+                })
+                .collect(),
+        }
+    }
+
+    /// Keeps only the voxels where `inside` (one flag per grid voxel) is true: their
+    /// attribute rows and labels, in voxel order. A mask with every voxel inside leaves the
+    /// volume as it is; an empty one is refused, as is masking twice.
+    pub fn with_mask(self, inside: &[bool]) -> Result<Self, VolumeError> {
+        if self.foreground.is_some() {
+            return Err(VolumeError::InvalidParameter(
+                "the volume is masked already".into(),
+            ));
+        }
+        if inside.len() != self.grid_voxel_count() {
+            return Err(VolumeError::ShapeMismatch(format!(
+                "a mask of {} voxels for a {}×{}×{} grid of {} voxels",
+                inside.len(),
+                self.dims[0],
+                self.dims[1],
+                self.dims[2],
+                self.grid_voxel_count()
+            )));
+        }
+        if inside.iter().all(|&b| b) {
+            return Ok(self);
+        }
+        let foreground = Foreground::from_inside(inside)?;
+        let d = self.channel_count();
+        let all = self.attributes_slice();
+        let mut rows = Vec::with_capacity(foreground.len() * d);
+        for &v in foreground.voxels() {
+            let v = v as usize;
+            rows.extend_from_slice(&all[v * d..(v + 1) * d]);
+        }
+        let attributes = Array2::from_shape_vec((foreground.len(), d), rows)
+            .map_err(|e| VolumeError::ShapeMismatch(e.to_string()))?;
+        let labels = self
+            .labels
+            .as_ref()
+            .map(|l| foreground.voxels().iter().map(|&v| l[v as usize]).collect());
+        Ok(Self {
+            attributes,
+            labels,
+            foreground: Some(foreground),
+            ..self
+        })
     }
 
     /// Number of attributes D per voxel.

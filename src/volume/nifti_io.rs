@@ -583,7 +583,23 @@ pub fn write_attributes(volume: &Volume, path: &Path) -> Result<(), VolumeError>
     let [nx, ny, nz] = volume.dims();
     let d = volume.channel_count();
     let header = reference_header(volume);
-    let data = volume.attributes_slice();
+    // A masked volume is written on its whole grid, zero outside the mask.
+    let on_grid: Vec<f32>;
+    let data = match volume.row_table() {
+        None => volume.attributes_slice(),
+        Some(rows) => {
+            let all = volume.attributes_slice();
+            on_grid = rows
+                .iter()
+                .flat_map(|&r| {
+                    let at = r as usize * d;
+                    let row = all.get(at..at + d);
+                    (0..d).map(move |c| row.map_or(0.0, |row| row[c]))
+                })
+                .collect();
+            &on_grid
+        }
+    };
     write_atomically(path, |tmp| {
         let options = WriterOptions::new(tmp)
             .reference_header(&header)
@@ -600,7 +616,8 @@ pub fn write_attributes(volume: &Volume, path: &Path) -> Result<(), VolumeError>
     })
 }
 
-/// Writes per-voxel labels as a 3D NIfTI (uint8 when they fit, else int32).
+/// Writes per-voxel labels (one per modelled voxel) as a 3D NIfTI (uint8 when they fit, else
+/// int32), 0 outside a mask.
 pub fn write_labels(volume: &Volume, labels: &[u32], path: &Path) -> Result<(), VolumeError> {
     let [nx, ny, nz] = volume.dims();
     if labels.len() != volume.voxel_count() {
@@ -611,6 +628,8 @@ pub fn write_labels(volume: &Volume, labels: &[u32], path: &Path) -> Result<(), 
         )));
     }
     let header = reference_header(volume);
+    let on_grid = volume.scatter(labels, 0);
+    let labels = &on_grid[..];
     let shape = (nx, ny, nz).strides((1, nx, nx * ny));
     let max = labels.iter().copied().max().unwrap_or(0);
     write_atomically(path, |tmp| {

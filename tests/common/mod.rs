@@ -157,3 +157,47 @@ pub fn write_phantom_attributes(dir: &Path, dims: &str, channels: &str) -> PathB
     );
     dir.join("phantom_attributes.nii.gz")
 }
+
+/// Edge of the phantom inside [`padded_phantom`].
+pub const INNER: usize = 10;
+/// Zeros on each side of it.
+pub const PAD: usize = 4;
+/// Edge of the grid.
+pub const OUTER: usize = INNER + 2 * PAD;
+
+/// The 10³ phantom (values shifted to ≥ 1) placed off-centre in an 18³ grid of zeros; labels
+/// are the phantom's + 1 inside and 0 outside.
+pub fn padded_phantom() -> hsne_volume::volume::Volume {
+    let p = hsne_volume::volume::phantom::generate(&hsne_volume::volume::phantom::PhantomParams {
+        dims: [INNER; 3],
+        channels: 5,
+        seed: 3,
+    })
+    .unwrap();
+    let d = p.channel_count();
+    let n = OUTER.pow(3);
+    let mut a = ndarray::Array2::zeros((n, d));
+    let mut labels = vec![0u32; n];
+    for z in 0..INNER {
+        for y in 0..INNER {
+            for x in 0..INNER {
+                // Shifted by (PAD, PAD - 2, PAD + 1): the foreground box is not centred.
+                let v = (x + PAD) + OUTER * ((y + PAD - 2) + OUTER * (z + PAD + 1));
+                let i = p.index(x, y, z);
+                for c in 0..d {
+                    a[[v, c]] = 1.0 + p.voxel(i)[c].abs();
+                }
+                labels[v] = p.labels().unwrap()[i] + 1;
+            }
+        }
+    }
+    hsne_volume::volume::Volume::new(
+        [OUTER; 3],
+        [1.0, 1.0, 1.5],
+        hsne_volume::volume::SpacingUnit::Mm,
+        (0..d).map(|c| format!("c{c}")).collect(),
+        a,
+        Some(labels),
+    )
+    .unwrap()
+}

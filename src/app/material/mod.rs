@@ -12,7 +12,9 @@
 //! [`rebuild_volume_material`] uploads only what the active [`RendererMode`] reads: the
 //! attributes, per-voxel landmark ids, landmark rows, search graph and landmark colours in full
 //! mode; the per-voxel positions and the TF raster in position mode; one channel in the
-//! preview. The bindings a mode does not read get a 16-byte placeholder.
+//! preview. The bindings a mode does not read get a 16-byte placeholder. A masked volume's
+//! buffers hold its foreground rows only, plus its row table (4 bytes per grid voxel) and,
+//! in full mode, the per-grid-voxel landmark ids.
 
 use super::intent::ViewerSet;
 use super::level::{LevelState, Levels, RenderMode, RendererMode};
@@ -58,6 +60,26 @@ pub struct VolumeParams {
     pub raster_bounds: Vec4,
     /// TF raster width and height.
     pub raster_size: UVec4,
+    /// Lowest corner of the foreground's box in voxel coordinates (masked volumes).
+    pub foreground_lo: Vec4,
+    /// Highest corner of it.
+    pub foreground_hi: Vec4,
+}
+
+impl VolumeParams {
+    /// The foreground box of `volume` as the shader's `foreground_lo`/`hi` (the whole box when
+    /// unmasked), as the CPU renderer's ray skipping takes it.
+    fn foreground_box(volume: &Volume) -> (Vec4, Vec4) {
+        let dims = volume.dims();
+        let bb = volume.foreground().map_or_else(
+            || dims.map(|n| [0, n.saturating_sub(1)]),
+            |f| f.bounding_box(dims),
+        );
+        (
+            Vec4::new(bb[0][0] as f32, bb[1][0] as f32, bb[2][0] as f32, 0.0) - Vec4::splat(0.5),
+            Vec4::new(bb[0][1] as f32, bb[1][1] as f32, bb[2][1] as f32, 0.0) + Vec4::splat(0.5),
+        )
+    }
 }
 
 /// The pipeline variant of a material: which renderer, D, the search list length and the
@@ -65,6 +87,7 @@ pub struct VolumeParams {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub struct VolumeMaterialKey {
     mode: RenderMode,
+    masked: bool,
     channels: u32,
     beam: u32,
     graph_k: u32,
@@ -92,6 +115,12 @@ pub struct VolumeMaterial {
     /// Full: L × k search-graph lists.
     #[storage(5, read_only, visibility(fragment))]
     pub landmark_graph: Handle<ShaderBuffer>,
+    /// Masked volumes: per grid voxel its attribute row (the volume's row table), in every
+    /// mode; a placeholder otherwise.
+    #[storage(6, read_only, visibility(fragment))]
+    pub voxel_rows: Handle<ShaderBuffer>,
+    /// Whether the volume is masked (a shader def).
+    pub masked: bool,
     /// The renderer (a shader def, hence part of the pipeline key).
     pub mode: RenderMode,
     /// Candidate-list length of the cell search (sizes a shader array).
@@ -102,6 +131,7 @@ impl From<&VolumeMaterial> for VolumeMaterialKey {
     fn from(m: &VolumeMaterial) -> Self {
         Self {
             mode: m.mode,
+            masked: m.masked,
             channels: m.params.dims.w.max(1),
             beam: m.beam.max(1),
             graph_k: m.params.search.y.max(1),
@@ -143,6 +173,9 @@ impl Material for VolumeMaterial {
                 RenderMode::Full => defs.push("MODE_FULL".into()),
                 RenderMode::Position => defs.push("MODE_POSITION".into()),
                 RenderMode::Channel => {}
+            }
+            if k.masked {
+                defs.push("MASKED".into());
             }
             defs.push(ShaderDefVal::UInt("CHANNELS".into(), k.channels));
             defs.push(ShaderDefVal::UInt("BEAM".into(), k.beam));
@@ -276,8 +309,10 @@ impl Upload {
         let rows: Vec<f32> = (0..set.len())
             .flat_map(|l| set.row(l)[..set.channels()].iter().copied())
             .collect();
-        let ids: Vec<[u32; 2]> = maps
-            .nearest
+        // Per grid voxel: its row's nearest landmark (0 outside a mask, never read there) and
+        // its cell's.
+        let ids: Vec<[u32; 2]> = volume
+            .scatter(&maps.nearest, 0)
             .iter()
             .zip(&maps.cell_nearest)
             .map(|(&n, &c)| [n, c])
@@ -374,6 +409,7 @@ fn spawn_volume_box(
     // means the same view in both.
     let extent = volume.world_extent();
     let empty = Upload::empty();
+    let (foreground_lo, foreground_hi) = VolumeParams::foreground_box(&volume.0);
     let material = VolumeMaterial {
         params: VolumeParams {
             dims: UVec4::ZERO,
@@ -383,12 +419,20 @@ fn spawn_volume_box(
             search: empty.search,
             raster_bounds: empty.raster_bounds,
             raster_size: empty.raster_size,
+            foreground_lo,
+            foreground_hi,
         },
         voxel_data: buffers.add(empty.voxel_data),
         voxel_ids: buffers.add(empty.voxel_ids),
         colour_table: buffers.add(empty.colour_table),
         landmark_rows: buffers.add(empty.landmark_rows),
         landmark_graph: buffers.add(empty.landmark_graph),
+        // The row table is the volume's: uploaded once, read by every mode.
+        voxel_rows: buffers.add(match volume.0.row_table() {
+            Some(rows) => buffer(rows),
+            None => placeholder(),
+        }),
+        masked: volume.0.foreground().is_some(),
         mode: RenderMode::Channel,
         beam: 1,
     };
@@ -506,6 +550,8 @@ pub fn rebuild_volume_material(
             search: upload.search,
             raster_bounds: upload.raster_bounds,
             raster_size: upload.raster_size,
+            foreground_lo: m.params.foreground_lo,
+            foreground_hi: m.params.foreground_hi,
         };
         m.mode = renderer.mode;
         m.beam = cell.beam as u32;
