@@ -557,3 +557,140 @@ fn gpu_matches_the_cpu_on_a_masked_volume() {
         }
     }
 }
+
+/// Pixels whose rays meet a voxel within one voxel of the foreground of
+/// [`common::padded_phantom`], seen by `render --orbit AZ,EL --fov 35` at 160×120: outside
+/// them every sample's cell has only background corners, so a transparent background leaves
+/// the background colour there.
+fn near_foreground(orbit: (f32, f32)) -> Vec<bool> {
+    use hsne_volume::render::{render, Camera, Mode, RenderSettings};
+    let v = common::padded_phantom();
+    let [x, y, z] = v.dims();
+    let labels = v.labels().unwrap();
+    // Label 1 on the foreground and its 26 neighbours.
+    let mut near = vec![0u32; labels.len()];
+    for k in 0..z {
+        for j in 0..y {
+            for i in 0..x {
+                let inside = (k.saturating_sub(1)..(k + 2).min(z)).any(|kk| {
+                    (j.saturating_sub(1)..(j + 2).min(y)).any(|jj| {
+                        (i.saturating_sub(1)..(i + 2).min(x))
+                            .any(|ii| labels[v.index(ii, jj, kk)] > 0)
+                    })
+                });
+                near[v.index(i, j, k)] = inside as u32;
+            }
+        }
+    }
+    let s = v.spacing();
+    let world = [x as f32 * s[0], y as f32 * s[1], z as f32 * s[2]];
+    let camera = Camera::orbit(world, orbit.0, orbit.1, 35.0, 0.9);
+    let settings = RenderSettings {
+        width: 160,
+        height: 120,
+        ..Default::default()
+    };
+    let colours = [[0.0; 4], [1.0, 1.0, 1.0, 1.0]];
+    let mode = Mode::NearestVoxel {
+        labels: &near,
+        colours: &colours,
+    };
+    let frame = render(&v, &camera, &mode, &settings).unwrap();
+    // One pixel of margin for the GPU's rasterisation.
+    let (w, h) = (160i64, 120i64);
+    let lit = |px: i64, py: i64| {
+        (px.max(0).min(w - 1), py.max(0).min(h - 1)) == (px, py)
+            && frame.image.get_pixel(px as u32, py as u32).0 != [0, 0, 0]
+    };
+    (0..h)
+        .flat_map(|py| (0..w).map(move |px| (px, py)))
+        .map(|(px, py)| (-1..=1).any(|dy| (-1..=1).any(|dx| lit(px + dx, py + dy))))
+        .collect()
+}
+
+/// Issue 17's session on a person's own data: three unlabelled single-channel NIfTI files
+/// (the padded phantom's first three channels, background exactly 0), scripted through both
+/// modes, a widget, a drill-down and back, a level switch and a comparison grid. The widget's magenta shows in the
+/// 3D view in both modes; pixels whose rays cross only background stay the background colour
+/// (the background landmark is transparent and the widget does not paint it).
+#[test]
+fn scripted_session_on_unlabelled_three_file_data() {
+    let dir = common::tempdir();
+    let v = common::padded_phantom();
+    let mut files = Vec::new();
+    for c in 0..3 {
+        let path = dir.path().join(format!("contrast{c}.nii.gz"));
+        let values: Vec<f32> = (0..v.voxel_count()).map(|i| v.voxel(i)[c]).collect();
+        common::write_nifti(&path, v.dims(), &values);
+        files.push(path.to_str().unwrap().to_string());
+    }
+    let cache = dir.path().join("cache");
+    let shot = |name: &str| dir.path().join(name);
+    let script = format!(
+        "screenshot {}; level 2; widget rectangle 0.5,0.5; screenshot {}; drill; back; \
+         mode full; screenshot {}; level 1; screenshot {}; compare 1,2 full,position {}; exit",
+        shot("position-level1.png").display(),
+        shot("position-level2.png").display(),
+        shot("full-level2.png").display(),
+        shot("full-level1.png").display(),
+        shot("grid.png").display(),
+    );
+    let mut args: Vec<&str> = vec!["view"];
+    args.extend(files.iter().map(String::as_str));
+    args.extend([
+        "--levels",
+        "2",
+        "--cache",
+        cache.to_str().unwrap(),
+        "--mode",
+        "position",
+        "--overlay",
+        "false",
+        "--camera-orbit",
+        "35,25",
+        "--fov",
+        "35",
+        "--background",
+        "0,0,0",
+        "--size",
+        "160x120",
+        "--script",
+        &script,
+    ]);
+    let Some(out) = run_viewer(&args) else {
+        return;
+    };
+    let log = String::from_utf8_lossy(&out.stderr);
+    assert!(log.contains("comparison grid:"), "no grid reported: {log}");
+    assert!(shot("grid.png").exists());
+    let near = near_foreground((35.0, 25.0));
+    for name in [
+        "position-level1.png",
+        "position-level2.png",
+        "full-level2.png",
+        "full-level1.png",
+    ] {
+        let img = screenshot_pixels(&shot(name));
+        assert_eq!(img.dimensions(), (160, 120), "{name}");
+        let stray = img
+            .pixels()
+            .zip(&near)
+            .filter(|(p, &n)| !n && p.0.iter().any(|&c| c > 2))
+            .count();
+        let drawn = img.pixels().filter(|p| far_from_background(p)).count();
+        let m = magenta_share(&img);
+        eprintln!("{name}: {drawn} pixels drawn, magenta {m:.3}, {stray} beside the data");
+        assert_eq!(stray, 0, "{name}: background voxels drawn");
+        assert!(drawn > 200, "{name}: only {drawn} pixels drawn");
+        // Before the widget no magenta at all; after it at least ≈ 20 pixels in each view
+        // (the embedding colours are at opacity 0.15, the widget's at 0.8).
+        if name == "position-level1.png" {
+            assert!(m < 0.0005, "{name}: magenta before any widget ({m:.4})");
+        } else {
+            assert!(
+                m >= 0.001,
+                "{name}: the widget's colour does not show ({m:.4})"
+            );
+        }
+    }
+}

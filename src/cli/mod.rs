@@ -200,9 +200,14 @@ fn export(args: &ExportArgs) -> Result<()> {
         crate::volume::npy::write_attributes(&volume, path)
             .with_context(|| format!("exporting attributes to {}", path.display()))?;
         eprintln!(
-            "wrote {} ({} voxels × {} channels, float32)",
+            "wrote {} ({} {} × {} channels, float32)",
             path.display(),
             volume.voxel_count(),
+            if volume.foreground().is_some() {
+                "foreground voxels in voxel order"
+            } else {
+                "voxels"
+            },
             volume.channel_count()
         );
     }
