@@ -6,6 +6,7 @@
 //! reconstruction — reads whole attribute vectors of one voxel at a time.
 
 mod error;
+pub mod intensity;
 mod memory;
 pub mod nifti_io;
 pub mod npy;
@@ -15,6 +16,7 @@ pub mod raw;
 mod source;
 
 pub use error::VolumeError;
+pub use intensity::{ClipPercentiles, Cofactor};
 pub use memory::{available_memory_bytes, check_allocation, format_bytes};
 pub use source::{load_sources, DataSource, LoadOptions};
 
