@@ -201,7 +201,7 @@ fn colouring(
                 "--tf labels needs labelled data (the phantom, or --label-file); give --tf \
                  auto, embedding or FILE",
             )?;
-            let tf = LabelTf::for_labels(labels);
+            let tf = LabelTf::for_table(labels, volume.label_table());
             let landmark_colours = tf.landmark_colours(labels, original_voxel)?;
             let raster = LabelTf::raster(embedding, &landmark_colours, r)?;
             Colouring {
@@ -384,7 +384,8 @@ pub fn run(args: &RenderArgs) -> Result<()> {
     // The ground-truth frame costs a whole render: only for the JSON summary that shows it.
     let truth = match volume.labels() {
         Some(labels) if args.json && (args.tf == "labels" || args.tf == "auto") => {
-            let gt = ground_truth(&volume, &camera, &LabelTf::for_labels(labels), &settings)?;
+            let tf = LabelTf::for_table(labels, volume.label_table());
+            let gt = ground_truth(&volume, &camera, &tf, &settings)?;
             Some(psnr(&gt.image, &frame.image)?)
         }
         _ => None,

@@ -82,7 +82,7 @@ pub fn prepare_level(
 /// else every landmark by its place in the embedding with the background transparent
 /// ([`crate::tf::unlabelled`]).
 pub enum DefaultColours {
-    /// The labels TF of the volume's labels.
+    /// The labels TF of the volume's labels and label table.
     Labels(LabelTf),
     /// The embedding colour map, with these voxels background.
     Embedding(Vec<bool>),
@@ -91,8 +91,8 @@ pub enum DefaultColours {
 impl DefaultColours {
     /// The labels TF when `volume` has labels, else the embedding colour map.
     pub fn of(volume: &Volume) -> Self {
-        match volume.labels() {
-            Some(labels) => Self::Labels(LabelTf::for_labels(labels)),
+        match LabelTf::of_volume(volume) {
+            Some(tf) => Self::Labels(tf),
             None => Self::embedding(volume),
         }
     }

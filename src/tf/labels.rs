@@ -8,6 +8,7 @@
 //! ([`LabelTf::voxel_colours`]), drive the ground-truth render.
 
 use super::{Bounds, Rgba, TfError, TfRaster, TRANSPARENT};
+use crate::volume::{LabelTable, Volume};
 use std::collections::BTreeMap;
 
 /// Distinct colours for the first classes (the phantom's seven, in label order: background,
@@ -85,25 +86,52 @@ impl LabelTf {
     /// [`DENSE_LABELS`] keep the palette slot of their value, so the phantom's labels get
     /// exactly [`Self::phantom`]'s colours; larger labels take the palette colour of their
     /// rank among the labels present. Memory grows with the labels present, never with their
-    /// values.
+    /// values. [`Self::for_table`] with the default table.
     pub fn for_labels(labels: &[u32]) -> Self {
+        Self::for_table(labels, &LabelTable::default())
+    }
+
+    /// [`Self::for_labels`] with `table`'s colours for the labels it gives one (an ITK-SNAP
+    /// label description's), at the same opacity, and its background label transparent
+    /// instead of 0 (none when it has none).
+    pub fn for_table(labels: &[u32], table: &LabelTable) -> Self {
         let mut present: Vec<u32> = labels.to_vec();
         present.sort_unstable();
         present.dedup();
+        let background: Vec<u32> = table.background().into_iter().collect();
         let dense_max = present.iter().copied().filter(|&l| l < DENSE_LABELS).max();
-        let mut tf = match dense_max {
-            Some(m) => Self::uniform(m as usize + 1, Self::PHANTOM_OPACITY, &[0]),
-            None => Self::uniform(0, Self::PHANTOM_OPACITY, &[0]),
-        };
+        let dense_len = dense_max.map_or(0, |m| m as usize + 1);
+        let mut tf = Self::uniform(dense_len, Self::PHANTOM_OPACITY, &background);
         let large: Vec<u32> = present.into_iter().filter(|&l| l >= DENSE_LABELS).collect();
-        let dense_count = tf.colours.len();
-        let colours = palette(dense_count + large.len());
+        let colours = palette(dense_len + large.len());
         for (i, l) in large.into_iter().enumerate() {
-            let rgb = colours[dense_count + i];
-            tf.sparse
-                .insert(l, [rgb[0], rgb[1], rgb[2], Self::PHANTOM_OPACITY]);
+            let rgb = colours[dense_len + i];
+            let a = if background.contains(&l) {
+                0.0
+            } else {
+                Self::PHANTOM_OPACITY
+            };
+            tf.sparse.insert(l, [rgb[0], rgb[1], rgb[2], a]);
+        }
+        for (&l, info) in table.entries() {
+            let Some(rgb) = info.rgb else { continue };
+            let slot = match tf.colours.get_mut(l as usize) {
+                Some(c) => Some(c),
+                None => tf.sparse.get_mut(&l),
+            };
+            if let Some(c) = slot {
+                let [r, g, b] = rgb.map(|v| v as f32 / 255.0);
+                *c = [r, g, b, c[3]];
+            }
         }
         tf
+    }
+
+    /// The labels TF of `volume`'s labels and label table, or `None` when it has no labels.
+    pub fn of_volume(volume: &Volume) -> Option<Self> {
+        volume
+            .labels()
+            .map(|labels| Self::for_table(labels, volume.label_table()))
     }
 
     /// The phantom's labels TF: every class in its palette colour at

@@ -7,6 +7,7 @@
 
 mod error;
 pub mod intensity;
+pub mod labels;
 mod memory;
 pub mod nifti_io;
 pub mod npy;
@@ -17,6 +18,7 @@ mod source;
 
 pub use error::VolumeError;
 pub use intensity::{ClipPercentiles, Cofactor};
+pub use labels::{LabelInfo, LabelTable};
 pub use memory::{available_memory_bytes, check_allocation, format_bytes};
 pub use source::{load_sources, DataSource, LoadOptions};
 
@@ -47,6 +49,8 @@ pub struct Volume {
     /// N × D, row `i` is voxel `i = x + X·(y + Y·z)`.
     attributes: Array2<f32>,
     labels: Option<Vec<u32>>,
+    /// Names, colours and background of the labels (see [`labels`]).
+    label_table: LabelTable,
 }
 
 /// How [`Volume::normalise`] rescales each channel.
@@ -135,6 +139,7 @@ impl Volume {
             channel_names,
             attributes,
             labels,
+            label_table: LabelTable::default(),
         })
     }
 
@@ -166,6 +171,31 @@ impl Volume {
     /// One name per channel.
     pub fn channel_names(&self) -> &[String] {
         &self.channel_names
+    }
+
+    /// The same volume with these channel names: one per channel, none empty, no two alike.
+    pub fn with_channel_names(mut self, names: Vec<String>) -> Result<Self, VolumeError> {
+        if names.len() != self.channel_count() {
+            return Err(VolumeError::ShapeMismatch(format!(
+                "{} channel names for {} channels",
+                names.len(),
+                self.channel_count()
+            )));
+        }
+        if let Some(c) = names.iter().position(|n| n.trim().is_empty()) {
+            return Err(VolumeError::InvalidParameter(format!(
+                "channel {c} has an empty name"
+            )));
+        }
+        for (c, n) in names.iter().enumerate() {
+            if let Some(d) = names[..c].iter().position(|m| m == n) {
+                return Err(VolumeError::InvalidParameter(format!(
+                    "channels {d} and {c} are both named {n:?}"
+                )));
+            }
+        }
+        self.channel_names = names;
+        Ok(self)
     }
 
     /// The N×D attribute block.

@@ -55,7 +55,8 @@ pub struct LoadOptions {
 
 fn load_one(source: &DataSource, options: &LoadOptions) -> Result<Volume, VolumeError> {
     match source {
-        DataSource::Phantom => phantom::generate(&options.phantom),
+        DataSource::Phantom => Ok(phantom::generate(&options.phantom)?
+            .with_label_table(super::LabelTable::named(phantom::CLASS_NAMES))),
         DataSource::Nifti(p) => nifti_io::read_volume(p, options.replace_non_finite),
         DataSource::Raw(p) => raw::read_volume(p, options.replace_non_finite),
     }
@@ -96,7 +97,10 @@ pub fn load_sources(sources: &[DataSource], options: &LoadOptions) -> Result<Vol
                 volume.dims()
             )));
         }
-        volume = volume.with_labels(labels)?;
+        // Names that came with other labels (the phantom's) do not describe these.
+        volume = volume
+            .with_labels(labels)?
+            .with_label_table(super::LabelTable::default());
     }
     Ok(volume)
 }
@@ -148,12 +152,19 @@ fn join_channels(a: Volume, b: Volume) -> Result<Volume, VolumeError> {
     let mut names = a.channel_names().to_vec();
     names.extend(b.channel_names().iter().cloned());
     let labels = a.labels().or(b.labels()).map(<[u32]>::to_vec);
-    Volume::new(
+    // The label table goes with the labels kept.
+    let table = if a.labels().is_some() || b.labels().is_none() {
+        a.label_table().clone()
+    } else {
+        b.label_table().clone()
+    };
+    Ok(Volume::new(
         a.dims(),
         a.spacing(),
         a.spacing_unit(),
         names,
         Array2::from_shape_vec((n, da + db), block).expect("N×(Da+Db) by construction"),
         labels,
-    )
+    )?
+    .with_label_table(table))
 }
