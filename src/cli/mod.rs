@@ -42,7 +42,8 @@ pub struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
-    /// Print dims, voxel count, channels, spacing, channel names and per-channel ranges.
+    /// Print dims, voxel count, channels, spacing, channel names, per-channel ranges and the
+    /// labels present (voxel counts, names).
     Info(info::InfoArgs),
     /// Write the built-in phantom (attributes as 4D NIfTI, labels as 3D NIfTI) into a folder.
     Phantom(phantom::PhantomArgs),
