@@ -6,6 +6,8 @@
 //! reconstruction — reads whole attribute vectors of one voxel at a time.
 
 mod error;
+pub mod intensity;
+pub mod labels;
 pub mod mask;
 mod memory;
 pub mod nifti_io;
@@ -17,6 +19,8 @@ pub mod region;
 mod source;
 
 pub use error::VolumeError;
+pub use intensity::{ClipPercentiles, Cofactor};
+pub use labels::{LabelInfo, LabelTable};
 pub use mask::{AutoMask, Foreground, MaskSource, MaskSummary};
 pub use memory::{available_memory_bytes, check_allocation, format_bytes};
 pub use region::GridOptions;
@@ -53,6 +57,8 @@ pub struct Volume {
     labels: Option<Vec<u32>>,
     /// The modelled voxels when masked ([`Self::with_mask`]); `None`: every voxel.
     foreground: Option<Foreground>,
+    /// Names, colours and background of the labels (see [`labels`]).
+    label_table: LabelTable,
 }
 
 /// How [`Volume::normalise`] rescales each channel.
@@ -142,6 +148,7 @@ impl Volume {
             attributes,
             labels,
             foreground: None,
+            label_table: LabelTable::default(),
         })
     }
 
@@ -260,6 +267,31 @@ impl Volume {
     /// One name per channel.
     pub fn channel_names(&self) -> &[String] {
         &self.channel_names
+    }
+
+    /// The same volume with these channel names: one per channel, none empty, no two alike.
+    pub fn with_channel_names(mut self, names: Vec<String>) -> Result<Self, VolumeError> {
+        if names.len() != self.channel_count() {
+            return Err(VolumeError::ShapeMismatch(format!(
+                "{} channel names for {} channels",
+                names.len(),
+                self.channel_count()
+            )));
+        }
+        if let Some(c) = names.iter().position(|n| n.trim().is_empty()) {
+            return Err(VolumeError::InvalidParameter(format!(
+                "channel {c} has an empty name"
+            )));
+        }
+        for (c, n) in names.iter().enumerate() {
+            if let Some(d) = names[..c].iter().position(|m| m == n) {
+                return Err(VolumeError::InvalidParameter(format!(
+                    "channels {d} and {c} are both named {n:?}"
+                )));
+            }
+        }
+        self.channel_names = names;
+        Ok(self)
     }
 
     /// The N×D attribute block.

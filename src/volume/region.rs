@@ -197,14 +197,15 @@ fn rebuild(
     let n = dims.iter().product::<usize>();
     let attributes = Array2::from_shape_vec((n, volume.channel_count()), rows)
         .map_err(|e| VolumeError::ShapeMismatch(e.to_string()))?;
-    Volume::new(
+    Ok(Volume::new(
         dims,
         spacing,
         volume.spacing_unit(),
         volume.channel_names().to_vec(),
         attributes,
         labels,
-    )
+    )?
+    .with_label_table(volume.label_table().clone()))
 }
 
 /// How a loaded volume's grid is cut down before analysis: `--crop`, `--downsample`,
