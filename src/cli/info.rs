@@ -37,13 +37,10 @@ pub fn run(args: &InfoArgs) -> Result<()> {
     println!("dims      {x} × {y} × {z}");
     println!("voxels    {}", volume.voxel_count());
     println!("channels  {}", volume.channel_count());
-    println!(
-        "spacing   {} × {} × {} ({:?})",
-        s[0],
-        s[1],
-        s[2],
-        volume.spacing_unit()
-    );
+    // "0.5 × 0.5 × 2 µm"; a unitless spacing has no unit after it.
+    let unit = volume.spacing_unit().symbol();
+    let spacing = format!("{} × {} × {} {unit}", s[0], s[1], s[2]);
+    println!("spacing   {}", spacing.trim_end());
     println!(
         "labels    {}",
         if volume.labels().is_some() {

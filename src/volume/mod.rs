@@ -35,6 +35,18 @@ pub enum SpacingUnit {
     Unitless,
 }
 
+impl SpacingUnit {
+    /// The unit's symbol for people: `mm`, `µm`, `m`, or empty for unitless.
+    pub fn symbol(self) -> &'static str {
+        match self {
+            Self::Mm => "mm",
+            Self::Um => "µm",
+            Self::M => "m",
+            Self::Unitless => "",
+        }
+    }
+}
+
 /// A multivariate volume: every voxel of an X×Y×Z grid carries D attributes.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Volume {
