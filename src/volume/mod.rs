@@ -13,6 +13,7 @@ pub mod phantom;
 pub(crate) mod prefetch;
 pub mod raw;
 mod source;
+pub mod tiff_io;
 
 pub use error::VolumeError;
 pub use memory::{available_memory_bytes, check_allocation, format_bytes};

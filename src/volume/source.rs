@@ -1,11 +1,12 @@
 //! Turning the DATA arguments of the command line into one volume.
 
 use super::phantom::{self, PhantomParams};
-use super::{nifti_io, raw, Volume, VolumeError};
+use super::{nifti_io, raw, tiff_io, Volume, VolumeError};
 use ndarray::Array2;
 use std::path::PathBuf;
 
-/// One DATA argument: the built-in phantom, a NIfTI file, or a raw file with a JSON sidecar.
+/// One DATA argument: the built-in phantom, a NIfTI file, a TIFF file, or a raw file with a
+/// JSON sidecar.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum DataSource {
     /// The word `phantom`.
@@ -14,6 +15,8 @@ pub enum DataSource {
     Nifti(PathBuf),
     /// `.json` sidecar or `.raw` data file.
     Raw(PathBuf),
+    /// `.tif`, `.tiff`, `.btf` or `.tf8` (OME-TIFF and ImageJ hyperstacks included).
+    Tiff(PathBuf),
 }
 
 impl DataSource {
@@ -29,6 +32,7 @@ impl DataSource {
             .unwrap_or_default();
         match ext.as_str() {
             "json" | "raw" => Self::Raw(path),
+            "tif" | "tiff" | "btf" | "tf8" => Self::Tiff(path),
             _ => Self::Nifti(path),
         }
     }
@@ -37,7 +41,7 @@ impl DataSource {
     pub fn describe(&self) -> String {
         match self {
             Self::Phantom => "phantom".into(),
-            Self::Nifti(p) | Self::Raw(p) => p.display().to_string(),
+            Self::Nifti(p) | Self::Raw(p) | Self::Tiff(p) => p.display().to_string(),
         }
     }
 }
@@ -58,6 +62,7 @@ fn load_one(source: &DataSource, options: &LoadOptions) -> Result<Volume, Volume
         DataSource::Phantom => phantom::generate(&options.phantom),
         DataSource::Nifti(p) => nifti_io::read_volume(p, options.replace_non_finite),
         DataSource::Raw(p) => raw::read_volume(p, options.replace_non_finite),
+        DataSource::Tiff(p) => tiff_io::read_volume(p, options.replace_non_finite),
     }
 }
 
@@ -74,13 +79,17 @@ pub fn load_sources(sources: &[DataSource], options: &LoadOptions) -> Result<Vol
     let Some((first, rest)) = sources.split_first() else {
         return Err(VolumeError::InvalidParameter("no data given".into()));
     };
-    // Each further NIfTI file's header is checked before its voxels are read, so a
+    // Each further NIfTI or TIFF file's header is checked before its voxels are read, so a
     // mismatched grid fails before the (possibly large) read.
     let mut volume = load_one(first, options)?;
     for source in rest {
-        if let DataSource::Nifti(p) = source {
-            let info = nifti_io::read_info(p)?;
-            check_grid(first, &volume, source, info.dims, info.spacing)?;
+        let header = match source {
+            DataSource::Nifti(p) => Some(nifti_io::read_info(p).map(|i| (i.dims, i.spacing))?),
+            DataSource::Tiff(p) => Some(tiff_io::read_info(p).map(|i| (i.dims, i.spacing))?),
+            _ => None,
+        };
+        if let Some((dims, spacing)) = header {
+            check_grid(first, &volume, source, dims, spacing)?;
         }
         let next = load_one(source, options)?;
         check_grid(first, &volume, source, next.dims(), next.spacing())?;
