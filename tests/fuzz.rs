@@ -1,5 +1,6 @@
 //! Fuzzing of every file reader with proptest: the NIfTI header and voxel path (`.nii`,
-//! `.nii.gz`, `.hdr`/`.img`), the raw sidecar (JSON and data file), the cache files
+//! `.nii.gz`, `.hdr`/`.img`), the TIFF reader (plain, BigTIFF, OME-TIFF, ImageJ; compressed,
+//! tiled, planar), the raw sidecar (JSON and data file), the cache files
 //! (hierarchy and embedding) and transfer-function presets. (There is no `.npy` reader to
 //! fuzz: the crate only writes `.npy`.)
 //!
@@ -21,7 +22,7 @@ use hsne_volume::dr::cache;
 use hsne_volume::dr::tsne::{Embedding, Repulsion, TsneParams};
 use hsne_volume::dr::Hierarchy;
 use hsne_volume::tf::preset::Preset;
-use hsne_volume::volume::{nifti_io, raw, Volume};
+use hsne_volume::volume::{nifti_io, raw, tiff_io, Volume};
 use proptest::collection::vec;
 use proptest::prelude::*;
 use proptest::test_runner::{Config, RngSeed, TestCaseError, TestRunner};
@@ -452,6 +453,106 @@ fn fuzz_nifti() {
         Ok(())
     });
     outcomes.report("nifti");
+}
+
+// ---------------------------------------------------------------------------------------
+// TIFF.
+
+/// Every TIFF fixture (made by tifffile) with its header fields: the count and value of every
+/// entry of its first directory.
+fn tiff_seeds() -> &'static [(Vec<u8>, Vec<Field>)] {
+    static SEEDS: OnceLock<Vec<(Vec<u8>, Vec<Field>)>> = OnceLock::new();
+    SEEDS.get_or_init(|| {
+        let mut paths: Vec<PathBuf> = std::fs::read_dir(common::data(""))
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .filter(|p| p.extension().is_some_and(|e| e == "tif"))
+            .collect();
+        paths.sort();
+        paths
+            .iter()
+            .map(|p| {
+                let bytes = std::fs::read(p).unwrap();
+                let fields = tiff_fields(&bytes);
+                (bytes, fields)
+            })
+            .collect()
+    })
+}
+
+fn tiff_fields(b: &[u8]) -> Vec<Field> {
+    let little = b.starts_with(b"II");
+    let uint = |at: usize, n: usize| -> usize {
+        let bytes = &b[at..at + n];
+        let fold = |v: usize, &x: &u8| (v << 8) | x as usize;
+        if little {
+            bytes.iter().rev().fold(0, fold)
+        } else {
+            bytes.iter().fold(0, fold)
+        }
+    };
+    let big = uint(2, 2) == 43;
+    let (count_len, entry_len, word) = if big { (8, 20, 8) } else { (2, 12, 4) };
+    let ifd = if big { uint(8, 8) } else { uint(4, 4) };
+    let n = uint(ifd, count_len);
+    let mut fields = vec![(2, 2), (4, word)];
+    for k in 0..n {
+        let e = ifd + count_len + k * entry_len;
+        fields.extend([(e + 2, 2), (e + 4, word), (e + 4 + word, word)]);
+    }
+    fields
+}
+
+#[derive(Debug, Clone)]
+enum TiffCase {
+    Random(Vec<u8>),
+    /// Random bytes after a little-endian header pointing at them.
+    RandomDirectory(Vec<u8>),
+    Mutated(usize, Vec<Mutation>),
+}
+
+fn tiff_case() -> impl Strategy<Value = TiffCase> {
+    let seeds = tiff_seeds().len();
+    prop_oneof![
+        1 => vec(any::<u8>(), 0..512).prop_map(TiffCase::Random),
+        1 => vec(any::<u8>(), 0..512).prop_map(TiffCase::RandomDirectory),
+        6 => (0..seeds, mutations()).prop_map(|(s, m)| TiffCase::Mutated(s, m)),
+    ]
+}
+
+#[test]
+fn fuzz_tiff() {
+    let dir = common::tempdir();
+    let path = dir.path().join("case.tif");
+    let outcomes = Outcomes::default();
+    fuzz("tiff", tiff_case(), |case| {
+        let bytes = match &case {
+            TiffCase::Random(b) => b.clone(),
+            TiffCase::RandomDirectory(b) => [b"II*\0\x08\0\0\0".as_slice(), b].concat(),
+            TiffCase::Mutated(s, m) => {
+                let (seed, fields) = &tiff_seeds()[*s];
+                mutate(seed, m, fields)
+            }
+        };
+        std::fs::write(&path, &bytes).unwrap();
+        let info = guarded("tiff read_info", || tiff_io::read_info(&path))?;
+        outcomes.record("read_info", &info);
+        for replace in [false, true] {
+            let v = guarded("tiff read_volume", || tiff_io::read_volume(&path, replace))?;
+            outcomes.record("read_volume", &v);
+            if let Ok(v) = v {
+                check_volume("tiff read_volume", &v)?;
+                let info = info
+                    .as_ref()
+                    .expect("read_volume accepted what read_info refused");
+                prop_assert_eq!(info.dims, v.dims());
+                prop_assert_eq!(info.channels, v.channel_count());
+                prop_assert_eq!(&info.channel_names, &v.channel_names().to_vec());
+            }
+        }
+        Ok(())
+    });
+    outcomes.report("tiff");
 }
 
 // ---------------------------------------------------------------------------------------
