@@ -9,8 +9,10 @@ use std::time::Duration;
 /// Where the data comes from and how it is prepared.
 #[derive(Debug, Clone, clap::Args)]
 pub struct DataArgs {
-    /// NIfTI files (.nii, .nii.gz) whose grids match, a raw file with its JSON sidecar
-    /// (.json/.raw), or `phantom`. Several files are channels of one volume. Default: phantom.
+    /// NIfTI files (.nii, .nii.gz), TIFF files (.tif, .tiff, .btf, .tf8: multi-page z-stacks,
+    /// OME-TIFF, ImageJ hyperstacks) whose grids match, a raw file with its JSON sidecar
+    /// (.json/.raw), or `phantom`. Several files are channels of one volume; a TIFF with C
+    /// channels adds C. Default: phantom.
     #[arg(value_name = "DATA")]
     pub data: Vec<String>,
     /// Phantom grid size X,Y,Z.
