@@ -17,6 +17,7 @@ pub(crate) mod prefetch;
 pub mod raw;
 pub mod region;
 mod source;
+pub mod tiff_io;
 
 pub use error::VolumeError;
 pub use intensity::{ClipPercentiles, Cofactor};
@@ -41,6 +42,18 @@ pub enum SpacingUnit {
     /// No physical unit: spacing only gives the voxel aspect ratio.
     #[default]
     Unitless,
+}
+
+impl SpacingUnit {
+    /// The unit's symbol for people: `mm`, `µm`, `m`, or empty for unitless.
+    pub fn symbol(self) -> &'static str {
+        match self {
+            Self::Mm => "mm",
+            Self::Um => "µm",
+            Self::M => "m",
+            Self::Unitless => "",
+        }
+    }
 }
 
 /// A multivariate volume: every voxel of an X×Y×Z grid carries D attributes.
