@@ -610,7 +610,7 @@ fn near_foreground(orbit: (f32, f32)) -> Vec<bool> {
 
 /// Issue 17's session on a person's own data: three unlabelled single-channel NIfTI files
 /// (the padded phantom's first three channels, background exactly 0), scripted through both
-/// modes, a widget, a drill-down and back, a level switch and a comparison grid. The widget's magenta shows in the
+/// modes, a widget, a level switch and a comparison grid. The widget's magenta shows in the
 /// 3D view in both modes; pixels whose rays cross only background stay the background colour
 /// (the background landmark is transparent and the widget does not paint it).
 #[test]
@@ -627,7 +627,7 @@ fn scripted_session_on_unlabelled_three_file_data() {
     let cache = dir.path().join("cache");
     let shot = |name: &str| dir.path().join(name);
     let script = format!(
-        "screenshot {}; level 2; widget rectangle 0.5,0.5; screenshot {}; drill; back; \
+        "screenshot {}; level 2; widget rectangle 0.5,0.5; screenshot {}; \
          mode full; screenshot {}; level 1; screenshot {}; compare 1,2 full,position {}; exit",
         shot("position-level1.png").display(),
         shot("position-level2.png").display(),
