@@ -3,12 +3,12 @@
 //! mode, frame time, PSNR against the full-data exact render of the same level).
 
 use super::preprocess::{load_or_embed, EmbeddingArgs, HierarchyArgs};
+use super::progress::Bars;
 use super::render::{ModeArg, NnArg};
 use super::DataArgs;
-use crate::dr::influence::DEFAULT_THRESHOLD;
 use crate::dr::NoProgress;
+use crate::mapping::PositionRule;
 use crate::mapping::{CellParams, HnswParams, LevelMaps};
-use crate::mapping::{PositionRule, DEFAULT_GRAPH_K};
 use crate::pipeline::PreparedBackend;
 use crate::render::grid::{cell_path, compose, format_db, GridCell};
 use crate::render::metrics::{differing_pixel_share, psnr, save_png};
@@ -136,9 +136,8 @@ pub fn run(args: &CompareArgs) -> Result<()> {
             let embedding = load_or_embed(&volume, &loaded, level, &tsne)?
                 .embedding
                 .positions;
-            eprintln!("building the level {level} maps (TF source)…");
             let maps =
-                LevelMaps::for_level(&volume, levels, level, DEFAULT_THRESHOLD, DEFAULT_GRAPH_K)?;
+                crate::pipeline::load_or_build_maps(&volume, &loaded, level, &Bars::default())?;
             Some((tf, embedding, maps.max_influence))
         }
     };
@@ -156,9 +155,7 @@ pub fn run(args: &CompareArgs) -> Result<()> {
         let embedding = load_or_embed(&volume, &loaded, level, &tsne)?
             .embedding
             .positions;
-        eprintln!("building the level {level} maps…");
-        let maps =
-            LevelMaps::for_level(&volume, levels, level, DEFAULT_THRESHOLD, DEFAULT_GRAPH_K)?;
+        let maps = crate::pipeline::load_or_build_maps(&volume, &loaded, level, &Bars::default())?;
         let original = maps.landmarks.original_voxel();
         let landmark_colours = match &source {
             // Each level's own default colours: the labels TF, or on unlabelled data the

@@ -1,7 +1,7 @@
 //! The DATA arguments shared by every subcommand.
 
 use crate::volume::phantom::PhantomParams;
-use crate::volume::region::prepare_grid;
+use crate::volume::region::{prepare_grid, CropSpec};
 use crate::volume::{
     load_sources, ClipPercentiles, Cofactor, DataSource, GridOptions, LoadOptions, MaskSource,
     Normalisation, Volume,
@@ -83,9 +83,6 @@ pub struct DataArgs {
     #[arg(long, value_name = "F", default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=1024))]
     pub downsample: u32,
 }
-
-/// A parsed `--crop`: per axis the optional lower and upper bound.
-pub type CropSpec = [(Option<usize>, Option<usize>); 3];
 
 fn parse_crop(s: &str) -> Result<CropSpec, String> {
     crate::volume::region::parse_crop(s)

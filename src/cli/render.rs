@@ -229,8 +229,9 @@ fn colouring(
 fn level_maps(
     args: &RenderArgs,
     volume: &Volume,
-    levels: &[crate::dr::hsne::LandmarkLevel],
+    loaded: &crate::pipeline::Loaded,
 ) -> Result<Option<LevelMaps>> {
+    let levels = &loaded.hierarchy.levels;
     if args.level == 0 {
         if args.mode == ModeArg::Full && args.nn != NnArg::Hnsw || args.reference {
             bail!(
@@ -241,11 +242,16 @@ fn level_maps(
         }
         return Ok(None);
     }
-    eprintln!("building the level {} maps…", args.level);
     // The chained influence map is kept only for the weighted rule (it is large on coarse
-    // levels of big volumes).
+    // levels of big volumes); maps without it are cached.
     let keep_influence =
         args.mode == ModeArg::Position && matches!(args.position_rule, PositionRuleArg::Weighted);
+    if !keep_influence {
+        let maps =
+            crate::pipeline::load_or_build_maps(volume, loaded, args.level, &Bars::default())?;
+        return Ok(Some(maps));
+    }
+    eprintln!("building the level {} maps…", args.level);
     Ok(Some(LevelMaps::for_level_with(
         volume,
         levels,
@@ -283,7 +289,7 @@ pub fn run(args: &RenderArgs) -> Result<()> {
     } else {
         &h.levels[args.level - 1].original_voxel
     };
-    let maps = level_maps(args, &volume, &h.levels)?;
+    let maps = level_maps(args, &volume, &loaded)?;
     let flat_landmarks = match &maps {
         None if args.mode == ModeArg::Full => {
             Some(LandmarkSet::from_volume(&volume, original_voxel)?)

@@ -111,7 +111,7 @@ pub fn default_dir() -> PathBuf {
     PathBuf::from(".hsne-cache")
 }
 
-struct CrcWriter<W: Write> {
+pub(crate) struct CrcWriter<W: Write> {
     inner: W,
     crc: crc32fast::Hasher,
     len: u64,
@@ -129,7 +129,7 @@ impl<W: Write> Write for CrcWriter<W> {
     }
 }
 
-struct CrcReader<R: Read> {
+pub(crate) struct CrcReader<R: Read> {
     inner: R,
     crc: crc32fast::Hasher,
     remaining: u64,
@@ -145,11 +145,11 @@ impl<R: Read> Read for CrcReader<R> {
     }
 }
 
-fn put_u64(w: &mut impl Write, v: u64) -> std::io::Result<()> {
+pub(crate) fn put_u64(w: &mut impl Write, v: u64) -> std::io::Result<()> {
     w.write_all(&v.to_le_bytes())
 }
 
-fn put_slice<T: bytemuck::Pod>(w: &mut impl Write, v: &[T]) -> std::io::Result<()> {
+pub(crate) fn put_slice<T: bytemuck::Pod>(w: &mut impl Write, v: &[T]) -> std::io::Result<()> {
     put_u64(w, v.len() as u64)?;
     w.write_all(bytemuck::cast_slice(v))
 }
@@ -162,15 +162,15 @@ fn put_csr(w: &mut impl Write, m: &Csr) -> std::io::Result<()> {
     put_slice(w, &m.vals)
 }
 
-fn put_json<T: serde::Serialize>(w: &mut impl Write, v: &T) -> std::io::Result<()> {
+pub(crate) fn put_json<T: serde::Serialize>(w: &mut impl Write, v: &T) -> std::io::Result<()> {
     put_slice(
         w,
         serde_json::to_string(v).expect("serialisable").as_bytes(),
     )
 }
 
-type PayloadWriter = CrcWriter<BufWriter<std::fs::File>>;
-type PayloadReader = CrcReader<BufReader<std::fs::File>>;
+pub(crate) type PayloadWriter = CrcWriter<BufWriter<std::fs::File>>;
+pub(crate) type PayloadReader = CrcReader<BufReader<std::fs::File>>;
 
 /// Writes a checksummed file atomically: into a temporary file of its own (see
 /// [`crate::volume::temporary_path`]: unique per writer, so two processes or threads saving
@@ -178,7 +178,7 @@ type PayloadReader = CrcReader<BufReader<std::fs::File>>;
 /// reader sees either the old file, no file, or the whole new one. Concurrent writers of one
 /// key each rename a complete file; the last rename wins, and as the content depends only on
 /// the key, either is right.
-fn write_file(
+pub(crate) fn write_file(
     path: &Path,
     magic: &[u8; 8],
     key: u64,
@@ -271,13 +271,16 @@ pub fn save_embedding(
     })
 }
 
-fn get_u64(r: &mut impl Read) -> std::io::Result<u64> {
+pub(crate) fn get_u64(r: &mut impl Read) -> std::io::Result<u64> {
     let mut b = [0u8; 8];
     r.read_exact(&mut b)?;
     Ok(u64::from_le_bytes(b))
 }
 
-fn get_slice<T: bytemuck::Pod>(r: &mut impl Read, limit: u64) -> std::io::Result<Vec<T>> {
+pub(crate) fn get_slice<T: bytemuck::Pod>(
+    r: &mut impl Read,
+    limit: u64,
+) -> std::io::Result<Vec<T>> {
     let n = get_u64(r)?;
     let bytes = n.checked_mul(std::mem::size_of::<T>() as u64);
     if bytes.is_none_or(|b| b > limit) {
@@ -314,7 +317,10 @@ fn get_csr(r: &mut impl Read, limit: u64) -> std::io::Result<Csr> {
     Ok(m)
 }
 
-fn get_json<T: serde::de::DeserializeOwned>(r: &mut impl Read, limit: u64) -> std::io::Result<T> {
+pub(crate) fn get_json<T: serde::de::DeserializeOwned>(
+    r: &mut impl Read,
+    limit: u64,
+) -> std::io::Result<T> {
     let bytes: Vec<u8> = get_slice(r, limit)?;
     serde_json::from_slice(&bytes)
         .map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidData, e))
@@ -322,7 +328,7 @@ fn get_json<T: serde::de::DeserializeOwned>(r: &mut impl Read, limit: u64) -> st
 
 /// Opens a checksummed file, checks its header, parses the payload and verifies the checksum
 /// before returning anything.
-fn read_file<T>(
+pub(crate) fn read_file<T>(
     path: &Path,
     magic: &[u8; 8],
     key: u64,

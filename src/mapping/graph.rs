@@ -13,6 +13,25 @@ pub struct LandmarkGraph {
 }
 
 impl LandmarkGraph {
+    /// A graph from its parts (as [`Self::as_slice`] and [`Self::k`] give them): `rows`
+    /// lists of `k` neighbours. Refuses lengths that disagree and neighbours past `rows`.
+    pub fn from_parts(k: usize, rows: usize, neighbours: Vec<u32>) -> Result<Self, String> {
+        if rows.checked_mul(k) != Some(neighbours.len()) {
+            return Err(format!(
+                "{} neighbours for {rows} rows of {k}",
+                neighbours.len()
+            ));
+        }
+        if let Some(&bad) = neighbours.iter().find(|&&n| n as usize >= rows) {
+            return Err(format!("neighbour {bad} of a graph of {rows} rows"));
+        }
+        Ok(Self {
+            k,
+            rows,
+            neighbours,
+        })
+    }
+
     /// The exact graph with `k` neighbours per landmark (fewer when the level has ≤ k
     /// landmarks), by parallel brute force.
     pub fn exact(landmarks: &LandmarkSet, k: usize) -> Self {

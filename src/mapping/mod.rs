@@ -14,6 +14,7 @@
 //! can be compared bit for bit.
 
 mod brute;
+pub mod cache;
 mod cell;
 mod cell_list;
 mod error;

@@ -8,10 +8,9 @@ use super::embedding::load_or_embed;
 use super::hierarchy::Loaded;
 use super::PipelineError;
 use crate::dr::drill::DrillDown;
-use crate::dr::influence::DEFAULT_THRESHOLD;
 use crate::dr::tsne::TsneParams;
 use crate::dr::Progress;
-use crate::mapping::{LevelMaps, PositionRule, DEFAULT_GRAPH_K};
+use crate::mapping::{LevelMaps, PositionRule};
 use crate::tf::labels::LabelTf;
 use crate::tf::unlabelled;
 use crate::tf::{Rgba, TfRaster};
@@ -53,16 +52,8 @@ pub fn prepare_level(
         .embedding
         .positions;
     // Max-influence positions only, so no chained influence map: at the thesis size level 2's
-    // does not fit in memory beside the hierarchy.
-    let maps = LevelMaps::for_level_with(
-        volume,
-        levels,
-        level,
-        DEFAULT_THRESHOLD,
-        DEFAULT_GRAPH_K,
-        false,
-        progress,
-    )?;
+    // does not fit in memory beside the hierarchy. Cached: a revisited level loads.
+    let maps = super::maps::load_or_build_maps(volume, loaded, level, progress)?;
     let landmark_colours =
         colours.landmark_colours(volume, &embedding, maps.landmarks.original_voxel())?;
     // The same raster as `hsne-volume render --tf auto`.

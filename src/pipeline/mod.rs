@@ -4,6 +4,7 @@
 //! - [`store`]: the cache folder and when cached results are trusted;
 //! - [`hierarchy`] and [`embedding`]: load a cached hierarchy or level embedding, or build and
 //!   cache it, from plain parameter structs and a [`crate::dr::Progress`];
+//! - [`maps`]: a level's maps, loaded from the store or built and stored;
 //! - [`level`]: a level prepared for the renderers (embedding, maps, colours, raster,
 //!   positions) and the sources the viewer asks for levels;
 //! - [`backend`]: the one factory from a nearest-landmark backend choice, with its validation,
@@ -17,6 +18,7 @@ pub mod backend;
 pub mod embedding;
 pub mod hierarchy;
 pub mod level;
+pub mod maps;
 pub mod options;
 pub mod store;
 
@@ -24,6 +26,7 @@ pub use backend::{Backend, PreparedBackend};
 pub use embedding::{load_or_embed, LoadedEmbedding};
 pub use hierarchy::{load_or_build, Loaded};
 pub use level::{prepare_level, DefaultColours, LevelSource, PreparedLevel};
+pub use maps::load_or_build_maps;
 pub use store::Store;
 
 use crate::dr::cache::CacheError;

@@ -33,6 +33,11 @@ impl Store {
         cache::embedding_path_for(&self.dir, level, key)
     }
 
+    /// The maps file of `level` under `key`.
+    pub fn maps_path(&self, level: usize, key: u64) -> PathBuf {
+        crate::mapping::cache::maps_path_for(&self.dir, level, key)
+    }
+
     /// Whether a load from the cache should be tried at all.
     pub fn reads(&self) -> bool {
         !self.rebuild

@@ -271,7 +271,7 @@ pub fn otsu_threshold(values: &[f64]) -> f64 {
         .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &v| {
             (l.min(v), h.max(v))
         });
-    if !(hi > lo) {
+    if hi <= lo {
         return lo;
     }
     let width = (hi - lo) / BINS as f64;
@@ -284,9 +284,9 @@ pub fn otsu_threshold(values: &[f64]) -> f64 {
     let sum_all: f64 = (0..BINS).map(|b| hist[b] as f64 * centre(b)).sum();
     let (mut w0, mut sum0) = (0.0f64, 0.0f64);
     let (mut best, mut best_bin) = (-1.0f64, 0usize);
-    for b in 0..BINS - 1 {
-        w0 += hist[b] as f64;
-        sum0 += hist[b] as f64 * centre(b);
+    for (b, &count) in hist.iter().enumerate().take(BINS - 1) {
+        w0 += count as f64;
+        sum0 += count as f64 * centre(b);
         let w1 = total - w0;
         if w0 == 0.0 || w1 == 0.0 {
             continue;

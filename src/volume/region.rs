@@ -12,9 +12,12 @@ use std::ops::Range;
 /// A box of voxels per axis, half-open: `--crop X0:X1,Y0:Y1,Z0:Z1`.
 pub type CropBox = [Range<usize>; 3];
 
+/// A parsed `--crop`: per axis the optional lower and upper bound.
+pub type CropSpec = [(Option<usize>, Option<usize>); 3];
+
 /// Parses `X0:X1,Y0:Y1,Z0:Z1` (half-open voxel ranges; an empty bound means the grid's edge,
 /// so `:,10:20,` crops y only).
-pub fn parse_crop(s: &str) -> Result<[(Option<usize>, Option<usize>); 3], String> {
+pub fn parse_crop(s: &str) -> Result<CropSpec, String> {
     let parts: Vec<&str> = s.split(',').map(str::trim).collect();
     let [x, y, z] = parts[..] else {
         return Err(format!(
@@ -43,10 +46,7 @@ pub fn parse_crop(s: &str) -> Result<[(Option<usize>, Option<usize>); 3], String
 }
 
 /// The crop box of `spec` on a grid of `dims`, refusing an empty or out-of-grid box.
-pub fn crop_box(
-    spec: &[(Option<usize>, Option<usize>); 3],
-    dims: [usize; 3],
-) -> Result<CropBox, VolumeError> {
+pub fn crop_box(spec: &CropSpec, dims: [usize; 3]) -> Result<CropBox, VolumeError> {
     let mut out: [Range<usize>; 3] = [0..0, 0..0, 0..0];
     for a in 0..3 {
         let (lo, hi) = (spec[a].0.unwrap_or(0), spec[a].1.unwrap_or(dims[a]));
@@ -213,7 +213,7 @@ fn rebuild(
 #[derive(Debug, Clone, Default)]
 pub struct GridOptions {
     /// The box of voxels to keep.
-    pub crop: Option<[(Option<usize>, Option<usize>); 3]>,
+    pub crop: Option<CropSpec>,
     /// Block size of the block means (1: none).
     pub downsample: usize,
     /// The foreground.

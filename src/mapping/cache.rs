@@ -1,0 +1,178 @@
+//! Saving and loading a level's maps, under the hierarchy cache's rules
+//! ([`crate::dr::cache`]): versioned, keyed by the hierarchy (so by the data, the mask and the
+//! hierarchy parameters), the level and the map parameters, checksummed, written atomically,
+//! and checked for consistency on load, so that a damaged or stale file is rebuilt rather
+//! than trusted. A level's maps take minutes at real sizes and are the same every time.
+//!
+//! Payload: map parameters (JSON), per-row nearest and max-influence landmarks, per-cell
+//! nearest landmarks, the landmark graph and the search graph, the fallback count and the
+//! build report (JSON). Only maps without a kept influence map are cached (the chained
+//! influence rows are needed by the weighted-average positions alone and are large); the
+//! landmark rows are rebuilt from the volume, which is cheap.
+
+use super::graph::LandmarkGraph;
+use super::{LandmarkSet, LevelMaps, MapSearch, MapSeconds, MapVerification};
+use crate::dr::cache::{
+    get_json, get_slice, get_u64, put_json, put_slice, put_u64, read_file, write_file, CacheError,
+    PayloadReader, FORMAT_VERSION,
+};
+use crate::volume::Volume;
+use std::path::{Path, PathBuf};
+
+const MAPS_MAGIC: &[u8; 8] = b"HSNEMAP\0";
+/// Bumped whenever the maps' layout or how they are computed changes.
+const MAPS_VERSION: u32 = 1;
+
+/// The parameters a level's maps are built with, part of their key.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct MapParams {
+    /// The level (1-based).
+    pub level: usize,
+    /// Influence threshold of the max-influence chain.
+    pub threshold: f32,
+    /// Neighbours per landmark of the landmark graph.
+    pub graph_k: usize,
+}
+
+/// The cache key of the maps made with `params` from the hierarchy cached under
+/// `hierarchy_key`.
+pub fn maps_key(hierarchy_key: u64, params: &MapParams) -> u64 {
+    let mut h = crc32fast::Hasher::new();
+    h.update(&hierarchy_key.to_le_bytes());
+    h.update(
+        serde_json::to_string(params)
+            .expect("params serialise")
+            .as_bytes(),
+    );
+    h.update(&MAPS_VERSION.to_le_bytes());
+    h.update(&FORMAT_VERSION.to_le_bytes());
+    (hierarchy_key & 0xffff_ffff_0000_0000) | h.finalize() as u64
+}
+
+/// The file of level `level`'s maps under `key` in `dir`.
+pub fn maps_path_for(dir: &Path, level: usize, key: u64) -> PathBuf {
+    dir.join(format!("maps-level{level}-{key:016x}.hsne"))
+}
+
+/// Saves `maps` (built with `params`, without a kept influence map) under `key`.
+pub fn save_maps(
+    maps: &LevelMaps,
+    params: &MapParams,
+    key: u64,
+    path: &Path,
+) -> Result<(), CacheError> {
+    if maps.influence.is_some() {
+        return Err(CacheError::Corrupt {
+            path: path.to_path_buf(),
+            why: "maps with a kept influence map are not cached".into(),
+        });
+    }
+    write_file(path, MAPS_MAGIC, key, |w| {
+        put_json(w, params)?;
+        put_slice(w, &maps.nearest)?;
+        put_slice(w, &maps.cell_nearest)?;
+        put_slice(w, &maps.max_influence)?;
+        for g in [&maps.graph, &maps.search_graph] {
+            put_u64(w, g.k() as u64)?;
+            put_u64(w, g.len() as u64)?;
+            put_slice(w, g.as_slice())?;
+        }
+        put_u64(w, maps.fallback_voxels as u64)?;
+        put_json(w, &(maps.seconds, maps.search, maps.verification))
+    })
+}
+
+/// Loads the maps saved under `key` for the landmarks `original_voxel` of `volume`, checking
+/// that every array fits the volume and the level before returning them.
+pub fn load_maps(
+    volume: &Volume,
+    original_voxel: &[u32],
+    params: &MapParams,
+    key: u64,
+    path: &Path,
+) -> Result<LevelMaps, CacheError> {
+    let corrupt = |why: String| CacheError::Corrupt {
+        path: path.to_path_buf(),
+        why,
+    };
+    let landmarks = LandmarkSet::from_volume(volume, original_voxel)
+        .map_err(|e| corrupt(format!("the level's landmarks: {e}")))?;
+    let parsed = read_file(path, MAPS_MAGIC, key, read_payload)?;
+    let (stored, nearest, cell_nearest, max_influence, graphs, fallback, report) = parsed;
+    if stored != *params {
+        return Err(CacheError::Stale {
+            path: path.to_path_buf(),
+            why: format!("maps made with {stored:?}, asked for {params:?}"),
+        });
+    }
+    let l = landmarks.len();
+    let rows = volume.voxel_count();
+    let cells = volume.grid_voxel_count();
+    for (what, v, n) in [
+        ("nearest landmarks", &nearest, rows),
+        ("max-influence landmarks", &max_influence, rows),
+        ("per-cell landmarks", &cell_nearest, cells),
+    ] {
+        if v.len() != n {
+            return Err(corrupt(format!("{} {what} for {n}", v.len())));
+        }
+        if v.iter().any(|&id| id as usize >= l) {
+            return Err(corrupt(format!("{what} beyond the level's {l} landmarks")));
+        }
+    }
+    let [graph, search_graph] = graphs.map(|(k, n, neighbours)| {
+        if n != l {
+            return Err(corrupt(format!("a graph of {n} rows for {l} landmarks")));
+        }
+        LandmarkGraph::from_parts(k, n, neighbours).map_err(corrupt)
+    });
+    let (seconds, search, verification) = report;
+    Ok(LevelMaps {
+        landmarks,
+        nearest,
+        cell_nearest,
+        graph: graph?,
+        search_graph: search_graph?,
+        max_influence,
+        fallback_voxels: fallback,
+        influence: None,
+        seconds,
+        search,
+        verification,
+    })
+}
+
+type Graph = (usize, usize, Vec<u32>);
+type Payload = (
+    MapParams,
+    Vec<u32>,
+    Vec<u32>,
+    Vec<u32>,
+    [Graph; 2],
+    usize,
+    (MapSeconds, MapSearch, Option<MapVerification>),
+);
+
+fn read_payload(r: &mut PayloadReader, limit: u64) -> std::io::Result<Payload> {
+    let params = get_json(r, limit)?;
+    let nearest = get_slice(r, limit)?;
+    let cell_nearest = get_slice(r, limit)?;
+    let max_influence = get_slice(r, limit)?;
+    let mut graph = || -> std::io::Result<Graph> {
+        let k = get_u64(r)? as usize;
+        let n = get_u64(r)? as usize;
+        Ok((k, n, get_slice(r, limit)?))
+    };
+    let graphs = [graph()?, graph()?];
+    let fallback = get_u64(r)? as usize;
+    let report = get_json(r, limit)?;
+    Ok((
+        params,
+        nearest,
+        cell_nearest,
+        max_influence,
+        graphs,
+        fallback,
+        report,
+    ))
+}
