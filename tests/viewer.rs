@@ -70,11 +70,18 @@ fn cannot_run() -> Option<String> {
 /// Runs the viewer with `args`, under xvfb-run when there is no DISPLAY. `None` = skipped,
 /// which is decided before the run (see [`cannot_run`]): once started, a crash, a shader
 /// error or a timeout fails the test.
+/// One viewer at a time: lavapipe renders on the CPU's cores, and several software-rendered
+/// viewers at once (the test harness runs tests in parallel) slow each other down past the
+/// timeout on a 2-core machine.
+static ONE_VIEWER: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 fn run_viewer(args: &[&str]) -> Option<std::process::Output> {
     if let Some(reason) = cannot_run() {
         skip(&reason);
         return None;
     }
+    // A test that failed while holding the lock leaves it poisoned; the next may still run.
+    let _one = ONE_VIEWER.lock().unwrap_or_else(|e| e.into_inner());
     let bin = env!("CARGO_BIN_EXE_hsne-volume");
     let has_display = std::env::var_os("DISPLAY").is_some();
     let runtime = common::tempdir();
