@@ -83,7 +83,7 @@ pub fn run(args: &CompareArgs) -> Result<()> {
     if args.compare_levels.as_ref().is_some_and(Vec::is_empty) || args.modes.is_empty() {
         bail!("--compare-levels and --modes each need at least one value");
     }
-    let volume = args.data.load_normalised()?;
+    let volume = args.data.load_for_hierarchy(args.hierarchy.knn)?;
     let seed = args.hierarchy.hsne_seed.unwrap_or(args.data.seed);
     let loaded = args.hierarchy.load_or_build(&volume, args.data.seed)?;
     let levels = &loaded.hierarchy.levels;

@@ -274,6 +274,33 @@ impl DataArgs {
         Ok(volume.with_label_table(table))
     }
 
+    /// [`Self::load_normalised`] for a command that builds a hierarchy with `k` neighbours: a
+    /// phantom whose build would not fit in memory is refused before it is generated (a
+    /// file's is checked once it is read and masked, before the build).
+    pub fn load_for_hierarchy(&self, k: usize) -> Result<Volume> {
+        let phantom_only = self
+            .sources()
+            .iter()
+            .all(|s| matches!(s, DataSource::Phantom));
+        if phantom_only && self.mask.is_none() {
+            let mut dims = self.dims;
+            if let Some(spec) = &self.crop {
+                let crop = crate::volume::region::crop_box(spec, dims)?;
+                dims = crop.map(|r| r.len());
+            }
+            let factor = (self.downsample as usize).max(1);
+            let voxels = dims.iter().map(|d| d.div_ceil(factor)).product();
+            crate::pipeline::memory::check_build_memory(crate::pipeline::memory::BuildSize {
+                voxels,
+                channels: self.channels,
+                k,
+                masked: false,
+            })
+            .with_context(|| format!("the phantom of {}×{}×{}", dims[0], dims[1], dims[2]))?;
+        }
+        self.load_normalised()
+    }
+
     /// Loads the data and applies `--clip-percentile`, then `--normalise`.
     pub fn load_normalised(&self) -> Result<Volume> {
         let mut volume = self.load_raw()?;

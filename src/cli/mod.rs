@@ -350,7 +350,7 @@ fn view(args: ViewArgs) -> Result<()> {
     use crate::app::level::{RenderMode, RendererMode};
     use crate::pipeline::level::{HierarchyLevels, LazyHierarchyLevels, LevelSource};
     use std::sync::Arc;
-    let volume = Arc::new(args.data.load_normalised()?);
+    let volume = Arc::new(args.data.load_for_hierarchy(args.hierarchy.knn)?);
     anyhow::ensure!(
         args.channel < volume.channel_count(),
         "--channel {} is out of range: the volume has {} channels",

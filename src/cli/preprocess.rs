@@ -249,7 +249,7 @@ pub fn run(args: &PreprocessArgs) -> Result<()> {
             .build_global()
             .context("setting the thread count")?;
     }
-    let volume = args.data.load_normalised()?;
+    let volume = args.data.load_for_hierarchy(args.hierarchy.knn)?;
     let loaded = args.hierarchy.load_or_build(&volume, args.data.seed)?;
     let h = &loaded.hierarchy;
     let tsne = args

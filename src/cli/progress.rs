@@ -50,5 +50,22 @@ impl Progress for Bars {
             Some(bar) => bar.suspend(|| eprintln!("{text}")),
             None => eprintln!("{text}"),
         }
+        pause_if_asked(text);
+    }
+}
+
+/// Names an environment variable for the resume tests: when a note contains its value, the
+/// process stops there (sleeps) so that the test can kill it at a known point of a build.
+pub const PAUSE_AFTER_NOTE: &str = "HSNE_VOLUME_PAUSE_AFTER_NOTE";
+
+fn pause_if_asked(text: &str) {
+    let Some(wanted) = std::env::var_os(PAUSE_AFTER_NOTE) else {
+        return;
+    };
+    if !wanted.is_empty() && text.contains(&*wanted.to_string_lossy()) {
+        eprintln!("paused after this note ({PAUSE_AFTER_NOTE}); waiting to be killed");
+        loop {
+            std::thread::sleep(std::time::Duration::from_secs(3600));
+        }
     }
 }

@@ -266,7 +266,7 @@ fn level_maps(
 /// Runs `render`.
 pub fn run(args: &RenderArgs) -> Result<()> {
     let clock = Instant::now();
-    let volume = args.data.load_normalised()?;
+    let volume = args.data.load_for_hierarchy(args.hierarchy.knn)?;
     let seed = args.hierarchy.hsne_seed.unwrap_or(args.data.seed);
     let loaded = args.hierarchy.load_or_build(&volume, args.data.seed)?;
     let h = &loaded.hierarchy;

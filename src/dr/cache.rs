@@ -154,7 +154,7 @@ pub(crate) fn put_slice<T: bytemuck::Pod>(w: &mut impl Write, v: &[T]) -> std::i
     w.write_all(bytemuck::cast_slice(v))
 }
 
-fn put_csr(w: &mut impl Write, m: &Csr) -> std::io::Result<()> {
+pub(crate) fn put_csr(w: &mut impl Write, m: &Csr) -> std::io::Result<()> {
     put_u64(w, m.ncols as u64)?;
     let ptr: Vec<u64> = m.row_ptr.iter().map(|&p| p as u64).collect();
     put_slice(w, &ptr)?;
@@ -242,14 +242,38 @@ pub fn save(h: &Hierarchy, key: u64, path: &Path) -> Result<(), CacheError> {
         put_json(w, &h.stopped)?;
         put_u64(w, h.levels.len() as u64)?;
         for l in &h.levels {
-            put_slice(w, &l.previous_index)?;
-            put_slice(w, &l.original_voxel)?;
-            put_slice(w, &l.weights)?;
-            put_csr(w, &l.influence)?;
-            put_csr(w, &l.transition)?;
-            w.write_all(&l.unreached_share.to_le_bytes())?;
+            put_level(w, l)?;
         }
         Ok(())
+    })
+}
+
+/// Writes one landmark level's arrays (the hierarchy file and the level checkpoints alike).
+pub(crate) fn put_level(w: &mut impl Write, l: &LandmarkLevel) -> std::io::Result<()> {
+    put_slice(w, &l.previous_index)?;
+    put_slice(w, &l.original_voxel)?;
+    put_slice(w, &l.weights)?;
+    put_csr(w, &l.influence)?;
+    put_csr(w, &l.transition)?;
+    w.write_all(&l.unreached_share.to_le_bytes())
+}
+
+/// Reads what [`put_level`] wrote.
+pub(crate) fn get_level(r: &mut impl Read, limit: u64) -> std::io::Result<LandmarkLevel> {
+    let previous_index = get_slice(r, limit)?;
+    let original_voxel = get_slice(r, limit)?;
+    let weights = get_slice(r, limit)?;
+    let influence = get_csr(r, limit)?;
+    let transition = get_csr(r, limit)?;
+    let mut b = [0u8; 8];
+    r.read_exact(&mut b)?;
+    Ok(LandmarkLevel {
+        previous_index,
+        original_voxel,
+        weights,
+        influence,
+        transition,
+        unreached_share: f64::from_le_bytes(b),
     })
 }
 
@@ -294,7 +318,7 @@ pub(crate) fn get_slice<T: bytemuck::Pod>(
     Ok(v)
 }
 
-fn get_csr(r: &mut impl Read, limit: u64) -> std::io::Result<Csr> {
+pub(crate) fn get_csr(r: &mut impl Read, limit: u64) -> std::io::Result<Csr> {
     let ncols = get_u64(r)? as usize;
     let ptr: Vec<u64> = get_slice(r, limit)?;
     let m = Csr {
@@ -399,7 +423,7 @@ pub(crate) fn read_file<T>(
 /// and every index points inside what it indexes. `save` only writes hierarchies that hold
 /// it; checking it on load means that a file with a valid checksum but other content is
 /// refused as corrupt instead of trusted (and panicking later).
-fn check_consistent(h: &Hierarchy) -> Result<(), String> {
+pub(crate) fn check_consistent(h: &Hierarchy) -> Result<(), String> {
     let knn = &h.knn;
     if knn.n != h.voxels {
         return Err(format!(
@@ -468,21 +492,7 @@ fn read_hierarchy(path: &Path, key: u64) -> Result<Hierarchy, CacheError> {
         let count = get_u64(r)?;
         let mut levels = Vec::new();
         for _ in 0..count.min(64) {
-            let previous_index = get_slice(r, len)?;
-            let original_voxel = get_slice(r, len)?;
-            let weights = get_slice(r, len)?;
-            let influence = get_csr(r, len)?;
-            let transition = get_csr(r, len)?;
-            let mut b = [0u8; 8];
-            r.read_exact(&mut b)?;
-            levels.push(LandmarkLevel {
-                previous_index,
-                original_voxel,
-                weights,
-                influence,
-                transition,
-                unreached_share: f64::from_le_bytes(b),
-            });
+            levels.push(get_level(r, len)?);
         }
         Ok(Hierarchy {
             params,

@@ -1,9 +1,10 @@
 //! The whole hierarchy: kNN graph → scale-0 Markov chain → landmark levels.
 
-use super::hsne::{build_levels, HsneParams, LandmarkLevel, LevelSeconds, StopReason};
+use super::hsne::{continue_levels, HsneParams, LandmarkLevel, LevelSeconds, StopReason};
 use super::knn::{self, KnnGraph, KnnParams, KnnReport, KnnSeconds};
 use super::markov::{self, CalibrationError, CalibrationReport};
 use super::progress::Progress;
+use super::sparse::Csr;
 use std::time::Instant;
 
 /// Everything that determines a hierarchy besides the data.
@@ -103,6 +104,66 @@ pub fn build_hierarchy(
     params: &HierarchyParams,
     progress: &dyn Progress,
 ) -> Result<(Hierarchy, BuildSeconds), HierarchyError> {
+    build_hierarchy_with(attributes, channels, grid, params, &NoStages, progress)
+}
+
+/// Where a build keeps its finished stages, so that a stopped build resumes after them
+/// ([`super::checkpoint::Checkpoints`] keeps them on disk).
+pub trait StageStore: Sync {
+    /// The longest prefix of finished stages kept for a build over `voxels` (empty when there
+    /// is none or resuming is off).
+    fn resume(&self, voxels: usize, progress: &dyn Progress) -> FinishedStages;
+    /// Keeps the kNN graph.
+    fn keep_knn(&self, graph: &KnnGraph, report: &KnnReport, progress: &dyn Progress);
+    /// Keeps the scale-0 chain.
+    fn keep_chain(&self, t0: &Csr, calibration: &CalibrationReport, progress: &dyn Progress);
+    /// Keeps landmark level `scale` (1-based).
+    fn keep_level(&self, scale: usize, level: &LandmarkLevel, progress: &dyn Progress);
+}
+
+/// Keeps nothing: every build starts from the data.
+pub struct NoStages;
+
+impl StageStore for NoStages {
+    fn resume(&self, _: usize, _: &dyn Progress) -> FinishedStages {
+        FinishedStages::default()
+    }
+    fn keep_knn(&self, _: &KnnGraph, _: &KnnReport, _: &dyn Progress) {}
+    fn keep_chain(&self, _: &Csr, _: &CalibrationReport, _: &dyn Progress) {}
+    fn keep_level(&self, _: usize, _: &LandmarkLevel, _: &dyn Progress) {}
+}
+
+/// The chain stage as a resume finds it.
+pub enum FinishedChain {
+    /// The chain itself, for building level 1.
+    Chain(Csr, CalibrationReport),
+    /// Level 1 is resumed too: only the calibration report is needed.
+    PastChain(CalibrationReport),
+}
+
+/// What a resume starts from: a prefix of the stages (a later stage is only used when every
+/// one before it is there).
+#[derive(Default)]
+pub struct FinishedStages {
+    /// The kNN graph and its report.
+    pub knn: Option<(KnnGraph, KnnReport)>,
+    /// The scale-0 chain, or past it.
+    pub chain: Option<FinishedChain>,
+    /// Landmark levels 1, 2, …
+    pub levels: Vec<LandmarkLevel>,
+}
+
+/// [`build_hierarchy`], keeping each finished stage in `stages` and starting after the
+/// stages it has kept. A stage that cannot be kept or read back is noted to `progress` and
+/// built instead; the result is the same either way. The resumed stages' seconds are 0.
+pub fn build_hierarchy_with(
+    attributes: &[f32],
+    channels: usize,
+    grid: Option<[usize; 3]>,
+    params: &HierarchyParams,
+    stages: &dyn StageStore,
+    progress: &dyn Progress,
+) -> Result<(Hierarchy, BuildSeconds), HierarchyError> {
     let voxels = attributes.len().checked_div(channels).unwrap_or(0);
     if voxels == 0 || channels == 0 {
         return Err(HierarchyError::Empty { voxels, channels });
@@ -115,25 +176,52 @@ pub fn build_hierarchy(
         // Refused before the kNN graph is built; k is the one knn::build will use.
         markov::check_perplexity(perplexity, params.knn.k.min(voxels - 1))?;
     }
-    let rescaled: Option<Vec<f32>> =
-        exact_rescale(attributes).map(|s| attributes.iter().map(|v| v * s).collect());
-    let data = rescaled.as_deref().unwrap_or(attributes);
+    let resumed = stages.resume(voxels, progress);
 
     let mut seconds = BuildSeconds::default();
-    let clock = Instant::now();
-    let (graph, knn_report, knn_stages) = knn::build(data, channels, grid, &params.knn, progress);
-    seconds.knn_stages = knn_stages;
-    seconds.knn = clock.elapsed().as_secs_f64();
+    let (graph, knn_report) = match resumed.knn {
+        Some(found) => found,
+        None => {
+            let rescaled: Option<Vec<f32>> =
+                exact_rescale(attributes).map(|s| attributes.iter().map(|v| v * s).collect());
+            let data = rescaled.as_deref().unwrap_or(attributes);
+            let clock = Instant::now();
+            let (graph, report, knn_seconds) =
+                knn::build(data, channels, grid, &params.knn, progress);
+            seconds.knn_stages = knn_seconds;
+            seconds.knn = clock.elapsed().as_secs_f64();
+            stages.keep_knn(&graph, &report, progress);
+            (graph, report)
+        }
+    };
 
-    let clock = Instant::now();
-    let perplexity = params.perplexity.unwrap_or((graph.k as f64 / 3.0).max(1.0));
-    progress.stage("scale 0: Markov chain", 1);
-    let (t0, calibration) = markov::transition_matrix(&graph, perplexity)?;
-    progress.finish();
-    seconds.markov_chain = clock.elapsed().as_secs_f64();
+    let (t0, calibration) = match resumed.chain {
+        Some(FinishedChain::Chain(t0, calibration)) => (Some(t0), calibration),
+        Some(FinishedChain::PastChain(calibration)) => (None, calibration),
+        None => {
+            let clock = Instant::now();
+            let perplexity = params.perplexity.unwrap_or((graph.k as f64 / 3.0).max(1.0));
+            progress.stage("scale 0: Markov chain", 1);
+            let (t0, calibration) = markov::transition_matrix(&graph, perplexity)?;
+            progress.finish();
+            seconds.markov_chain = clock.elapsed().as_secs_f64();
+            stages.keep_chain(&t0, &calibration, progress);
+            (Some(t0), calibration)
+        }
+    };
 
-    let built = build_levels(&t0, &params.hsne, progress);
-    seconds.levels = built.seconds;
+    let mut finished =
+        |scale: usize, level: &LandmarkLevel| stages.keep_level(scale, level, progress);
+    // Resumed levels count with zero seconds, so the list still has one entry per level.
+    seconds.levels = vec![LevelSeconds::default(); resumed.levels.len()];
+    let built = continue_levels(
+        t0.as_ref(),
+        resumed.levels,
+        &params.hsne,
+        progress,
+        &mut finished,
+    );
+    seconds.levels.extend(built.seconds);
     Ok((
         Hierarchy {
             params: *params,

@@ -303,20 +303,47 @@ fn next_transition(influence: &Csr, by_landmark: &Csr, weights: &[f32], prune: f
 
 /// Builds landmark levels 1.. on top of scale 0 (`t0`, every voxel of weight 1).
 pub fn build_levels(t0: &Csr, params: &HsneParams, progress: &dyn Progress) -> Levels {
-    let mut levels: Vec<LandmarkLevel> = Vec::new();
+    continue_levels(Some(t0), Vec::new(), params, progress, &mut |_, _| {})
+}
+
+/// [`build_levels`] after the levels `resumed` (1, 2, … as an earlier build made them, e.g.
+/// from its checkpoints): the walks of a scale draw only from (seed, scale, point, walk), so
+/// the levels built on are those an uninterrupted build makes. `t0` is needed only when
+/// nothing is resumed. `finished` sees each level built here as soon as it is whole.
+pub fn continue_levels(
+    t0: Option<&Csr>,
+    resumed: Vec<LandmarkLevel>,
+    params: &HsneParams,
+    progress: &dyn Progress,
+    finished: &mut dyn FnMut(usize, &LandmarkLevel),
+) -> Levels {
+    let mut levels = resumed;
     let mut seconds: Vec<LevelSeconds> = Vec::new();
-    if t0.nrows() < 2 {
+    let t0_rows = t0.map_or(0, Csr::nrows);
+    if levels.is_empty() && t0_rows < 2 {
         return Levels {
             levels,
             stopped: (params.scales > 1).then_some(StopReason::TooFewPoints),
             seconds,
         };
     }
-    let ones = vec![1f32; t0.nrows()];
+    let ones = vec![1f32; if levels.is_empty() { t0_rows } else { 0 }];
     let threshold = (params.walks as f64 * params.landmark_threshold).floor() as u32;
-    for scale in 1..params.scales {
+    for scale in levels.len() + 1..params.scales {
+        // One landmark has no coarser level (an uninterrupted build stops right after it).
+        if levels.last().is_some_and(|l| l.len() == 1) {
+            return Levels {
+                levels,
+                stopped: Some(StopReason::SingleLandmark { scale: scale - 1 }),
+                seconds,
+            };
+        }
         let (t, weights, originals): (&Csr, &[f32], Option<&[u32]>) = match levels.last() {
-            None => (t0, &ones, None),
+            None => (
+                t0.expect("scale 0's chain when no level is resumed"),
+                &ones,
+                None,
+            ),
             Some(l) => (&l.transition, &l.weights, Some(&l.original_voxel)),
         };
         let n = t.nrows();
@@ -366,7 +393,6 @@ pub fn build_levels(t0: &Csr, params: &HsneParams, progress: &dyn Progress) -> L
             .iter()
             .map(|&i| originals.map_or(i, |o| o[i as usize]))
             .collect();
-        let single = chosen.len() == 1;
         times.transition =
             clock.elapsed().as_secs_f64() - times.landmark_walks - times.influence_walks;
         seconds.push(times);
@@ -378,13 +404,7 @@ pub fn build_levels(t0: &Csr, params: &HsneParams, progress: &dyn Progress) -> L
             transition,
             unreached_share: unreached / total_weight,
         });
-        if single && scale + 1 < params.scales {
-            return Levels {
-                levels,
-                stopped: Some(StopReason::SingleLandmark { scale }),
-                seconds,
-            };
-        }
+        finished(scale, levels.last().expect("just pushed"));
     }
     Levels {
         levels,

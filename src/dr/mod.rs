@@ -7,10 +7,12 @@
 //! number of threads.
 
 pub mod cache;
+pub mod checkpoint;
 pub mod descent;
 pub mod distance;
 pub mod drill;
 pub mod embedding;
+pub mod footprint;
 pub mod hierarchy;
 pub mod hsne;
 pub mod influence;

@@ -3,8 +3,9 @@
 use super::store::{note_unusable, Store};
 use super::PipelineError;
 use crate::dr::cache;
+use crate::dr::hierarchy::build_hierarchy_with;
 use crate::dr::hierarchy::BuildSeconds;
-use crate::dr::{build_hierarchy, Hierarchy, HierarchyParams, Progress};
+use crate::dr::{Hierarchy, HierarchyParams, Progress};
 use crate::volume::Volume;
 use std::path::PathBuf;
 use std::time::Instant;
@@ -72,11 +73,21 @@ pub fn load_or_build(
             Err(e) => note_unusable(progress, &e),
         }
     }
-    let (hierarchy, seconds) = build_hierarchy(
+    // An hour-long build is never lost: each finished stage is checkpointed, and a build that
+    // was stopped resumes after its last one (unless the store rebuilds).
+    super::memory::check_build_memory(super::memory::BuildSize {
+        voxels: volume.voxel_count(),
+        channels: volume.channel_count(),
+        k: params.knn.k,
+        masked: volume.foreground().is_some(),
+    })?;
+    let checkpoints = store.checkpoints(key);
+    let (hierarchy, seconds) = build_hierarchy_with(
         volume.attributes_slice(),
         volume.channel_count(),
         Some(volume.dims()),
         params,
+        &checkpoints,
         progress,
     )
     .map_err(PipelineError::Build)?;
@@ -84,6 +95,7 @@ pub fn load_or_build(
         progress.note(&format!("note: {reason}"));
     }
     cache::save(&hierarchy, key, &path).map_err(PipelineError::SaveHierarchy)?;
+    checkpoints.clear(params.hsne.scales);
     Ok(Loaded {
         hierarchy,
         path,

@@ -5,6 +5,7 @@
 //! - [`hierarchy`] and [`embedding`]: load a cached hierarchy or level embedding, or build and
 //!   cache it, from plain parameter structs and a [`crate::dr::Progress`];
 //! - [`maps`]: a level's maps, loaded from the store or built and stored;
+//! - [`memory`]: the guard that refuses a build the machine's memory cannot hold;
 //! - [`level`]: a level prepared for the renderers (embedding, maps, colours, raster,
 //!   positions) and the sources the viewer asks for levels;
 //! - [`backend`]: the one factory from a nearest-landmark backend choice, with its validation,
@@ -19,6 +20,7 @@ pub mod embedding;
 pub mod hierarchy;
 pub mod level;
 pub mod maps;
+pub mod memory;
 pub mod options;
 pub mod store;
 
@@ -42,6 +44,9 @@ pub enum PipelineError {
     /// The hierarchy build refused its input.
     #[error("building the HSNE hierarchy")]
     Build(#[source] HierarchyError),
+    /// The build would not fit in the memory available (the message says what would).
+    #[error("{0}")]
+    OutOfMemory(String),
     /// The hierarchy could not be written to the cache.
     #[error("saving the hierarchy to the cache")]
     SaveHierarchy(#[source] CacheError),

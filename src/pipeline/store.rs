@@ -1,6 +1,7 @@
 //! Where cached hierarchies and embeddings live, and when they are trusted.
 
 use crate::dr::cache::{self, CacheError};
+use crate::dr::checkpoint::Checkpoints;
 use crate::dr::Progress;
 use std::path::PathBuf;
 
@@ -36,6 +37,12 @@ impl Store {
     /// The maps file of `level` under `key`.
     pub fn maps_path(&self, level: usize, key: u64) -> PathBuf {
         crate::mapping::cache::maps_path_for(&self.dir, level, key)
+    }
+
+    /// The checkpoints of an unfinished build of the hierarchy keyed `key`; they are resumed
+    /// from unless the store rebuilds.
+    pub fn checkpoints(&self, key: u64) -> Checkpoints {
+        Checkpoints::new(&self.dir, key, self.reads())
     }
 
     /// Whether a load from the cache should be tried at all.

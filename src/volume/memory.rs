@@ -2,8 +2,69 @@
 
 use super::VolumeError;
 
-/// Bytes of memory the OS says are available now (Linux `MemAvailable`); `None` elsewhere.
+/// Bytes of memory the OS says are available now: Linux's `MemAvailable`, or less where the
+/// process's control group (a container, a batch job) has a lower limit left; `None` where
+/// neither can be read.
 pub fn available_memory_bytes() -> Option<u64> {
+    match (meminfo_available(), cgroup_headroom()) {
+        (Some(a), Some(c)) => Some(a.min(c)),
+        (a, c) => a.or(c),
+    }
+}
+
+/// What this process's control group still allows: its limit less its usage, counting the
+/// page cache it holds as free (the kernel reclaims it before killing anything). Reads cgroup
+/// v2 (`memory.max`) or v1 (`memory.limit_in_bytes`); `None` where no limit is set.
+fn cgroup_headroom() -> Option<u64> {
+    let own = std::fs::read_to_string("/proc/self/cgroup").ok()?;
+    let v2 = own.lines().find_map(|l| l.strip_prefix("0::"));
+    let candidates = [
+        v2.map(|p| {
+            (
+                format!("/sys/fs/cgroup{}", p.trim()),
+                "memory.max",
+                "memory.current",
+                "file",
+            )
+        }),
+        Some((
+            "/sys/fs/cgroup/memory".to_string(),
+            "memory.limit_in_bytes",
+            "memory.usage_in_bytes",
+            "total_cache",
+        )),
+    ];
+    candidates
+        .into_iter()
+        .flatten()
+        .find_map(|(dir, max, used, cache)| {
+            let number = |name: &str| {
+                std::fs::read_to_string(format!("{dir}/{name}"))
+                    .ok()?
+                    .trim()
+                    .parse::<u64>()
+                    .ok()
+            };
+            // "max", or v1's "no limit" (about 2^63), mean unlimited.
+            let max = number(max).filter(|&m| m < 1 << 60)?;
+            let used = number(used)?;
+            let cached = std::fs::read_to_string(format!("{dir}/memory.stat"))
+                .ok()
+                .and_then(|stat| {
+                    stat.lines().find_map(|l| {
+                        l.strip_prefix(cache)?
+                            .strip_prefix(' ')?
+                            .trim()
+                            .parse()
+                            .ok()
+                    })
+                })
+                .unwrap_or(0u64);
+            Some(max.saturating_sub(used.saturating_sub(cached)))
+        })
+}
+
+fn meminfo_available() -> Option<u64> {
     let text = std::fs::read_to_string("/proc/meminfo").ok()?;
     text.lines()
         .find_map(|l| l.strip_prefix("MemAvailable:"))

@@ -384,6 +384,15 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         "bench: phantom {}×{}×{}×{}",
         dims[0], dims[1], dims[2], args.channels
     );
+    if !args.reuse_hierarchy {
+        crate::pipeline::memory::check_build_memory(crate::pipeline::memory::BuildSize {
+            voxels: dims.iter().product(),
+            channels: args.channels,
+            k: args.hierarchy.knn,
+            masked: false,
+        })
+        .context("the benchmark's phantom")?;
+    }
     let volume = phantom(dims, args.channels, args.seed)?;
     let (loaded, main_build, hierarchy_table) = hierarchy::section(&plan, &volume)?;
     let flat = plan.flat_baseline(volume.voxel_count(), loaded.hierarchy.levels.len())?;

@@ -1,0 +1,325 @@
+//! Checkpoints of an unfinished hierarchy build, so that a build stopped by Ctrl-C, the OOM
+//! killer or a power cut resumes from its last finished stage instead of starting over.
+//!
+//! Each finished stage is written as its own file beside the hierarchy's cache file, under the
+//! hierarchy's key and in the cache's format (magic `HSNECKP\0`, version, key, length, CRC,
+//! written atomically): the kNN graph, the scale-0 Markov chain with its calibration report,
+//! and each landmark level. A stage resumed from its file is bit-identical to the stage built
+//! again (every stage is a deterministic function of the ones before it and the key), so the
+//! resumed hierarchy is the uninterrupted one. The files are removed once the whole hierarchy
+//! is saved.
+
+use super::cache::{
+    get_csr, get_json, get_level, get_slice, get_u64, put_csr, put_json, put_level, put_slice,
+    put_u64, read_file, write_file, CacheError, PayloadReader, PayloadWriter,
+};
+use super::hierarchy::{FinishedChain, FinishedStages, StageStore};
+use super::hsne::LandmarkLevel;
+use super::knn::{KnnGraph, KnnReport};
+use super::markov::CalibrationReport;
+use super::progress::Progress;
+use super::sparse::Csr;
+use std::path::{Path, PathBuf};
+
+const CHECKPOINT_MAGIC: &[u8; 8] = b"HSNECKP\0";
+
+/// One build's checkpoint files: in `dir`, under the hierarchy key `key`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Checkpoints {
+    dir: PathBuf,
+    key: u64,
+    resume: bool,
+}
+
+/// A finished stage of a build.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Stage {
+    /// The kNN graph of the voxels and its recall report.
+    KnnGraph,
+    /// The scale-0 Markov chain.
+    MarkovChain,
+    /// How the scale-0 rows were calibrated (beside the chain, so a resume past the chain
+    /// need not read it).
+    Calibration,
+    /// Landmark level `n` (1-based).
+    Level(usize),
+}
+
+impl std::fmt::Display for Stage {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::KnnGraph => write!(f, "kNN graph"),
+            Self::MarkovChain => write!(f, "Markov chain"),
+            Self::Calibration => write!(f, "calibration"),
+            Self::Level(n) => write!(f, "level {n}"),
+        }
+    }
+}
+
+impl Stage {
+    fn file_tag(self) -> String {
+        match self {
+            Self::KnnGraph => "knn".into(),
+            Self::MarkovChain => "chain".into(),
+            Self::Calibration => "calibration".into(),
+            Self::Level(n) => format!("level{n}"),
+        }
+    }
+}
+
+impl Checkpoints {
+    /// The checkpoints of the hierarchy keyed `key` in the cache folder `dir`; with `resume`
+    /// false the stages found there are ignored (and overwritten), as `--rebuild` asks.
+    pub fn new(dir: &Path, key: u64, resume: bool) -> Self {
+        Self {
+            dir: dir.to_path_buf(),
+            key,
+            resume,
+        }
+    }
+
+    /// Whether stages found on disk are used.
+    pub fn resumes(&self) -> bool {
+        self.resume
+    }
+
+    /// The file of `stage`.
+    pub fn path(&self, stage: Stage) -> PathBuf {
+        self.dir.join(format!(
+            "checkpoint-{:016x}-{}.hsck",
+            self.key,
+            stage.file_tag()
+        ))
+    }
+
+    fn write(
+        &self,
+        stage: Stage,
+        payload: impl FnOnce(&mut PayloadWriter) -> std::io::Result<()>,
+    ) -> Result<(), CacheError> {
+        write_file(&self.path(stage), CHECKPOINT_MAGIC, self.key, |w| {
+            put_json(w, &stage.to_string())?;
+            payload(w)
+        })
+    }
+
+    fn read<T>(
+        &self,
+        stage: Stage,
+        parse: impl FnOnce(&mut PayloadReader, u64) -> std::io::Result<T>,
+    ) -> Result<T, CacheError> {
+        let path = self.path(stage);
+        read_file(&path, CHECKPOINT_MAGIC, self.key, |r, len| {
+            let named: String = get_json(r, len)?;
+            if named != stage.to_string() {
+                return Err(std::io::Error::new(
+                    std::io::ErrorKind::InvalidData,
+                    format!("holds the {named}, not the {stage}"),
+                ));
+            }
+            parse(r, len)
+        })
+    }
+
+    /// Saves the kNN graph stage.
+    pub fn save_knn(&self, graph: &KnnGraph, report: &KnnReport) -> Result<(), CacheError> {
+        self.write(Stage::KnnGraph, |w| {
+            put_u64(w, graph.n as u64)?;
+            put_u64(w, graph.k as u64)?;
+            put_slice(w, &graph.neighbours)?;
+            put_slice(w, &graph.sq_distances)?;
+            put_json(w, report)
+        })
+    }
+
+    /// Loads the kNN graph stage, checked for `voxels` points with indices in range.
+    pub fn load_knn(&self, voxels: usize) -> Result<(KnnGraph, KnnReport), CacheError> {
+        let (graph, report) = self.read(Stage::KnnGraph, |r, len| {
+            let n = get_u64(r)? as usize;
+            let k = get_u64(r)? as usize;
+            let graph = KnnGraph {
+                n,
+                k,
+                neighbours: get_slice(r, len)?,
+                sq_distances: get_slice(r, len)?,
+            };
+            let report: KnnReport = get_json(r, len)?;
+            Ok((graph, report))
+        })?;
+        let entries = graph.n.checked_mul(graph.k);
+        let sound = graph.n == voxels
+            && entries == Some(graph.neighbours.len())
+            && entries == Some(graph.sq_distances.len())
+            && graph.neighbours.iter().all(|&j| (j as usize) < graph.n);
+        if !sound {
+            return Err(self.corrupt(Stage::KnnGraph, "not a kNN graph of these voxels"));
+        }
+        Ok((graph, report))
+    }
+
+    /// Saves the scale-0 chain and, in a file of its own, its calibration report.
+    pub fn save_chain(&self, t0: &Csr, calibration: &CalibrationReport) -> Result<(), CacheError> {
+        self.write(Stage::MarkovChain, |w| put_csr(w, t0))?;
+        self.write(Stage::Calibration, |w| put_json(w, calibration))
+    }
+
+    /// Loads the scale-0 chain, checked to be `voxels` × `voxels`.
+    pub fn load_chain(&self, voxels: usize) -> Result<Csr, CacheError> {
+        let t0 = self.read(Stage::MarkovChain, get_csr)?;
+        if t0.nrows() != voxels || t0.ncols != voxels {
+            return Err(self.corrupt(Stage::MarkovChain, "not a chain over these voxels"));
+        }
+        Ok(t0)
+    }
+
+    /// Loads the calibration report of the scale-0 chain.
+    pub fn load_calibration(&self) -> Result<CalibrationReport, CacheError> {
+        self.read(Stage::Calibration, get_json)
+    }
+
+    /// Saves landmark level `scale` (1-based).
+    pub fn save_level(&self, scale: usize, level: &LandmarkLevel) -> Result<(), CacheError> {
+        self.write(Stage::Level(scale), |w| put_level(w, level))
+    }
+
+    /// Loads landmark level `scale` (1-based). Its consistency with the levels below is
+    /// checked by the caller, which has them.
+    pub fn load_level(&self, scale: usize) -> Result<LandmarkLevel, CacheError> {
+        self.read(Stage::Level(scale), get_level)
+    }
+
+    /// Removes every checkpoint file of this key (the levels up to `levels`, and one beyond
+    /// in case a build asked for more); files already gone are no error.
+    pub fn clear(&self, levels: usize) {
+        let stages = [Stage::KnnGraph, Stage::MarkovChain, Stage::Calibration]
+            .into_iter()
+            .chain((1..=levels + 1).map(Stage::Level));
+        for stage in stages {
+            let _ = std::fs::remove_file(self.path(stage));
+        }
+    }
+
+    fn corrupt(&self, stage: Stage, why: &str) -> CacheError {
+        CacheError::Corrupt {
+            path: self.path(stage),
+            why: why.into(),
+        }
+    }
+}
+
+/// Loads the longest sound prefix of the stages in `checkpoints`; a damaged or stale file is
+/// noted and ends the prefix there.
+fn resume(checkpoints: &Checkpoints, voxels: usize, progress: &dyn Progress) -> FinishedStages {
+    let usable = |stage: Stage, e: CacheError| {
+        if !matches!(e, CacheError::Missing(_)) {
+            progress.note(&format!("warning: the {stage} checkpoint is unusable: {e}"));
+        }
+    };
+    let mut found = FinishedStages::default();
+    match checkpoints.load_knn(voxels) {
+        Ok(knn) => found.knn = Some(knn),
+        Err(e) => {
+            usable(Stage::KnnGraph, e);
+            return found;
+        }
+    }
+    let mut below = voxels;
+    for scale in 1.. {
+        match checkpoints.load_level(scale) {
+            Ok(level) if level_fits(&level, below, voxels) => {
+                below = level.len();
+                found.levels.push(level);
+            }
+            Ok(_) => {
+                usable(
+                    Stage::Level(scale),
+                    CacheError::Corrupt {
+                        path: checkpoints.path(Stage::Level(scale)),
+                        why: "does not fit the level below".into(),
+                    },
+                );
+                break;
+            }
+            Err(e) => {
+                usable(Stage::Level(scale), e);
+                break;
+            }
+        }
+    }
+    if !found.levels.is_empty() {
+        match checkpoints.load_calibration() {
+            Ok(c) => found.chain = Some(FinishedChain::PastChain(c)),
+            Err(e) => {
+                usable(Stage::Calibration, e);
+                found.levels.clear();
+            }
+        }
+    }
+    if found.chain.is_none() {
+        let chain = checkpoints
+            .load_chain(voxels)
+            .and_then(|t0| Ok((t0, checkpoints.load_calibration()?)));
+        match chain {
+            Ok((t0, c)) => found.chain = Some(FinishedChain::Chain(t0, c)),
+            Err(e) => usable(Stage::MarkovChain, e),
+        }
+    }
+    let mut names = vec![Stage::KnnGraph.to_string()];
+    if found.chain.is_some() {
+        names.push(Stage::MarkovChain.to_string());
+    }
+    names.extend((1..=found.levels.len()).map(|s| Stage::Level(s).to_string()));
+    progress.note(&format!(
+        "resuming the hierarchy build from its checkpoints: {}",
+        names.join(", ")
+    ));
+    found
+}
+
+/// Whether `level` fits below-scale points `below` (of `voxels` voxels) in every index.
+fn level_fits(level: &LandmarkLevel, below: usize, voxels: usize) -> bool {
+    let m = level.len();
+    m > 0
+        && level.previous_index.len() == m
+        && level.weights.len() == m
+        && level.previous_index.iter().all(|&p| (p as usize) < below)
+        && level.original_voxel.iter().all(|&v| (v as usize) < voxels)
+        && level.influence.nrows() == below
+        && level.influence.ncols == m
+        && level.transition.nrows() == m
+        && level.transition.ncols == m
+}
+
+/// Tells `progress` whether `stage` was checkpointed (a failed save only costs the resume).
+fn note_saved(progress: &dyn Progress, stage: Stage, result: Result<(), CacheError>) {
+    match result {
+        Ok(()) => progress.note(&format!("checkpoint: the {stage} is saved")),
+        Err(e) => progress.note(&format!("warning: the {stage} was not checkpointed: {e}")),
+    }
+}
+
+impl StageStore for Checkpoints {
+    fn resume(&self, voxels: usize, progress: &dyn Progress) -> FinishedStages {
+        if self.resume {
+            resume(self, voxels, progress)
+        } else {
+            FinishedStages::default()
+        }
+    }
+
+    fn keep_knn(&self, graph: &KnnGraph, report: &KnnReport, progress: &dyn Progress) {
+        note_saved(progress, Stage::KnnGraph, self.save_knn(graph, report));
+    }
+
+    fn keep_chain(&self, t0: &Csr, calibration: &CalibrationReport, progress: &dyn Progress) {
+        note_saved(
+            progress,
+            Stage::MarkovChain,
+            self.save_chain(t0, calibration),
+        );
+    }
+
+    fn keep_level(&self, scale: usize, level: &LandmarkLevel, progress: &dyn Progress) {
+        note_saved(progress, Stage::Level(scale), self.save_level(scale, level));
+    }
+}
