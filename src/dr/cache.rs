@@ -233,10 +233,7 @@ pub fn save(h: &Hierarchy, key: u64, path: &Path) -> Result<(), CacheError> {
         put_json(w, &h.params)?;
         put_u64(w, h.voxels as u64)?;
         put_u64(w, h.channels as u64)?;
-        put_u64(w, h.knn.n as u64)?;
-        put_u64(w, h.knn.k as u64)?;
-        put_slice(w, &h.knn.neighbours)?;
-        put_slice(w, &h.knn.sq_distances)?;
+        put_knn(w, &h.knn)?;
         put_json(w, &h.knn_report)?;
         put_json(w, &h.calibration)?;
         put_json(w, &h.stopped)?;
@@ -245,6 +242,26 @@ pub fn save(h: &Hierarchy, key: u64, path: &Path) -> Result<(), CacheError> {
             put_level(w, l)?;
         }
         Ok(())
+    })
+}
+
+/// Writes a kNN graph (the hierarchy file and its checkpoint alike).
+pub(crate) fn put_knn(w: &mut impl Write, g: &KnnGraph) -> std::io::Result<()> {
+    put_u64(w, g.n as u64)?;
+    put_u64(w, g.k as u64)?;
+    put_slice(w, &g.neighbours)?;
+    put_slice(w, &g.sq_distances)
+}
+
+/// Reads what [`put_knn`] wrote.
+pub(crate) fn get_knn(r: &mut impl Read, limit: u64) -> std::io::Result<KnnGraph> {
+    let n = get_u64(r)? as usize;
+    let k = get_u64(r)? as usize;
+    Ok(KnnGraph {
+        n,
+        k,
+        neighbours: get_slice(r, limit)?,
+        sq_distances: get_slice(r, limit)?,
     })
 }
 
@@ -478,14 +495,7 @@ fn read_hierarchy(path: &Path, key: u64) -> Result<Hierarchy, CacheError> {
         let params: HierarchyParams = get_json(r, len)?;
         let voxels = get_u64(r)? as usize;
         let channels = get_u64(r)? as usize;
-        let n = get_u64(r)? as usize;
-        let k = get_u64(r)? as usize;
-        let knn = KnnGraph {
-            n,
-            k,
-            neighbours: get_slice(r, len)?,
-            sq_distances: get_slice(r, len)?,
-        };
+        let knn = get_knn(r, len)?;
         let knn_report: KnnReport = get_json(r, len)?;
         let calibration: CalibrationReport = get_json(r, len)?;
         let stopped: Option<StopReason> = get_json(r, len)?;

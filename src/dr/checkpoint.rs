@@ -10,8 +10,8 @@
 //! is saved.
 
 use super::cache::{
-    get_csr, get_json, get_level, get_slice, get_u64, put_csr, put_json, put_level, put_slice,
-    put_u64, read_file, write_file, CacheError, PayloadReader, PayloadWriter,
+    get_csr, get_json, get_knn, get_level, put_csr, put_json, put_knn, put_level, read_file,
+    write_file, CacheError, PayloadReader, PayloadWriter,
 };
 use super::hierarchy::{FinishedChain, FinishedStages, StageStore};
 use super::hsne::LandmarkLevel;
@@ -124,10 +124,7 @@ impl Checkpoints {
     /// Saves the kNN graph stage.
     pub fn save_knn(&self, graph: &KnnGraph, report: &KnnReport) -> Result<(), CacheError> {
         self.write(Stage::KnnGraph, |w| {
-            put_u64(w, graph.n as u64)?;
-            put_u64(w, graph.k as u64)?;
-            put_slice(w, &graph.neighbours)?;
-            put_slice(w, &graph.sq_distances)?;
+            put_knn(w, graph)?;
             put_json(w, report)
         })
     }
@@ -135,14 +132,7 @@ impl Checkpoints {
     /// Loads the kNN graph stage, checked for `voxels` points with indices in range.
     pub fn load_knn(&self, voxels: usize) -> Result<(KnnGraph, KnnReport), CacheError> {
         let (graph, report) = self.read(Stage::KnnGraph, |r, len| {
-            let n = get_u64(r)? as usize;
-            let k = get_u64(r)? as usize;
-            let graph = KnnGraph {
-                n,
-                k,
-                neighbours: get_slice(r, len)?,
-                sq_distances: get_slice(r, len)?,
-            };
+            let graph = get_knn(r, len)?;
             let report: KnnReport = get_json(r, len)?;
             Ok((graph, report))
         })?;

@@ -66,6 +66,7 @@ fn approximate_graphs(
     volume: &Volume,
     landmarks: &LandmarkSet,
     graph_k: usize,
+    map_k: usize,
     progress: &dyn Progress,
 ) -> (LandmarkGraph, LandmarkGraph, LandmarkGraph, f64) {
     let d = volume.channel_count();
@@ -87,7 +88,7 @@ fn approximate_graphs(
         graph_k,
         DEFAULT_SEARCH_K,
     );
-    let wide = LandmarkGraph::nearest_of(&knn.neighbours, knn.k, MAP_SEARCH_K);
+    let wide = LandmarkGraph::nearest_of(&knn.neighbours, knn.k, map_k.min(knn.k));
     (graph, search_graph, wide, report.recall)
 }
 
@@ -322,6 +323,31 @@ pub const MAP_SEARCH_BEAM: usize = 16;
 /// 2,000-point check as 16, in 12.8 s of searches instead of 20.0 s (96-candidate graph).
 pub const MAP_REFINE_BEAM: usize = 4;
 
+/// How [`MapSearch::Graph`] searches: the graph it runs on and its search lists.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct MapSearchParams {
+    /// Neighbours per landmark of the graph the searches run on (at most
+    /// [`DEFAULT_SEARCH_CANDIDATES`]).
+    pub graph_k: usize,
+    /// Search list of a voxel's first search and of a cell centre's search.
+    pub first_beam: usize,
+    /// Search list of the refinement passes.
+    pub refine_beam: usize,
+    /// Most refinement passes.
+    pub refine_passes: usize,
+}
+
+impl Default for MapSearchParams {
+    fn default() -> Self {
+        Self {
+            graph_k: MAP_SEARCH_K,
+            first_beam: MAP_SEARCH_BEAM,
+            refine_beam: MAP_REFINE_BEAM,
+            refine_passes: MAP_REFINE_PASSES,
+        }
+    }
+}
+
 /// Voxels (and as many cell centres) checked against brute force after a graph search.
 pub const MAP_VERIFY_SAMPLE: usize = 2000;
 
@@ -448,7 +474,7 @@ impl LevelMaps {
             Some(best),
             influence,
             graph_k,
-            search,
+            (search, MapSearchParams::default()),
             progress,
         )?;
         maps.seconds.influence += seconds;
@@ -491,7 +517,26 @@ impl LevelMaps {
             best,
             influence,
             graph_k,
-            search,
+            (search, MapSearchParams::default()),
+            progress,
+        )
+    }
+
+    /// [`Self::build_with`] by graph search with `params` (for measuring them side by side).
+    pub fn build_searched(
+        volume: &Volume,
+        original_voxel: &[u32],
+        graph_k: usize,
+        params: MapSearchParams,
+        progress: &dyn Progress,
+    ) -> Result<Self, MappingError> {
+        Self::build_from(
+            volume,
+            original_voxel,
+            None,
+            None,
+            graph_k,
+            (MapSearch::Graph, params),
             progress,
         )
     }
@@ -505,7 +550,7 @@ impl LevelMaps {
         best_influence: Option<Vec<Option<u32>>>,
         influence: Option<InfluenceMap>,
         graph_k: usize,
-        search: MapSearch,
+        (search, sp): (MapSearch, MapSearchParams),
         progress: &dyn Progress,
     ) -> Result<Self, MappingError> {
         let mut seconds = MapSeconds::default();
@@ -541,7 +586,7 @@ impl LevelMaps {
             MapSearch::Graph => {
                 // The graph's own descent reports its stages ("kNN graph: …").
                 let (graph, search_graph, wide, recall) =
-                    approximate_graphs(volume, &landmarks, graph_k, progress);
+                    approximate_graphs(volume, &landmarks, graph_k, sp.graph_k, progress);
                 seconds.graph = clock.elapsed().as_secs_f64();
                 let clock = Instant::now();
                 let n = volume.voxel_count() as u64;
@@ -551,17 +596,17 @@ impl LevelMaps {
                     &landmarks,
                     &wide,
                     best_influence.as_deref(),
-                    MAP_SEARCH_BEAM,
+                    sp.first_beam,
                     progress,
                 );
-                for pass in 1..=MAP_REFINE_PASSES {
+                for pass in 1..=sp.refine_passes {
                     progress.stage(&format!("graph search: refining, pass {pass}"), n);
                     let (next, changed) = refine_voxel_map(
                         volume,
                         &landmarks,
                         &wide,
                         &nearest,
-                        MAP_REFINE_BEAM,
+                        sp.refine_beam,
                         progress,
                     );
                     nearest = next;
@@ -575,7 +620,7 @@ impl LevelMaps {
                     &landmarks,
                     &wide,
                     &nearest,
-                    MAP_SEARCH_BEAM,
+                    sp.first_beam,
                     progress,
                 );
                 progress.stage("checking the maps against brute force", 0);
