@@ -440,13 +440,20 @@ pub(crate) fn read_file<T>(
 /// and every index points inside what it indexes. `save` only writes hierarchies that hold
 /// it; checking it on load means that a file with a valid checksum but other content is
 /// refused as corrupt instead of trusted (and panicking later).
-pub(crate) fn check_consistent(h: &Hierarchy) -> Result<(), String> {
-    let knn = &h.knn;
-    if knn.n != h.voxels {
-        return Err(format!(
-            "kNN graph of {} points for {} voxels",
-            knn.n, h.voxels
-        ));
+fn check_consistent(h: &Hierarchy) -> Result<(), String> {
+    check_knn(&h.knn, h.voxels)?;
+    let mut below = h.voxels;
+    for (i, l) in h.levels.iter().enumerate() {
+        check_level(l, i + 1, below, h.voxels)?;
+        below = l.len();
+    }
+    Ok(())
+}
+
+/// Whether `knn` is a graph over `voxels` points: n × k entries, every index in range.
+pub(crate) fn check_knn(knn: &KnnGraph, voxels: usize) -> Result<(), String> {
+    if knn.n != voxels {
+        return Err(format!("kNN graph of {} points for {voxels} voxels", knn.n));
     }
     let entries = knn.n.checked_mul(knn.k);
     if entries != Some(knn.neighbours.len()) || entries != Some(knn.sq_distances.len()) {
@@ -455,26 +462,33 @@ pub(crate) fn check_consistent(h: &Hierarchy) -> Result<(), String> {
     if knn.neighbours.iter().any(|&j| j as usize >= knn.n) {
         return Err("kNN neighbour index out of range".into());
     }
-    let mut below = h.voxels;
-    for (i, l) in h.levels.iter().enumerate() {
-        let (scale, m) = (i + 1, l.len());
-        if l.previous_index.len() != m || l.weights.len() != m {
-            return Err(format!("level {scale}: landmark arrays differ in length"));
-        }
-        if l.previous_index.iter().any(|&p| p as usize >= below)
-            || l.original_voxel.iter().any(|&v| v as usize >= h.voxels)
-        {
-            return Err(format!("level {scale}: landmark index out of range"));
-        }
-        if l.influence.row_ptr.len() != below + 1 || l.influence.ncols != m {
-            return Err(format!(
-                "level {scale}: influence matrix is not {below} × {m}"
-            ));
-        }
-        if l.transition.row_ptr.len() != m + 1 || l.transition.ncols != m {
-            return Err(format!("level {scale}: transition matrix is not {m} × {m}"));
-        }
-        below = m;
+    Ok(())
+}
+
+/// Whether landmark level `scale` fits on `below` points of the scale under it (of `voxels`
+/// voxels) in every length and index.
+pub(crate) fn check_level(
+    l: &LandmarkLevel,
+    scale: usize,
+    below: usize,
+    voxels: usize,
+) -> Result<(), String> {
+    let m = l.len();
+    if l.previous_index.len() != m || l.weights.len() != m {
+        return Err(format!("level {scale}: landmark arrays differ in length"));
+    }
+    if l.previous_index.iter().any(|&p| p as usize >= below)
+        || l.original_voxel.iter().any(|&v| v as usize >= voxels)
+    {
+        return Err(format!("level {scale}: landmark index out of range"));
+    }
+    if l.influence.row_ptr.len() != below + 1 || l.influence.ncols != m {
+        return Err(format!(
+            "level {scale}: influence matrix is not {below} × {m}"
+        ));
+    }
+    if l.transition.row_ptr.len() != m + 1 || l.transition.ncols != m {
+        return Err(format!("level {scale}: transition matrix is not {m} × {m}"));
     }
     Ok(())
 }

@@ -10,8 +10,8 @@
 //! is saved.
 
 use super::cache::{
-    get_csr, get_json, get_knn, get_level, put_csr, put_json, put_knn, put_level, read_file,
-    write_file, CacheError, PayloadReader, PayloadWriter,
+    check_knn, check_level, get_csr, get_json, get_knn, get_level, put_csr, put_json, put_knn,
+    put_level, read_file, write_file, CacheError, PayloadReader, PayloadWriter,
 };
 use super::hierarchy::{FinishedChain, FinishedStages, StageStore};
 use super::hsne::LandmarkLevel;
@@ -78,11 +78,6 @@ impl Checkpoints {
         }
     }
 
-    /// Whether stages found on disk are used.
-    pub fn resumes(&self) -> bool {
-        self.resume
-    }
-
     /// The file of `stage`.
     pub fn path(&self, stage: Stage) -> PathBuf {
         self.dir.join(format!(
@@ -136,14 +131,7 @@ impl Checkpoints {
             let report: KnnReport = get_json(r, len)?;
             Ok((graph, report))
         })?;
-        let entries = graph.n.checked_mul(graph.k);
-        let sound = graph.n == voxels
-            && entries == Some(graph.neighbours.len())
-            && entries == Some(graph.sq_distances.len())
-            && graph.neighbours.iter().all(|&j| (j as usize) < graph.n);
-        if !sound {
-            return Err(self.corrupt(Stage::KnnGraph, "not a kNN graph of these voxels"));
-        }
+        check_knn(&graph, voxels).map_err(|why| self.corrupt(Stage::KnnGraph, why))?;
         Ok((graph, report))
     }
 
@@ -157,7 +145,7 @@ impl Checkpoints {
     pub fn load_chain(&self, voxels: usize) -> Result<Csr, CacheError> {
         let t0 = self.read(Stage::MarkovChain, get_csr)?;
         if t0.nrows() != voxels || t0.ncols != voxels {
-            return Err(self.corrupt(Stage::MarkovChain, "not a chain over these voxels"));
+            return Err(self.corrupt(Stage::MarkovChain, "not a chain over these voxels".into()));
         }
         Ok(t0)
     }
@@ -178,21 +166,21 @@ impl Checkpoints {
         self.read(Stage::Level(scale), get_level)
     }
 
-    /// Removes every checkpoint file of this key (the levels up to `levels`, and one beyond
-    /// in case a build asked for more); files already gone are no error.
+    /// Removes every checkpoint file of this key, landmark levels 1 to `levels` included;
+    /// files already gone are no error.
     pub fn clear(&self, levels: usize) {
         let stages = [Stage::KnnGraph, Stage::MarkovChain, Stage::Calibration]
             .into_iter()
-            .chain((1..=levels + 1).map(Stage::Level));
+            .chain((1..=levels).map(Stage::Level));
         for stage in stages {
             let _ = std::fs::remove_file(self.path(stage));
         }
     }
 
-    fn corrupt(&self, stage: Stage, why: &str) -> CacheError {
+    fn corrupt(&self, stage: Stage, why: String) -> CacheError {
         CacheError::Corrupt {
             path: self.path(stage),
-            why: why.into(),
+            why,
         }
     }
 }
@@ -215,20 +203,15 @@ fn resume(checkpoints: &Checkpoints, voxels: usize, progress: &dyn Progress) -> 
     }
     let mut below = voxels;
     for scale in 1.. {
-        match checkpoints.load_level(scale) {
-            Ok(level) if level_fits(&level, below, voxels) => {
+        let level = checkpoints.load_level(scale).and_then(|level| {
+            check_level(&level, scale, below, voxels)
+                .map_err(|why| checkpoints.corrupt(Stage::Level(scale), why))?;
+            Ok(level)
+        });
+        match level {
+            Ok(level) => {
                 below = level.len();
                 found.levels.push(level);
-            }
-            Ok(_) => {
-                usable(
-                    Stage::Level(scale),
-                    CacheError::Corrupt {
-                        path: checkpoints.path(Stage::Level(scale)),
-                        why: "does not fit the level below".into(),
-                    },
-                );
-                break;
             }
             Err(e) => {
                 usable(Stage::Level(scale), e);
@@ -264,20 +247,6 @@ fn resume(checkpoints: &Checkpoints, voxels: usize, progress: &dyn Progress) -> 
         names.join(", ")
     ));
     found
-}
-
-/// Whether `level` fits below-scale points `below` (of `voxels` voxels) in every index.
-fn level_fits(level: &LandmarkLevel, below: usize, voxels: usize) -> bool {
-    let m = level.len();
-    m > 0
-        && level.previous_index.len() == m
-        && level.weights.len() == m
-        && level.previous_index.iter().all(|&p| (p as usize) < below)
-        && level.original_voxel.iter().all(|&v| (v as usize) < voxels)
-        && level.influence.nrows() == below
-        && level.influence.ncols == m
-        && level.transition.nrows() == m
-        && level.transition.ncols == m
 }
 
 /// Tells `progress` whether `stage` was checkpointed (a failed save only costs the resume).

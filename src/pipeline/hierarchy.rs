@@ -73,14 +73,14 @@ pub fn load_or_build(
             Err(e) => note_unusable(progress, &e),
         }
     }
-    // An hour-long build is never lost: each finished stage is checkpointed, and a build that
-    // was stopped resumes after its last one (unless the store rebuilds).
     super::memory::check_build_memory(super::memory::BuildSize {
         voxels: volume.voxel_count(),
         channels: volume.channel_count(),
         k: params.knn.k,
         masked: volume.foreground().is_some(),
     })?;
+    // An hour-long build is never lost: each finished stage is checkpointed, and a build that
+    // was stopped resumes after its last one (unless the store rebuilds).
     let checkpoints = store.checkpoints(key);
     let (hierarchy, seconds) = build_hierarchy_with(
         volume.attributes_slice(),
@@ -95,7 +95,7 @@ pub fn load_or_build(
         progress.note(&format!("note: {reason}"));
     }
     cache::save(&hierarchy, key, &path).map_err(PipelineError::SaveHierarchy)?;
-    checkpoints.clear(params.hsne.scales);
+    checkpoints.clear(params.hsne.scales.saturating_sub(1));
     Ok(Loaded {
         hierarchy,
         path,
