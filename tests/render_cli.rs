@@ -24,14 +24,7 @@ fn render(cache: &str, extra: &[&str]) -> std::process::Output {
     common::run(&args)
 }
 
-fn json(out: &std::process::Output) -> serde_json::Value {
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice(&out.stdout).expect("JSON on stdout")
-}
+use common::json_stdout as json;
 
 #[test]
 fn both_modes_with_reference_and_ground_truth() {

@@ -75,6 +75,11 @@ fn cannot_run() -> Option<String> {
 /// timeout on a 2-core machine.
 static ONE_VIEWER: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
+/// Wall-clock limit of one viewer run. A full-data frame costs seconds on lavapipe and more on
+/// a loaded 2-core CI machine (the comparison grid's level-1 full-data cell took 222 s for its
+/// settle frames there at 160×120), so the limit is generous; a hang still fails.
+const VIEWER_TIMEOUT_S: u32 = 1200;
+
 fn run_viewer(args: &[&str]) -> Option<std::process::Output> {
     if let Some(reason) = cannot_run() {
         skip(&reason);
@@ -91,7 +96,7 @@ fn run_viewer(args: &[&str]) -> Option<std::process::Output> {
         std::fs::set_permissions(runtime.path(), std::fs::Permissions::from_mode(0o700)).unwrap();
     }
     let mut cmd = Command::new("timeout");
-    cmd.arg("600");
+    cmd.arg(VIEWER_TIMEOUT_S.to_string());
     if !has_display {
         cmd.args(["xvfb-run", "-a", "-s", "-screen 0 1280x720x24"]);
     }
@@ -106,9 +111,9 @@ fn run_viewer(args: &[&str]) -> Option<std::process::Output> {
         "viewer failed ({}{}): {}",
         out.status,
         if out.status.code() == Some(124) {
-            ", timed out after 600 s"
+            format!(", timed out after {VIEWER_TIMEOUT_S} s")
         } else {
-            ""
+            String::new()
         },
         String::from_utf8_lossy(&out.stderr)
     );
@@ -354,7 +359,7 @@ fn scripted_session_records_a_comparison_grid() {
         "--mode",
         "position",
         "--size",
-        "160x120",
+        "120x90",
         "--script",
         &script,
     ]) else {
@@ -372,13 +377,13 @@ fn scripted_session_records_a_comparison_grid() {
         cell(2, "full"),
         cell(2, "position"),
     );
-    // Two columns of 160-pixel-wide renders with captions under them.
+    // Two columns of 120-pixel-wide renders with captions under them.
     assert!(
-        g.width() >= 2 * 160 && g.height() >= 2 * 120,
+        g.width() >= 2 * 120 && g.height() >= 2 * 90,
         "grid {:?}",
         g.dimensions()
     );
-    assert_eq!(f1.dimensions(), (160, 120));
+    assert_eq!(f1.dimensions(), (120, 90));
     // The widget painted on level 2 shows there in full mode and is carried to level 1.
     let (m1, m2) = (magenta_share(&f1), magenta_share(&f2));
     eprintln!(

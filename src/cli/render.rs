@@ -6,8 +6,8 @@ use super::progress::Bars;
 use super::DataArgs;
 use crate::dr::influence::DEFAULT_THRESHOLD;
 use crate::mapping::{
-    CellLists, CellParams, HnswParams, LandmarkSet, LevelMaps, NearestLandmark, PositionRule,
-    DEFAULT_GRAPH_K,
+    CellExactSets, CellLists, CellParams, HnswParams, LandmarkSet, LevelMaps, NearestLandmark,
+    PositionRule, DEFAULT_GRAPH_K,
 };
 use crate::pipeline::backend::parse_beam;
 use crate::pipeline::{Backend, DefaultColours, PreparedBackend};
@@ -47,6 +47,10 @@ pub enum NnArg {
     /// `cell-list`, then a best-first search on the cell backend's landmark graph seeded
     /// with the whole list, keeping `--cell-beam` entries (greedy only at `--cell-beam 1`).
     CellListDescent,
+    /// Per cell a candidate set that provably holds the exact nearest landmark of every
+    /// sample in it (built the first time a ray reaches the cell): exact answers, scanning
+    /// only the set.
+    CellExact,
 }
 
 impl NnArg {
@@ -65,6 +69,7 @@ impl NnArg {
             }),
             NnArg::CellList => Backend::CellList,
             NnArg::CellListDescent => Backend::CellListDescent { beam: cell_beam },
+            NnArg::CellExact => Backend::CellExact,
         }
     }
 }
@@ -101,8 +106,9 @@ pub struct RenderArgs {
     /// colour per ground-truth class of the landmarks' own voxels; needs labelled data),
     /// `embedding` (every landmark coloured by its place in the embedding, at low opacity; the
     /// background — voxels with every attribute at its channel's minimum — transparent),
-    /// `empty` (nothing visible: the thesis's timing setting), or a JSON preset file painted on
-    /// this level's embedding.
+    /// `empty` (nothing visible: the thesis's timing setting), `random` (every landmark its own
+    /// random colour at opacity 0.3: the worst case for accuracy, where every wrong nearest
+    /// landmark shows), or a JSON preset file painted on this level's embedding.
     #[arg(long, default_value = "auto")]
     tf: String,
     /// Image size, WIDTHxHEIGHT.
@@ -174,6 +180,9 @@ struct Colouring {
     raster: TfRaster,
 }
 
+/// Seed of `--tf random`: one fixed palette, so that frames of one level compare.
+const RANDOM_TF_SEED: u64 = 0x5EED;
+
 fn colouring(
     args: &RenderArgs,
     volume: &Volume,
@@ -203,6 +212,15 @@ fn colouring(
             )?;
             let tf = LabelTf::for_table(labels, volume.label_table());
             let landmark_colours = tf.landmark_colours(labels, original_voxel)?;
+            let raster = LabelTf::raster(embedding, &landmark_colours, r)?;
+            Colouring {
+                landmark_colours,
+                raster,
+            }
+        }
+        "random" => {
+            let landmark_colours =
+                crate::tf::random_landmark_colours(embedding.len(), RANDOM_TF_SEED);
             let raster = LabelTf::raster(embedding, &landmark_colours, r)?;
             Colouring {
                 landmark_colours,
@@ -323,7 +341,6 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         )?),
         _ => None,
     };
-    let cell_lists = prepared.as_ref().and_then(PreparedBackend::cell_lists);
     let exact = maps.as_ref().map(|m| m.exact());
     let maps_seconds = clock.elapsed().as_secs_f64();
 
@@ -401,7 +418,7 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         &frame,
         positions_2d.len(),
         [prepare_seconds, maps_seconds],
-        cell_lists,
+        prepared.as_ref(),
         maps.as_ref(),
         &reference,
         truth,
@@ -416,7 +433,7 @@ fn report(
     frame: &Frame,
     landmarks: usize,
     seconds: [f64; 2],
-    cell_lists: Option<&CellLists>,
+    prepared: Option<&PreparedBackend>,
     maps: Option<&LevelMaps>,
     reference: &serde_json::Value,
     truth: Option<f64>,
@@ -448,7 +465,13 @@ fn report(
         "rays_hit": st.rays_hit,
         "rays_terminated_early": st.terminated_early,
         "ns_per_sample_cpu": st.ns_per_sample(),
-        "cell_list_mean_len": cell_lists.map(CellLists::mean_len),
+        "cell_list_mean_len": prepared
+            .and_then(PreparedBackend::cell_lists)
+            .map(CellLists::mean_len),
+        // The sets this frame built (the cells its rays reached): count, length, build time.
+        "cell_exact_sets": prepared
+            .and_then(PreparedBackend::cell_exact_sets)
+            .map(CellExactSets::length_stats),
         "level_maps_search": maps.map(|m| m.search),
         "level_maps_verification": maps.and_then(|m| m.verification),
         "sample_agreement": reference.get("sample_agreement"),

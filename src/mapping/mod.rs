@@ -16,6 +16,7 @@
 mod brute;
 pub mod cache;
 mod cell;
+mod cell_exact;
 mod cell_list;
 mod error;
 mod exact;
@@ -26,6 +27,7 @@ mod positions;
 
 pub use brute::{cell_centre_map, nearest_landmark_map};
 pub use cell::{seeded_search, CellBackend, CellParams, SearchCost, MAX_BEAM};
+pub use cell_exact::{CellExactBackend, CellExactParams, CellExactSets, SetLengths};
 pub use cell_list::{CellListBackend, CellLists};
 pub use error::MappingError;
 pub use exact::ExactBackend;

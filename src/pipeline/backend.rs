@@ -5,8 +5,8 @@
 use super::PipelineError;
 use crate::dr::Progress;
 use crate::mapping::{
-    CellListBackend, CellLists, CellParams, HnswBackend, HnswParams, LandmarkSet, LevelMaps,
-    NearestLandmark, MAX_BEAM,
+    CellExactBackend, CellExactSets, CellListBackend, CellLists, CellParams, HnswBackend,
+    HnswParams, LandmarkSet, LevelMaps, NearestLandmark, SampleGrid, MAX_BEAM,
 };
 use crate::volume::Volume;
 
@@ -27,6 +27,9 @@ pub enum Backend {
         /// Entries of the search's candidate list, 1..=[`MAX_BEAM`].
         beam: usize,
     },
+    /// Per cell a candidate set that provably holds every sample's exact nearest landmark
+    /// (built lazily, the first time a ray reaches the cell); a sample scans only its set.
+    CellExact,
 }
 
 /// Checks a best-first search's list length: 1..=[`MAX_BEAM`].
@@ -75,7 +78,7 @@ impl Backend {
     }
 
     /// Short label for reports: `exact`, `hnsw ef 16`, `cell list 8`, `cell-list`,
-    /// `cell-list descent 4`.
+    /// `cell-list descent 4`, `cell-exact`.
     pub fn label(&self) -> String {
         match self {
             Backend::Exact => "exact".into(),
@@ -83,18 +86,21 @@ impl Backend {
             Backend::Cell(p) => format!("cell list {}", p.beam),
             Backend::CellList => "cell-list".into(),
             Backend::CellListDescent { beam } => format!("cell-list descent {beam}"),
+            Backend::CellExact => "cell-exact".into(),
         }
     }
 }
 
 /// A backend with what it needs beyond the level maps (an HNSW index, per-cell candidate
-/// lists), built once and borrowed by every frame.
+/// lists or sets), built once and borrowed by every frame.
 pub struct PreparedBackend<'a> {
     choice: Backend,
     landmarks: &'a LandmarkSet,
     maps: Option<&'a LevelMaps>,
+    volume: &'a Volume,
     hnsw: Option<HnswBackend<'a>>,
     lists: Option<CellLists>,
+    exact_sets: Option<CellExactSets>,
 }
 
 impl<'a> PreparedBackend<'a> {
@@ -104,7 +110,7 @@ impl<'a> PreparedBackend<'a> {
         choice: Backend,
         landmarks: &'a LandmarkSet,
         maps: Option<&'a LevelMaps>,
-        volume: &Volume,
+        volume: &'a Volume,
         progress: &dyn Progress,
     ) -> Result<Self, PipelineError> {
         choice.validate()?;
@@ -141,12 +147,17 @@ impl<'a> PreparedBackend<'a> {
             }
             _ => None,
         };
+        // Filled as rays reach the cells, and kept for every frame this backend renders.
+        let exact_sets = matches!(choice, Backend::CellExact)
+            .then(|| CellExactSets::new(volume.grid_voxel_count()));
         Ok(Self {
             choice,
             landmarks,
             maps,
+            volume,
             hnsw,
             lists,
+            exact_sets,
         })
     }
 
@@ -165,6 +176,14 @@ impl<'a> PreparedBackend<'a> {
                 CellListBackend::new(self.landmarks, self.lists.as_ref().expect("built in new"))?
                     .with_descent(&maps().search_graph, beam)?,
             ),
+            Backend::CellExact => Box::new(CellExactBackend::new(
+                self.landmarks,
+                self.volume.attributes_slice(),
+                SampleGrid::of(self.volume),
+                &maps().nearest,
+                &maps().cell_nearest,
+                self.exact_sets.as_ref().expect("built in new"),
+            )?),
         })
     }
 
@@ -185,5 +204,10 @@ impl<'a> PreparedBackend<'a> {
     /// The per-cell candidate lists, for the cell-list backends.
     pub fn cell_lists(&self) -> Option<&CellLists> {
         self.lists.as_ref()
+    }
+
+    /// The per-cell candidate sets built so far, for the cell-exact backend.
+    pub fn cell_exact_sets(&self) -> Option<&CellExactSets> {
+        self.exact_sets.as_ref()
     }
 }

@@ -29,6 +29,28 @@ pub type Rgba = [f32; 4];
 /// Fully transparent: what a point under no widget gets.
 pub const TRANSPARENT: Rgba = [0.0; 4];
 
+/// Opacity of every landmark under [`random_landmark_colours`]. Not 1: with opaque samples
+/// every ray would stop at its first sample, the frame would show only the volume's faces,
+/// and wrong answers inside would not change a pixel.
+pub const RANDOM_TF_OPACITY: f32 = 0.3;
+
+/// The worst-case TF for accuracy: every landmark its own colour, drawn from `seed` and the
+/// landmark's index (the same on every run), at [`RANDOM_TF_OPACITY`]. Under a class TF a
+/// wrong nearest landmark of the right class costs nothing; here every wrong answer shows.
+pub fn random_landmark_colours(landmarks: usize, seed: u64) -> Vec<Rgba> {
+    (0..landmarks as u64)
+        .map(|l| {
+            // SplitMix64 of (seed, landmark): independent of thread count and order.
+            let mut z = seed ^ l.wrapping_mul(0x9E37_79B9_7F4A_7C15);
+            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+            z ^= z >> 31;
+            let channel = |shift: u32| ((z >> shift) & 0xFF) as f32 / 255.0;
+            [channel(0), channel(8), channel(16), RANDOM_TF_OPACITY]
+        })
+        .collect()
+}
+
 /// The region a widget covers, in embedding coordinates.
 ///
 /// Widgets of zero area (a rectangle or ellipse with a zero side or radius, a lasso with fewer
@@ -264,6 +286,21 @@ impl TransferFunction {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn random_colours_are_reproducible_and_distinct() {
+        let a = random_landmark_colours(1000, 3);
+        assert_eq!(a, random_landmark_colours(1000, 3));
+        assert_ne!(a, random_landmark_colours(1000, 4));
+        let mut distinct: Vec<[u32; 3]> = a
+            .iter()
+            .map(|c| [c[0].to_bits(), c[1].to_bits(), c[2].to_bits()])
+            .collect();
+        distinct.sort_unstable();
+        distinct.dedup();
+        assert!(distinct.len() > 990, "{}", distinct.len());
+        assert!(a.iter().all(|c| c[3] == RANDOM_TF_OPACITY));
+    }
 
     #[test]
     fn widgets_paint_over_a_base_and_leave_the_rest() {

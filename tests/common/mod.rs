@@ -4,6 +4,16 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
+/// The JSON a successful command printed on stdout (its stderr in the failure message).
+pub fn json_stdout(out: &Output) -> serde_json::Value {
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("JSON on stdout")
+}
+
 /// The committed fixture folder.
 pub fn data(name: &str) -> PathBuf {
     // The checkout the tests run from (cargo sets it at run time too), so a test binary

@@ -84,7 +84,7 @@ impl Index {
 
 /// The HNSW index over `set` (the points of a scale), timed.
 pub(super) fn hnsw<'s>(
-    scene: &Scene,
+    scene: &Scene<'s>,
     set: &'s LandmarkSet,
 ) -> Result<(Summary, PreparedBackend<'s>)> {
     let (plan, volume) = (scene.plan, scene.volume);
@@ -135,7 +135,7 @@ pub(super) fn level_maps(
 
 /// The per-cell candidate lists over `maps`, timed; none without maps or --cell-list-beam.
 pub(super) fn cell_lists<'m>(
-    scene: &Scene,
+    scene: &Scene<'m>,
     level: &Level,
     maps: Option<&'m LevelMaps>,
 ) -> Result<Option<(Summary, PreparedBackend<'m>)>> {
@@ -190,7 +190,11 @@ pub(super) struct Views<'m> {
 }
 
 impl<'m> Views<'m> {
-    pub(super) fn new(plan: &Plan, volume: &Volume, maps: Option<&'m LevelMaps>) -> Result<Self> {
+    pub(super) fn new(
+        plan: &Plan,
+        volume: &'m Volume,
+        maps: Option<&'m LevelMaps>,
+    ) -> Result<Self> {
         let Some(m) = maps else {
             return Ok(Self {
                 exact: None,
