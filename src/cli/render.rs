@@ -6,8 +6,8 @@ use super::progress::Bars;
 use super::DataArgs;
 use crate::dr::influence::DEFAULT_THRESHOLD;
 use crate::mapping::{
-    CellExactSets, CellLists, CellParams, HnswParams, LandmarkSet, LevelMaps, NearestLandmark,
-    PositionRule, DEFAULT_GRAPH_K,
+    CellExactParams, CellExactSets, CellLists, CellParams, HnswParams, LandmarkSet, LevelMaps,
+    NearestLandmark, PositionRule, DEFAULT_GRAPH_K,
 };
 use crate::pipeline::backend::parse_beam;
 use crate::pipeline::{Backend, DefaultColours, PreparedBackend};
@@ -69,7 +69,7 @@ impl NnArg {
             }),
             NnArg::CellList => Backend::CellList,
             NnArg::CellListDescent => Backend::CellListDescent { beam: cell_beam },
-            NnArg::CellExact => Backend::CellExact,
+            NnArg::CellExact => Backend::CellExact(CellExactParams::default()),
         }
     }
 }
@@ -148,6 +148,12 @@ pub struct RenderArgs {
     /// (1 = plain greedy descent; more agrees more with exact, at more distances per sample).
     #[arg(long, default_value_t = CellParams::default().beam, value_parser = parse_beam)]
     cell_beam: usize,
+    /// Effort of --nn cell-exact's set builder, ROUNDS/REFERENCES/PIVOTS: passes that use the
+    /// survivors nearest the cell's centre as references / how many / simplex pivots of the
+    /// matrix-game certificate (0: single references only). More effort, shorter sets, slower
+    /// builds; the answers are exact whatever the setting.
+    #[arg(long, default_value = "0/48/0", value_parser = parse_cell_exact)]
+    cell_exact: CellExactParams,
     /// 2D positions of the voxels in position mode.
     #[arg(long, value_enum, default_value_t = PositionRuleArg::MaxInfluence)]
     position_rule: PositionRuleArg,
@@ -178,6 +184,27 @@ fn parse_triple(s: &str) -> Result<[f32; 3], String> {
 struct Colouring {
     landmark_colours: Vec<Rgba>,
     raster: TfRaster,
+}
+
+/// Parses `--cell-exact ROUNDS/REFERENCES/PIVOTS`.
+fn parse_cell_exact(text: &str) -> Result<CellExactParams, String> {
+    let parts: Vec<usize> = text
+        .split('/')
+        .map(|x| x.trim().parse::<usize>())
+        .collect::<Result<_, _>>()
+        .map_err(|_| format!("expected ROUNDS/REFERENCES/PIVOTS (three counts), got {text:?}"))?;
+    match parts[..] {
+        [refine_rounds, max_references, certificate_iterations] if max_references >= 1 => {
+            Ok(CellExactParams {
+                refine_rounds,
+                max_references,
+                certificate_iterations,
+            })
+        }
+        _ => Err(format!(
+            "expected ROUNDS/REFERENCES/PIVOTS with at least one reference, got {text:?}"
+        )),
+    }
 }
 
 /// Seed of `--tf random`: one fixed palette, so that frames of one level compare.
@@ -333,7 +360,10 @@ pub fn run(args: &RenderArgs) -> Result<()> {
     // The backend of full mode, and the exact one its answers are checked against.
     let prepared = match (args.mode, landmarks) {
         (ModeArg::Full, Some(set)) => Some(PreparedBackend::new(
-            args.nn.backend(args.ef, args.cell_beam, args.cell_shortcut),
+            match args.nn.backend(args.ef, args.cell_beam, args.cell_shortcut) {
+                Backend::CellExact(_) => Backend::CellExact(args.cell_exact),
+                choice => choice,
+            },
             set,
             maps.as_ref(),
             &volume,
@@ -468,6 +498,8 @@ fn report(
         "cell_list_mean_len": prepared
             .and_then(PreparedBackend::cell_lists)
             .map(CellLists::mean_len),
+        "cell_exact_effort": (args.mode == ModeArg::Full && args.nn == NnArg::CellExact)
+            .then_some(args.cell_exact),
         // The sets this frame built (the cells its rays reached): count, length, build time.
         "cell_exact_sets": prepared
             .and_then(PreparedBackend::cell_exact_sets)

@@ -5,8 +5,8 @@
 use super::PipelineError;
 use crate::dr::Progress;
 use crate::mapping::{
-    CellExactBackend, CellExactSets, CellListBackend, CellLists, CellParams, HnswBackend,
-    HnswParams, LandmarkSet, LevelMaps, NearestLandmark, SampleGrid, MAX_BEAM,
+    CellExactBackend, CellExactParams, CellExactSets, CellListBackend, CellLists, CellParams,
+    HnswBackend, HnswParams, LandmarkSet, LevelMaps, NearestLandmark, SampleGrid, MAX_BEAM,
 };
 use crate::volume::Volume;
 
@@ -29,7 +29,7 @@ pub enum Backend {
     },
     /// Per cell a candidate set that provably holds every sample's exact nearest landmark
     /// (built lazily, the first time a ray reaches the cell); a sample scans only its set.
-    CellExact,
+    CellExact(CellExactParams),
 }
 
 /// Checks a best-first search's list length: 1..=[`MAX_BEAM`].
@@ -86,7 +86,7 @@ impl Backend {
             Backend::Cell(p) => format!("cell list {}", p.beam),
             Backend::CellList => "cell-list".into(),
             Backend::CellListDescent { beam } => format!("cell-list descent {beam}"),
-            Backend::CellExact => "cell-exact".into(),
+            Backend::CellExact(_) => "cell-exact".into(),
         }
     }
 }
@@ -148,8 +148,13 @@ impl<'a> PreparedBackend<'a> {
             _ => None,
         };
         // Filled as rays reach the cells, and kept for every frame this backend renders.
-        let exact_sets = matches!(choice, Backend::CellExact)
-            .then(|| CellExactSets::new(volume.grid_voxel_count()));
+        let exact_sets = match choice {
+            Backend::CellExact(params) => Some(CellExactSets::with_params(
+                volume.grid_voxel_count(),
+                params,
+            )),
+            _ => None,
+        };
         Ok(Self {
             choice,
             landmarks,
@@ -176,7 +181,7 @@ impl<'a> PreparedBackend<'a> {
                 CellListBackend::new(self.landmarks, self.lists.as_ref().expect("built in new"))?
                     .with_descent(&maps().search_graph, beam)?,
             ),
-            Backend::CellExact => Box::new(CellExactBackend::new(
+            Backend::CellExact(_) => Box::new(CellExactBackend::new(
                 self.landmarks,
                 self.volume.attributes_slice(),
                 SampleGrid::of(self.volume),
