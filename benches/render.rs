@@ -26,6 +26,7 @@ fn settings(size: u32, record: bool) -> RenderSettings {
         height: size,
         early_termination: 1.0,
         record_samples: record,
+        clip: None,
         ..Default::default()
     }
 }

@@ -94,6 +94,7 @@ fn steps_are_bounded_and_the_bound_itself_renders() {
         early_termination: 1.0,
         background: [0.0; 3],
         record_samples: false,
+        clip: None,
     };
     let camera = Camera::orbit([6.0; 3], 35.0, 25.0, 35.0, 0.9);
     let mode = Mode::Full {
@@ -192,6 +193,7 @@ fn a_huge_label_renders_its_ground_truth_without_a_label_sized_table() {
         early_termination: 1.0,
         background: [0.0; 3],
         record_samples: false,
+        clip: None,
     };
     let frame = hsne_volume::render::metrics::ground_truth(&volume, &camera, &tf, &settings)
         .expect("renders");

@@ -173,3 +173,61 @@ fn npy_export_holds_the_normalised_attributes() {
     let want: Vec<i32> = v.labels().unwrap().iter().map(|&l| l as i32).collect();
     assert_eq!(got, want);
 }
+
+#[test]
+fn the_affine_survives_a_round_trip_and_follows_crop_and_downsampling() {
+    use hsne_volume::volume::region::{parse_crop, prepare_grid};
+    use hsne_volume::volume::{Affine, GridOptions, MaskSource};
+    let dir = common::tempdir();
+    let oblique = Affine {
+        rows: [
+            [-0.9, 0.1, 0.0, 90.5],
+            [0.1, 0.9, 0.2, -126.25],
+            [0.0, -0.2, 1.1, -72.0],
+        ],
+    };
+    let volume = generate(&PhantomParams {
+        dims: [12, 10, 8],
+        channels: 3,
+        seed: 1,
+    })
+    .unwrap()
+    .with_affine(Some(oblique));
+    let path = dir.path().join("oblique.nii.gz");
+    nifti_io::write_attributes(&volume, &path).unwrap();
+    let close = |a: Affine, b: Affine| {
+        a.rows
+            .iter()
+            .flatten()
+            .zip(b.rows.iter().flatten())
+            .all(|(x, y)| (x - y).abs() <= 1e-5 * y.abs().max(1.0))
+    };
+    let loaded = nifti_io::read_volume(&path, false).unwrap();
+    assert!(close(loaded.affine(), oblique), "{:?}", loaded.affine());
+    // Voxel (0, 0, 0) of a crop from (2, 1, 0), downsampled by 2, sits at the centre of the
+    // source voxels (2..4, 1..3, 0..2).
+    let options = GridOptions {
+        crop: Some(parse_crop("2:12,1:9,0:8").unwrap()),
+        downsample: 2,
+        mask: MaskSource::None,
+    };
+    let (coarse, _) = prepare_grid(loaded, &options).unwrap();
+    assert_eq!(coarse.dims(), [5, 4, 4]);
+    let at = coarse.affine().apply([0.0, 0.0, 0.0]);
+    let want = oblique.apply([2.5, 1.5, 0.5]);
+    assert!(
+        at.iter().zip(want).all(|(a, b)| (a - b).abs() < 1e-4),
+        "{at:?} vs {want:?}"
+    );
+    let step = coarse.affine().apply([1.0, 0.0, 0.0]);
+    let want_step = oblique.apply([4.5, 1.5, 0.5]);
+    assert!(step
+        .iter()
+        .zip(want_step)
+        .all(|(a, b)| (a - b).abs() < 1e-4));
+    // And it is written with the segmentation's grid: a label file of the coarse grid.
+    let labels = dir.path().join("labels.nii.gz");
+    nifti_io::write_labels(&coarse, &vec![1; coarse.voxel_count()], &labels).unwrap();
+    let (info, _) = nifti_io::read_labels(&labels).unwrap();
+    assert!(close(info.affine.unwrap(), coarse.affine()));
+}

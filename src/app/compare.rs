@@ -191,6 +191,7 @@ fn record(
                 early_termination: march.early_termination,
                 background: march.background,
                 record_samples: false,
+                clip: None,
             };
             request.finishing =
                 Some(AsyncComputeTaskPool::get().spawn(async move {

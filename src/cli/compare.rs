@@ -64,6 +64,8 @@ pub struct CompareArgs {
     /// Vertical field of view in degrees.
     #[arg(long, default_value_t = 35.0)]
     fov: f32,
+    #[command(flatten)]
+    clip: super::ClipArg,
     /// The grid PNG; the single renders go beside it as `<stem>-level<L>-<mode>.png`.
     #[arg(long, value_name = "GRID.png", default_value = "compare.png")]
     out: PathBuf,
@@ -121,6 +123,7 @@ pub fn run(args: &CompareArgs) -> Result<()> {
         early_termination: crate::render::cpu::DEFAULT_EARLY_TERMINATION,
         background: [0.0; 3],
         record_samples: false,
+        clip: args.clip.clip_box(volume.dims())?,
     };
 
     // A preset is painted on one level; the others get its colours through original voxels.

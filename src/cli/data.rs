@@ -88,6 +88,32 @@ fn parse_crop(s: &str) -> Result<CropSpec, String> {
     crate::volume::region::parse_crop(s)
 }
 
+/// `--clip`: the box of voxels the renderer shows, on the grid it renders.
+#[derive(Debug, Clone, Copy, Default, clap::Args)]
+pub struct ClipArg {
+    /// Show only the voxels of this box, X0:X1,Y0:Y1,Z0:Z1 (half-open voxel ranges on the grid
+    /// as rendered, after --crop and --downsample; an empty side is the grid's edge: `:,:,40:`
+    /// cuts away z below 40). Unlike --crop the whole volume stays loaded and modelled.
+    #[arg(long, value_name = "X0:X1,Y0:Y1,Z0:Z1", value_parser = parse_crop)]
+    pub clip: Option<CropSpec>,
+}
+
+impl ClipArg {
+    /// The box on the grid `dims`, checked.
+    pub fn clip_box(&self, dims: [usize; 3]) -> Result<Option<crate::render::cpu::ClipBox>> {
+        let Some(spec) = &self.clip else {
+            return Ok(None);
+        };
+        let clip = crate::render::cpu::ClipBox {
+            lo: std::array::from_fn(|a| spec[a].0.unwrap_or(0)),
+            hi: std::array::from_fn(|a| spec[a].1.unwrap_or(dims[a])),
+        };
+        clip.check(dims)
+            .map_err(|e| anyhow::anyhow!("--clip: {e}"))?;
+        Ok(Some(clip))
+    }
+}
+
 /// `--normalise` values.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum NormaliseArg {

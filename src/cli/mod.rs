@@ -8,6 +8,7 @@ mod phantom;
 pub mod preprocess;
 mod progress;
 mod render;
+mod segment;
 
 use crate::pipeline::options::parse_floats;
 
@@ -22,7 +23,7 @@ use anyhow::Result;
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
 
-pub use data::DataArgs;
+pub use data::{ClipArg, DataArgs};
 
 /// Explore large multivariate volumes through HSNE landmark embeddings and 2D transfer
 /// functions.
@@ -73,10 +74,24 @@ struct ExportArgs {
     /// Write the ground-truth labels, N int32 (needs labelled data, e.g. the phantom).
     #[arg(long, value_name = "OUT.npy")]
     labels: Option<PathBuf>,
-    /// The level whose embedding, landmarks or weights are exported (0 = flat t-SNE of all
-    /// voxels). Built and cached like `preprocess` when missing.
-    #[arg(long, default_value_t = 1)]
+    /// The level whose embedding, landmarks, weights or segmentation are exported (0 = flat
+    /// t-SNE of all voxels). Built and cached like `preprocess` when missing.
+    #[arg(long, visible_alias = "tf-level", default_value_t = 1)]
     level: usize,
+    /// Write a segmentation by the transfer function --tf painted on --level's embedding: per
+    /// voxel the 1-based index of the widget (bottom first) whose colour the renderer gives it,
+    /// 0 for none and outside a mask, as a 3D NIfTI on the data's grid and affine. Beside it,
+    /// OUT.csv lists every segment: voxels, volume in the spacing's unit³, and each channel's
+    /// mean and standard deviation in the data's own units (before normalisation).
+    #[arg(long, value_name = "OUT.nii.gz", requires = "tf")]
+    segmentation: Option<PathBuf>,
+    /// The transfer-function preset (JSON, as the viewer saves it) of --segmentation.
+    #[arg(long, value_name = "PRESET.json", requires = "segmentation")]
+    tf: Option<PathBuf>,
+    /// The renderer whose rule --segmentation follows: `full` (a voxel takes its nearest
+    /// landmark in attribute space) or `position` (its max-influence landmark).
+    #[arg(long, value_enum, default_value_t = segment::SegmentMode::Full)]
+    mode: segment::SegmentMode,
     /// Write the level's 2D embedding, L×2 float32, in landmark order.
     #[arg(long, value_name = "OUT.npy")]
     embedding: Option<PathBuf>,
@@ -182,14 +197,33 @@ pub fn run() -> Result<()> {
 
 fn export(args: &ExportArgs) -> Result<()> {
     use anyhow::Context;
-    let wants_level =
-        args.embedding.is_some() || args.landmarks.is_some() || args.weights.is_some();
+    let wants_level = args.embedding.is_some()
+        || args.landmarks.is_some()
+        || args.weights.is_some()
+        || args.segmentation.is_some();
     if args.npy.is_none() && args.labels.is_none() && !wants_level {
         anyhow::bail!(
             "nothing to export: give --npy, --labels, --embedding, --landmarks or --weights \
-             (each OUT.npy)"
+             (each OUT.npy), or --segmentation OUT.nii.gz --tf PRESET.json"
         );
     }
+    // A bad preset is refused before the hierarchy is loaded or built.
+    let tf = match &args.tf {
+        Some(path) => Some(
+            crate::tf::preset::Preset::load(path)
+                .with_context(|| format!("--tf {}", path.display()))?
+                .transfer_function(),
+        ),
+        None => None,
+    };
+    anyhow::ensure!(
+        tf.as_ref().is_none_or(|t| !t.widgets.is_empty()),
+        "--tf: the preset has no widgets, so there is nothing to segment"
+    );
+    anyhow::ensure!(
+        args.segmentation.is_none() || args.level >= 1,
+        "--segmentation needs a landmark level (--tf-level 1 or above); level 0 has no level maps"
+    );
     let volume = args.data.load_normalised()?;
     let labels = match &args.labels {
         Some(_) => Some(volume.labels().context(
@@ -219,12 +253,16 @@ fn export(args: &ExportArgs) -> Result<()> {
         eprintln!("wrote {} ({} labels, int32)", path.display(), as_i32.len());
     }
     if wants_level {
-        export_level(args, &volume)?;
+        export_level(args, &volume, tf.as_ref())?;
     }
     Ok(())
 }
 
-fn export_level(args: &ExportArgs, volume: &crate::volume::Volume) -> Result<()> {
+fn export_level(
+    args: &ExportArgs,
+    volume: &crate::volume::Volume,
+    tf: Option<&crate::tf::TransferFunction>,
+) -> Result<()> {
     use anyhow::Context;
     let loaded = args.hierarchy.load_or_build(volume, args.data.seed)?;
     let h = &loaded.hierarchy;
@@ -240,9 +278,38 @@ fn export_level(args: &ExportArgs, volume: &crate::volume::Volume) -> Result<()>
         eprintln!("wrote {} (level {} {what})", path.display(), args.level);
         anyhow::Ok(())
     };
+    let seed = args.hierarchy.hsne_seed.unwrap_or(args.data.seed);
+    let embed = || preprocess::load_or_embed(volume, &loaded, args.level, &args.tsne.params(seed));
+    if let (Some(path), Some(tf)) = (&args.segmentation, tf) {
+        let maps = crate::pipeline::load_or_build_maps(
+            volume,
+            &loaded,
+            args.level,
+            &progress::Bars::default(),
+        )?;
+        let e = embed()?;
+        let raw = args.data.load_raw()?;
+        let input = segment::SegmentInput {
+            volume,
+            raw: &raw,
+            maps: &maps,
+            embedding: &e.embedding.positions,
+            tf,
+            mode: args.mode,
+        };
+        let stats = segment::write(&input, path)?;
+        let covered: usize = stats.iter().skip(1).map(|s| s.voxels).sum();
+        eprintln!(
+            "wrote {} and {} (level {}, {} widgets covering {covered} of {} voxels)",
+            path.display(),
+            segment::table_path(path).display(),
+            args.level,
+            tf.widgets.len(),
+            volume.voxel_count()
+        );
+    }
     if let Some(path) = &args.embedding {
-        let seed = args.hierarchy.hsne_seed.unwrap_or(args.data.seed);
-        let e = preprocess::load_or_embed(volume, &loaded, args.level, &args.tsne.params(seed))?;
+        let e = embed()?;
         let flat: Vec<f32> = e.embedding.positions.iter().flatten().copied().collect();
         let n = view.len();
         write(
@@ -264,7 +331,6 @@ fn export_level(args: &ExportArgs, volume: &crate::volume::Volume) -> Result<()>
     }
     if let Some(dir) = &args.affinities {
         use crate::volume::npy::write;
-        let seed = args.hierarchy.hsne_seed.unwrap_or(args.data.seed);
         let p = crate::dr::embedding::level_affinities(h, args.level)?;
         let init = crate::dr::embedding::level_initialisation(
             h,

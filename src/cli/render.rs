@@ -135,6 +135,8 @@ pub struct RenderArgs {
     /// Vertical field of view in degrees.
     #[arg(long, default_value_t = 35.0)]
     fov: f32,
+    #[command(flatten)]
+    clip: super::ClipArg,
     /// Background colour R,G,B in 0..1.
     #[arg(long, value_parser = parse_triple, default_value = "0,0,0")]
     background: [f32; 3],
@@ -386,6 +388,7 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         early_termination: args.early_termination,
         background: args.background,
         record_samples: args.reference,
+        clip: args.clip.clip_box(volume.dims())?,
     };
     let full = |backend: &dyn NearestLandmark| -> Result<Frame> {
         Ok(render(

@@ -28,8 +28,8 @@
 use super::camera::Camera;
 use super::settings::check_settings;
 pub use super::settings::{
-    check_step, corrected, sample_t, RenderSettings, DEFAULT_EARLY_TERMINATION, DEFAULT_STEP,
-    MAX_IMAGE_SIDE, MAX_SAMPLES_PER_RAY, MIN_STEP,
+    check_step, corrected, sample_t, ClipBox, RenderSettings, DEFAULT_EARLY_TERMINATION,
+    DEFAULT_STEP, MAX_IMAGE_SIDE, MAX_SAMPLES_PER_RAY, MIN_STEP,
 };
 use super::RenderError;
 use crate::mapping::{interpolate, padded_len, CellContext, NearestLandmark, SampleGrid};
@@ -167,6 +167,8 @@ struct Grid<'a> {
     /// The foreground's box in voxel coordinates, when masked: samples outside it are empty
     /// space, so rays skip them.
     foreground: Option<([f32; 3], [f32; 3])>,
+    /// The clip box: samples outside it are not taken.
+    clip: Option<ClipBox>,
 }
 
 impl<'a> Grid<'a> {
@@ -181,6 +183,7 @@ impl<'a> Grid<'a> {
                     bb.map(|[_, hi]| hi as f32 + 0.5),
                 )
             }),
+            clip: None,
         }
     }
 
@@ -443,7 +446,11 @@ impl Marcher<'_> {
         let n = (((t1 - t0) as f64 / self.step as f64) - 0.5)
             .ceil()
             .max(0.0) as u64;
-        let (mut k, n) = self.grid.sample_range(o, d, t0, n, self.step);
+        let (mut k, mut n) = self.grid.sample_range(o, d, t0, n, self.step);
+        if let Some(clip) = &self.grid.clip {
+            let (c0, c1) = clip.sample_range(o.into(), d.into(), t0, self.step);
+            (k, n) = (k.max(c0), n.min(c1).max(k.max(c0)));
+        }
         lap.lap(&mut stats.ray_setup_ns);
         let mut previous = None;
         let mut chunk = if self.terminate.is_some() {
@@ -644,8 +651,14 @@ pub fn render(
     let rays = camera.rays(settings.width, settings.height)?;
     let spacing = Vec3::from(volume.spacing());
     let stride = padded_len(volume.channel_count());
+    if let Some(clip) = &settings.clip {
+        clip.check(dims).map_err(RenderError::BadSettings)?;
+    }
     let marcher = Marcher {
-        grid: Grid::of(volume),
+        grid: Grid {
+            clip: settings.clip,
+            ..Grid::of(volume)
+        },
         prepared: Prepared::new(volume, mode, settings.step)?,
         step: settings.step,
         terminate: (settings.early_termination < 1.0).then_some(settings.early_termination),

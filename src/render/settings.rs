@@ -67,6 +67,79 @@ pub struct RenderSettings {
     /// Keep the landmark (full mode) or voxel (nearest-voxel mode) of every composited sample,
     /// for [`super::metrics::sample_agreement`].
     pub record_samples: bool,
+    /// The box of voxels the rays see (`None`: the whole volume).
+    pub clip: Option<ClipBox>,
+}
+
+/// An axis-aligned box of voxels, `lo[a]..hi[a]` per axis: rays take only the samples whose
+/// nearest voxel lies inside, so the rest of the volume is cut away.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct ClipBox {
+    /// First voxel kept per axis.
+    pub lo: [usize; 3],
+    /// One past the last voxel kept per axis.
+    pub hi: [usize; 3],
+}
+
+impl ClipBox {
+    /// The whole grid `dims`.
+    pub fn whole(dims: [usize; 3]) -> Self {
+        Self {
+            lo: [0; 3],
+            hi: dims,
+        }
+    }
+
+    /// The box in voxel coordinates (voxel i's centre at i): `lo − ½ .. hi − ½` per axis.
+    pub fn voxel_bounds(&self) -> ([f32; 3], [f32; 3]) {
+        (
+            self.lo.map(|v| v as f32 - 0.5),
+            self.hi.map(|v| v as f32 - 0.5),
+        )
+    }
+
+    /// Checks the box against the grid `dims`: non-empty on each axis and inside the grid.
+    pub fn check(&self, dims: [usize; 3]) -> Result<(), String> {
+        for a in 0..3 {
+            if self.lo[a] >= self.hi[a] || self.hi[a] > dims[a] {
+                return Err(format!(
+                    "clip box: the {} range {}:{} is empty or leaves the grid's 0:{}",
+                    ["x", "y", "z"][a],
+                    self.lo[a],
+                    self.hi[a],
+                    dims[a]
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// The samples `k0..k1` (of step `step`, from the box entry `t0`) whose positions lie in
+    /// the box, for the ray `o + t·d`; the CPU and GPU renderers share this rule.
+    pub fn sample_range(&self, o: [f32; 3], d: [f32; 3], t0: f32, step: f32) -> (u64, u64) {
+        let (lo, hi) = self.voxel_bounds();
+        let (mut c0, mut c1) = (0.0f32, f32::INFINITY);
+        for a in 0..3 {
+            if d[a] == 0.0 {
+                if o[a] < lo[a] || o[a] > hi[a] {
+                    return (0, 0);
+                }
+                continue;
+            }
+            let inv = 1.0 / d[a];
+            let (ta, tb) = ((lo[a] - o[a]) * inv, (hi[a] - o[a]) * inv);
+            c0 = c0.max(ta.min(tb));
+            c1 = c1.min(ta.max(tb));
+        }
+        if c0 >= c1 {
+            return (0, 0);
+        }
+        // Sample k sits at t0 + (k + ½)·step: the first at or after c0, the last at or before c1.
+        let k = |t: f32| (t - t0) as f64 / step as f64 - 0.5;
+        let k0 = k(c0).ceil().max(0.0);
+        let k1 = (k(c1).floor() + 1.0).max(0.0);
+        (k0 as u64, (k1 as u64).max(k0 as u64))
+    }
 }
 
 impl Default for RenderSettings {
@@ -78,6 +151,7 @@ impl Default for RenderSettings {
             early_termination: DEFAULT_EARLY_TERMINATION,
             background: [0.0; 3],
             record_samples: false,
+            clip: None,
         }
     }
 }

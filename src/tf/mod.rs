@@ -18,6 +18,7 @@ mod error;
 pub mod labels;
 pub mod preset;
 pub mod raster;
+pub mod segment;
 pub mod unlabelled;
 
 pub use error::TfError;
@@ -87,6 +88,15 @@ pub enum Shape {
 }
 
 impl Shape {
+    /// The shape's name, as its JSON `kind` tag spells it.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Shape::Rectangle { .. } => "rectangle",
+            Shape::Ellipse { .. } => "ellipse",
+            Shape::Lasso { .. } => "lasso",
+        }
+    }
+
     /// Whether the shape covers point `p`.
     pub fn contains(&self, p: [f32; 2]) -> bool {
         match self {

@@ -5,6 +5,7 @@
 //! are adjacent), because every later stage — kNN search, nearest-landmark lookups, trilinear
 //! reconstruction — reads whole attribute vectors of one voxel at a time.
 
+pub mod affine;
 mod error;
 pub mod intensity;
 pub mod labels;
@@ -19,6 +20,7 @@ pub mod region;
 mod source;
 pub mod tiff_io;
 
+pub use affine::Affine;
 pub use error::VolumeError;
 pub use intensity::{ClipPercentiles, Cofactor};
 pub use labels::{LabelInfo, LabelTable};
@@ -72,6 +74,8 @@ pub struct Volume {
     foreground: Option<Foreground>,
     /// Names, colours and background of the labels (see [`labels`]).
     label_table: LabelTable,
+    /// Voxel-to-world transform of the source file, when it had one.
+    affine: Option<Affine>,
 }
 
 /// How [`Volume::normalise`] rescales each channel.
@@ -162,7 +166,26 @@ impl Volume {
             labels,
             foreground: None,
             label_table: LabelTable::default(),
+            affine: None,
         })
+    }
+
+    /// Voxel index to world position: the source file's transform (followed through crop and
+    /// downsampling), else the spacing alone.
+    pub fn affine(&self) -> Affine {
+        self.affine.unwrap_or(Affine::diagonal(self.spacing))
+    }
+
+    /// The transform set explicitly (by the source file, a crop or downsampling), if any.
+    pub fn source_affine(&self) -> Option<Affine> {
+        self.affine
+    }
+
+    /// The same volume placed in world space by `affine` (`None`: by its spacing alone). An
+    /// affine with non-finite entries or no extent on an axis is dropped.
+    pub fn with_affine(mut self, affine: Option<Affine>) -> Self {
+        self.affine = affine.filter(Affine::is_valid);
+        self
     }
 
     /// Grid size (X, Y, Z); x varies fastest in voxel order.

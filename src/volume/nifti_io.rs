@@ -10,7 +10,7 @@
 //! and finite, or the file is refused naming the axis. Only axes past `dim[0]` (a 1D or 2D
 //! file) are exempt: the file has one voxel there and its spacing is 1.
 
-use super::{check_allocation, SpacingUnit, Volume, VolumeError};
+use super::{check_allocation, Affine, SpacingUnit, Volume, VolumeError};
 use ndarray::{Array2, ArrayView3, ArrayView4, ShapeBuilder};
 use nifti::writer::WriterOptions;
 use nifti::{Endianness, NiftiHeader, NiftiType};
@@ -33,6 +33,9 @@ pub struct NiftiInfo {
     pub datatype: NiftiType,
     /// The scaling (slope, intercept) that is applied, `None` when not set.
     pub scaling: Option<(f64, f64)>,
+    /// Voxel-to-world transform: the sform when its code is set, else the qform when its code
+    /// is, else `None` (as nibabel and ITK read them); a degenerate one is `None`.
+    pub affine: Option<Affine>,
 }
 
 /// The largest label a label file may hold: labels are written back as int32.
@@ -171,7 +174,27 @@ fn info_from_header(path: &Path, h: &NiftiHeader) -> Result<NiftiInfo, VolumeErr
         spacing_unit,
         datatype,
         scaling,
+        affine: header_affine(h),
     })
+}
+
+fn header_affine(h: &NiftiHeader) -> Option<Affine> {
+    let affine = if h.sform_code > 0 {
+        Affine {
+            rows: [h.srow_x, h.srow_y, h.srow_z].map(|r| r.map(f64::from)),
+        }
+    } else if h.qform_code > 0 {
+        let qfac = if h.pixdim[0] < 0.0 { -1.0 } else { 1.0 };
+        super::affine::from_quaternion(
+            [h.quatern_b, h.quatern_c, h.quatern_d].map(f64::from),
+            [h.pixdim[1], h.pixdim[2], h.pixdim[3]].map(|p| f64::from(p).abs()),
+            qfac,
+            [h.quatern_x, h.quatern_y, h.quatern_z].map(f64::from),
+        )
+    } else {
+        return None;
+    };
+    affine.is_valid().then_some(affine)
 }
 
 fn element_size(t: NiftiType) -> Option<usize> {
@@ -489,14 +512,15 @@ pub fn read_volume(path: &Path, replace_non_finite: bool) -> Result<Volume, Volu
     let n = values.len() / info.channels;
     let attributes =
         Array2::from_shape_vec((n, info.channels), values).expect("N×D values by construction");
-    Volume::new(
+    Ok(Volume::new(
         info.dims,
         info.spacing,
         info.spacing_unit,
         names,
         attributes,
         None,
-    )
+    )?
+    .with_affine(info.affine))
 }
 
 /// Reads a 3D NIfTI file of integer labels, one per voxel, each in `0..=MAX_LABEL`. Integer
@@ -551,6 +575,11 @@ fn reference_header(volume: &Volume) -> NiftiHeader {
         SpacingUnit::Unitless => 0,
     };
     h.descrip = b"written by hsne-volume".to_vec();
+    // The sform alone places the grid (nibabel and ITK read it when the qform's code is 0).
+    let a = volume.affine();
+    h.sform_code = 2;
+    h.qform_code = 0;
+    [h.srow_x, h.srow_y, h.srow_z] = a.rows.map(|r| r.map(|v| v as f32));
     h
 }
 

@@ -87,7 +87,9 @@ pub fn crop(volume: &Volume, crop: &CropBox) -> Result<Volume, VolumeError> {
     let labels = volume
         .labels()
         .map(|l| cropped_voxels(dims, crop).map(|v| l[v]).collect());
-    rebuild(volume, new_dims, volume.spacing(), rows, labels)
+    let offset = crop.clone().map(|r| r.start);
+    Ok(rebuild(volume, new_dims, volume.spacing(), rows, labels)?
+        .with_affine(Some(volume.affine().cropped(offset))))
 }
 
 /// Per-voxel flags (a mask on the uncropped grid `dims`) cut to `crop`.
@@ -160,7 +162,8 @@ pub fn downsample(volume: &Volume, factor: usize) -> Result<Volume, VolumeError>
             .collect()
     });
     let spacing = volume.spacing().map(|s| s * factor as f32);
-    rebuild(volume, coarse, spacing, rows, labels)
+    Ok(rebuild(volume, coarse, spacing, rows, labels)?
+        .with_affine(Some(volume.affine().downsampled(factor))))
 }
 
 /// Per-voxel flags on a grid of `dims` downsampled like [`downsample`]: a coarse voxel is

@@ -175,5 +175,6 @@ fn join_channels(a: Volume, b: Volume) -> Result<Volume, VolumeError> {
         Array2::from_shape_vec((n, da + db), block).expect("N×(Da+Db) by construction"),
         labels,
     )?
-    .with_label_table(table))
+    .with_label_table(table)
+    .with_affine(a.source_affine()))
 }

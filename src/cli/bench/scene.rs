@@ -37,6 +37,7 @@ impl<'a> Scene<'a> {
             early_termination: 1.0,
             background: [0.0; 3],
             record_samples: false,
+            clip: None,
         };
         let tf = RenderSettings {
             width: tw,

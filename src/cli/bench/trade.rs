@@ -163,6 +163,7 @@ fn frames(
     let (runs, below) = (plan.runs, plan.args.repeat_below_seconds);
     let record = RenderSettings {
         record_samples: true,
+        clip: None,
         ..scene.tf
     };
     let reference = match &backends.exact {
