@@ -46,6 +46,10 @@ struct VolumeParams {
     foreground_lo: vec4<f32>,
     // xyz: highest corner of it
     foreground_hi: vec4<f32>,
+    // xyz: lowest corner of the clip box in voxel coordinates; w: 1 when a clip box is set
+    clip_lo: vec4<f32>,
+    // xyz: highest corner of it
+    clip_hi: vec4<f32>,
 }
 
 @group(#{MATERIAL_BIND_GROUP}) @binding(0) var<uniform> params: VolumeParams;
@@ -407,6 +411,34 @@ fn fragment(in: VertexOutput) -> @location(0) vec4<f32> {
             n = 0u;
         }
 #endif
+        if params.clip_lo.w > 0.5 {
+            // ClipBox::sample_range: the samples whose positions lie in the clip box.
+            var c0 = 0.0;
+            var c1 = 3.0e38;
+            for (var a = 0u; a < 3u; a++) {
+                let lo = params.clip_lo[a];
+                let hi = params.clip_hi[a];
+                if d[a] == 0.0 {
+                    if o[a] < lo || o[a] > hi {
+                        c1 = -1.0;
+                    }
+                    continue;
+                }
+                let inv = 1.0 / d[a];
+                let ta = (lo - o[a]) * inv;
+                let tb = (hi - o[a]) * inv;
+                c0 = max(c0, min(ta, tb));
+                c1 = min(c1, max(ta, tb));
+            }
+            if c0 < c1 {
+                let kc0 = min(max(ceil((c0 - t0) / ds - 0.5), 0.0), 16777216.0);
+                let kc1 = min(max(floor((c1 - t0) / ds - 0.5) + 1.0, 0.0), 16777216.0);
+                k0 = max(k0, u32(kc0));
+                n = max(min(n, u32(kc1)), k0);
+            } else {
+                n = 0u;
+            }
+        }
         let tau = params.march.x;
 #ifdef MODE_FULL
         var previous = NO_ID;

@@ -988,3 +988,44 @@ fn cell_list_descent_refuses_a_graph_of_another_level() {
     let err = list.with_descent(&other, 1).unwrap_err().to_string();
     assert!(err.contains("landmark graph"), "{err}");
 }
+
+/// `threads` counts the threads that rendered tiles, so that CPU time per sample is not
+/// doubled for a frame that one thread rendered alone.
+#[test]
+fn frame_stats_count_the_threads_that_ran() {
+    let volume = generate(&PhantomParams {
+        dims: [16, 14, 12],
+        channels: 3,
+        seed: 3,
+    })
+    .unwrap();
+    let camera = Camera::orbit([16.0, 14.0, 12.0], 35.0, 25.0, 35.0, 0.9);
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(2)
+        .build()
+        .unwrap();
+    let labels = volume.labels().unwrap();
+    let frame = |side: u32| {
+        let settings = RenderSettings {
+            width: side,
+            height: side,
+            ..Default::default()
+        };
+        pool.install(|| {
+            render(
+                &volume,
+                &camera,
+                &Mode::NearestVoxel {
+                    labels,
+                    colours: &[[1.0, 0.0, 0.0, 0.1]; 8],
+                },
+                &settings,
+            )
+            .unwrap()
+        })
+    };
+    // One 16×16 tile: one thread, whatever the pool's size.
+    assert_eq!(frame(16).stats.threads, 1);
+    let many = frame(128).stats.threads;
+    assert!((1..=2).contains(&many), "{many}");
+}

@@ -321,6 +321,25 @@ fn gpu_full_mode_matches_the_cpu_renderer() {
     }
 }
 
+/// A clip box cuts the same voxels away on the GPU as on the CPU (`--clip` reaches both
+/// `render` and `view`; a GPU that ignored it would show the whole volume).
+#[test]
+fn gpu_clip_box_matches_the_cpu_renderer() {
+    let data = ["phantom", "--dims", "24,24,24", "--clip", "3:20,:,8:"];
+    for (mode, orbit) in [
+        ("position", CAMERAS[0]),
+        ("position", CAMERAS[2]),
+        ("full", CAMERAS[1]),
+    ] {
+        if let Some(p) = gpu_vs_cpu_on(&data, mode, orbit) {
+            assert!(
+                p >= GPU_VS_CPU_DB,
+                "clipped, {mode} mode, orbit {orbit}: PSNR {p:.1} dB < {GPU_VS_CPU_DB} dB"
+            );
+        }
+    }
+}
+
 /// Share of pixels of `img` close to the script's widget colour (magenta, opacity 0.8).
 fn magenta_share(img: &image::RgbImage) -> f64 {
     let m = img
@@ -442,9 +461,10 @@ fn scripted_drill_down_and_back() {
     let cache = dir.path().join("cache");
     let shot = |n: &str| dir.path().join(format!("{n}.png"));
     let script = format!(
-        "mode full; level 2; widget ellipse; wait 3; screenshot {}; drill; wait 3; screenshot {}; back; \
-         wait 3; screenshot {}; wait 2; exit",
+        "mode full; level 2; widget ellipse; wait 3; screenshot {}; segment {}; drill; wait 3; \
+         screenshot {}; back; wait 3; screenshot {}; wait 2; exit",
         shot("before").display(),
+        dir.path().join("seg.nii.gz").display(),
         shot("down").display(),
         shot("up").display()
     );
@@ -481,6 +501,30 @@ fn scripted_drill_down_and_back() {
         .and_then(|s| s.parse().ok())
         .expect("landmark count");
     assert!(n > 0);
+    // The overlay's measured cost of the GPU search setting, for the level shown.
+    let measured = log
+        .lines()
+        .find_map(|l| l.split("search agreement: level 2, ").nth(1))
+        .unwrap_or_else(|| panic!("no search agreement measured for level 2: {log}"));
+    eprintln!("search agreement: {measured}");
+    let share: f64 = measured
+        .split(": ")
+        .nth(1)
+        .and_then(|s| s.split_whitespace().next())
+        .and_then(|s| s.parse().ok())
+        .expect("a share");
+    assert!(share > 0.5 && share <= 1.0, "{measured}");
+    // The segmentation of the level-2 widget: on the volume's grid, its count in the table.
+    let (info, labels) =
+        hsne_volume::volume::nifti_io::read_labels(&dir.path().join("seg.nii.gz")).unwrap();
+    assert_eq!(info.dims, [24, 24, 24]);
+    let table = std::fs::read_to_string(dir.path().join("seg.csv")).unwrap();
+    let widget_row = table.lines().nth(2).expect("a row for the widget");
+    let counted: usize = widget_row.split(',').nth(4).unwrap().parse().unwrap();
+    let segmented = labels.iter().filter(|&&l| l == 1).count();
+    eprintln!("segmentation: {segmented} voxels under the widget");
+    assert_eq!(counted, segmented, "{table}");
+    assert!(segmented > 0 && labels.iter().all(|&l| l <= 1));
     let (before, down, up) = (
         screenshot_pixels(&shot("before")),
         screenshot_pixels(&shot("down")),

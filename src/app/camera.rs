@@ -59,6 +59,22 @@ pub fn cpu_orbit_camera(volume: &LoadedVolume, orbit: (f32, f32), fov_degrees: f
     )
 }
 
+/// The CPU renderer's camera for the viewer's camera at `transform` with `projection`, so
+/// that a CPU frame shows what the window shows.
+pub fn cpu_camera_of(transform: &GlobalTransform, projection: &Projection) -> CpuCamera {
+    let fov = match projection {
+        Projection::Perspective(p) => p.fov.to_degrees(),
+        _ => 35.0,
+    };
+    let eye = transform.translation();
+    CpuCamera::perspective(
+        eye.into(),
+        (eye + transform.forward().as_vec3()).into(),
+        transform.up().as_vec3().into(),
+        fov,
+    )
+}
+
 fn orbit_for(view: (f32, f32), focus: Vec3, radius: f32) -> PanOrbitCamera {
     PanOrbitCamera {
         focus,

@@ -160,17 +160,7 @@ fn record(
                 request.message = Some("no camera".into());
                 return;
             };
-            let fov = match projection {
-                Projection::Perspective(p) => p.fov.to_degrees(),
-                _ => 35.0,
-            };
-            let eye = transform.translation();
-            let camera = CpuCamera::perspective(
-                eye.into(),
-                (eye + transform.forward().as_vec3()).into(),
-                transform.up().as_vec3().into(),
-                fov,
-            );
+            let camera = super::camera::cpu_camera_of(transform, projection);
             let size = windows
                 .single()
                 .map(|w| (w.physical_width(), w.physical_height()))
@@ -191,7 +181,7 @@ fn record(
                 early_termination: march.early_termination,
                 background: march.background,
                 record_samples: false,
-                clip: None,
+                clip: march.clip,
             };
             request.finishing =
                 Some(AsyncComputeTaskPool::get().spawn(async move {

@@ -18,6 +18,7 @@
 //! - [`capture::CapturePlugin`] takes a screenshot at a given frame, logs the frame time and
 //!   exits (tests use it).
 
+pub mod agreement;
 pub mod camera;
 pub mod capture;
 pub mod compare;
@@ -103,6 +104,7 @@ pub fn run(volume: Arc<Volume>, options: ViewerOptions) -> anyhow::Result<()> {
         overlay::OverlayPlugin,
         compare::ComparePlugin,
         drill::DrillPlugin,
+        agreement::AgreementPlugin,
     ));
     app.insert_resource(intent::OverlayVisible(options.overlay));
     if !options.script.is_empty() {

@@ -9,6 +9,9 @@
 //!   given; otherwise on the most common visible colour's landmarks, as large as it can be
 //!   without covering a landmark of another colour), magenta at opacity 0.8;
 //! - `drill` — drill down into the landmarks under the top widget; `back` — back up;
+//! - `clip X0:X1,Y0:Y1,Z0:Z1` — show only the voxels of this box (as `--clip`); `clip off`;
+//! - `segment OUT.nii.gz` — export the shown level's widgets as a segmentation by the shown
+//!   mode's rule, with `OUT.csv` beside it (the overlay's `export segmentation`);
 //! - `compare LEVELS MODES OUT.png` — record a comparison grid (e.g. `compare 1,2
 //!   full,position grid.png`);
 //! - `screenshot OUT.png` — save the window;
@@ -21,8 +24,10 @@ use super::intent::{
     DrillBack, EditTf, RecordComparison, SetLevel, SetMode, StartDrill, ViewerSet,
 };
 use super::level::{Levels, RenderMode, RendererMode};
-use super::material::ShownRenderer;
+use super::material::{MarchSettings, ShownRenderer};
 use super::tf::{widget_list, TfColours, TfWidget};
+use super::volume::LoadedVolume;
+use crate::render::cpu::ClipBox;
 use crate::tf::{Bounds, Rgba, Shape, Widget};
 use bevy::ecs::system::SystemParam;
 use bevy::prelude::*;
@@ -43,6 +48,10 @@ pub enum Step {
     Drill,
     /// Go back up from a drill-down.
     Back,
+    /// Export the segmentation of the shown level's widgets.
+    Segment(PathBuf),
+    /// Set the clip box (`None`: the whole volume); open ends are the grid's edges.
+    Clip(Option<crate::volume::region::CropSpec>),
     /// Record a comparison grid.
     Compare(Vec<usize>, Vec<RenderMode>, PathBuf),
     /// Save the window.
@@ -104,9 +113,17 @@ pub fn parse(script: &str) -> Result<Vec<Step>, String> {
                     PathBuf::from(arg(3)?),
                 ),
                 "screenshot" => Step::Screenshot(PathBuf::from(arg(1)?)),
+                "segment" => Step::Segment(PathBuf::from(arg(1)?)),
                 "wait" => Step::Wait(arg(1)?.parse().map_err(|e| format!("`{s}`: {e}"))?),
                 "exit" => Step::Exit,
                 "drill" => Step::Drill,
+                "clip" => Step::Clip(match arg(1)? {
+                    "off" => None,
+                    spec => Some(
+                        crate::volume::region::parse_crop(spec)
+                            .map_err(|e| format!("`{s}`: {e}"))?,
+                    ),
+                }),
                 "back" => Step::Back,
                 other => return Err(format!("unknown script step `{other}`")),
             })
@@ -192,6 +209,7 @@ fn run_script(
     mut script: ResMut<Script>,
     session: Session,
     mut send: Intents,
+    (mut march, volume): (ResMut<MarchSettings>, Res<LoadedVolume>),
 ) {
     script.frames += 1;
     if !session.settled() || script.frames < script.wait {
@@ -258,6 +276,44 @@ fn run_script(
         }
         Step::Back => {
             send.backs.write(DrillBack);
+        }
+        Step::Segment(out) => {
+            let drilled = session.drill.top().is_some_and(|v| v.level == level);
+            let result = match session.levels.get(level) {
+                _ if drilled => Err("`segment` works on a level, not inside a drill-down".into()),
+                None => Err("no level shown".into()),
+                Some(data) => super::tf::export_segmentation(
+                    &volume.0,
+                    &data,
+                    widget_list(&session.widgets)
+                        .into_iter()
+                        .map(|(_, w)| w.widget)
+                        .collect(),
+                    session.renderer.mode,
+                    &out,
+                ),
+            };
+            match result {
+                Ok(m) => info!("script: {m}"),
+                Err(e) => {
+                    error!("script: {e}");
+                    send.exit.write(AppExit::error());
+                    return;
+                }
+            }
+        }
+        Step::Clip(spec) => {
+            match spec
+                .map(|spec| ClipBox::resolve(&spec, volume.0.dims()))
+                .transpose()
+            {
+                Ok(clip) => march.clip = clip,
+                Err(e) => {
+                    error!("script: {e}");
+                    send.exit.write(AppExit::error());
+                    return;
+                }
+            }
         }
         Step::Compare(levels, modes, out) => {
             send.comparisons
@@ -397,5 +453,16 @@ mod tests {
         assert!(parse("fly away").unwrap_err().contains("fly"));
         assert!(parse("mode sideways").is_err());
         assert!(parse("level").is_err());
+        assert_eq!(
+            parse("clip 2:10,,5:; clip off").unwrap(),
+            vec![
+                Step::Clip(Some([(Some(2), Some(10)), (None, None), (Some(5), None)])),
+                Step::Clip(None)
+            ]
+        );
+        assert!(parse("clip").is_err());
+        assert!(parse("clip sideways")
+            .unwrap_err()
+            .contains("clip sideways"));
     }
 }

@@ -326,3 +326,43 @@ pub fn recompute_colours(
     colours.raster = Some(raster);
     colours.level = level;
 }
+
+/// Writes the segmentation of `widgets` on level `level` (its data `data`) by `mode`'s rule to
+/// `out`, with the table beside it (the overlay's `export segmentation` and the script's
+/// `segment`); returns what was written, or why nothing was. The table gives normalised values:
+/// the viewer holds only the normalised data (`hsne-volume export --segmentation` gives them in
+/// the data's units).
+pub fn export_segmentation(
+    volume: &crate::volume::Volume,
+    data: &crate::pipeline::PreparedLevel,
+    widgets: Vec<Widget>,
+    mode: super::level::RenderMode,
+    out: &std::path::Path,
+) -> Result<String, String> {
+    use crate::pipeline::segment::{table_path, write, SegmentInput, SegmentMode};
+    let mode = match mode {
+        super::level::RenderMode::Full => SegmentMode::Full,
+        super::level::RenderMode::Position => SegmentMode::Position,
+        super::level::RenderMode::Channel => {
+            return Err("segmentation follows full-data or 2D-position mode: pick one".into())
+        }
+    };
+    let tf = TransferFunction::new(widgets);
+    let input = SegmentInput {
+        volume,
+        raw: None,
+        maps: &data.maps,
+        embedding: &data.embedding,
+        tf: &tf,
+        mode,
+    };
+    let stats = write(&input, out).map_err(|e| crate::pipeline::error_chain(&e))?;
+    let covered: usize = stats.iter().skip(1).map(|s| s.voxels).sum();
+    Ok(format!(
+        "wrote {} and {} ({covered} of {} voxels under {} widgets)",
+        out.display(),
+        table_path(out).display(),
+        volume.voxel_count(),
+        tf.widgets.len()
+    ))
+}

@@ -104,11 +104,7 @@ impl ClipArg {
         let Some(spec) = &self.clip else {
             return Ok(None);
         };
-        let clip = crate::render::cpu::ClipBox {
-            lo: std::array::from_fn(|a| spec[a].0.unwrap_or(0)),
-            hi: std::array::from_fn(|a| spec[a].1.unwrap_or(dims[a])),
-        };
-        clip.check(dims)
+        let clip = crate::render::cpu::ClipBox::resolve(spec, dims)
             .map_err(|e| anyhow::anyhow!("--clip: {e}"))?;
         Ok(Some(clip))
     }

@@ -8,7 +8,6 @@ mod phantom;
 pub mod preprocess;
 mod progress;
 mod render;
-mod segment;
 
 use crate::pipeline::options::parse_floats;
 
@@ -90,8 +89,8 @@ struct ExportArgs {
     tf: Option<PathBuf>,
     /// The renderer whose rule --segmentation follows: `full` (a voxel takes its nearest
     /// landmark in attribute space) or `position` (its max-influence landmark).
-    #[arg(long, value_enum, default_value_t = segment::SegmentMode::Full)]
-    mode: segment::SegmentMode,
+    #[arg(long, value_enum, default_value_t = SegmentModeArg::Full)]
+    mode: SegmentModeArg,
     /// Write the level's 2D embedding, L×2 float32, in landmark order.
     #[arg(long, value_name = "OUT.npy")]
     embedding: Option<PathBuf>,
@@ -112,6 +111,15 @@ struct ExportArgs {
     tsne: preprocess::EmbeddingArgs,
 }
 
+/// `export --mode` values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum SegmentModeArg {
+    /// Full-data mode: a voxel takes its nearest landmark in attribute space.
+    Full,
+    /// 2D-position mode: a voxel takes its max-influence landmark.
+    Position,
+}
+
 /// Arguments of `view`.
 #[derive(Debug, clap::Args)]
 pub struct ViewArgs {
@@ -125,8 +133,9 @@ pub struct ViewArgs {
     #[arg(long, default_value_t = 10)]
     frames: u32,
     /// Steps to run, separated by `;`: `level L`, `mode full|position|channel`, `widget
-    /// rectangle|ellipse|lasso`, `compare LEVELS MODES OUT.png`, `screenshot OUT.png`, `wait
-    /// N`, `exit` (each waits for the previous one's maps and comparisons).
+    /// rectangle|ellipse|lasso`, `clip X0:X1,Y0:Y1,Z0:Z1|off`, `segment OUT.nii.gz`, `compare
+    /// LEVELS MODES OUT.png`, `screenshot OUT.png`, `wait N`, `exit` (each waits for the
+    /// previous one's maps and comparisons).
     #[arg(long)]
     script: Option<String>,
     /// Draw the egui overlay (TF editor, pickers, statistics).
@@ -162,6 +171,8 @@ pub struct ViewArgs {
     /// Accumulated opacity at which a ray stops; 1 never stops a ray early.
     #[arg(long, default_value_t = crate::render::cpu::DEFAULT_EARLY_TERMINATION)]
     early_termination: f32,
+    #[command(flatten)]
+    clip: ClipArg,
     #[command(flatten)]
     hierarchy: preprocess::HierarchyArgs,
     #[command(flatten)]
@@ -289,15 +300,20 @@ fn export_level(
         )?;
         let e = embed()?;
         let raw = args.data.load_raw()?;
+        use crate::pipeline::segment;
         let input = segment::SegmentInput {
             volume,
-            raw: &raw,
+            raw: Some(&raw),
             maps: &maps,
             embedding: &e.embedding.positions,
             tf,
-            mode: args.mode,
+            mode: match args.mode {
+                SegmentModeArg::Full => segment::SegmentMode::Full,
+                SegmentModeArg::Position => segment::SegmentMode::Position,
+            },
         };
-        let stats = segment::write(&input, path)?;
+        let stats = segment::write(&input, path)
+            .with_context(|| format!("writing the segmentation {}", path.display()))?;
         let covered: usize = stats.iter().skip(1).map(|s| s.voxels).sum();
         eprintln!(
             "wrote {} and {} (level {}, {} widgets covering {covered} of {} voxels)",
@@ -468,6 +484,7 @@ fn view(args: ViewArgs) -> Result<()> {
             crate::tf::raster::DEFAULT_RESOLUTION,
         )))
     };
+    let clip = args.clip.clip_box(volume.dims())?;
     crate::app::run(
         volume,
         crate::app::ViewerOptions {
@@ -484,6 +501,7 @@ fn view(args: ViewArgs) -> Result<()> {
                 step: args.step,
                 early_termination: args.early_termination,
                 background: args.background,
+                clip,
             },
             camera: crate::app::camera::CameraSetup {
                 orbit: args.camera_orbit.map(|o| (o[0], o[1])),

@@ -22,6 +22,7 @@ pub mod level;
 pub mod maps;
 pub mod memory;
 pub mod options;
+pub mod segment;
 pub mod store;
 
 pub use backend::{Backend, PreparedBackend};
@@ -88,6 +89,20 @@ pub enum PipelineError {
     /// A drill-down failed.
     #[error(transparent)]
     Drill(#[from] DrillError),
+    /// A segmentation cannot be made from what was given (the message says why).
+    #[error("{0}")]
+    Segment(String),
+    /// Writing a volume failed.
+    #[error(transparent)]
+    Volume(#[from] crate::volume::VolumeError),
+    /// Writing a file failed.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: std::path::PathBuf,
+        /// The I/O error.
+        source: std::io::Error,
+    },
 }
 
 /// `error` and its sources, as `anyhow`'s `{:#}` shows them: for messages shown where no

@@ -635,6 +635,8 @@ struct TileOut {
     counts: Vec<usize>,
     ids: Vec<u32>,
     stats: RenderStats,
+    /// The pool thread that rendered the tile (`None` outside a pool).
+    thread: Option<usize>,
 }
 
 /// Renders one frame of `volume` seen by `camera`, coloured by `mode`.
@@ -683,6 +685,7 @@ pub fn render(
                     counts: Vec::new(),
                     ids: Vec::new(),
                     stats: RenderStats::default(),
+                    thread: rayon::current_thread_index(),
                 };
                 let mut lap = Lap(Instant::now());
                 for y in y0..y0 + th {
@@ -720,7 +723,11 @@ pub fn render(
     }
     let samples = settings.record_samples.then(|| gather_ids(&outs, w, h));
     stats.wall_seconds = clock.elapsed().as_secs_f64();
-    stats.threads = rayon::current_num_threads();
+    // The threads that rendered tiles, not the pool's size: a frame of one tile runs on one.
+    let mut ran: Vec<Option<usize>> = outs.iter().map(|t| t.thread).collect();
+    ran.sort_unstable();
+    ran.dedup();
+    stats.threads = ran.len().max(1);
     Ok(Frame {
         image,
         stats,

@@ -90,6 +90,20 @@ impl ClipBox {
         }
     }
 
+    /// The box of per-axis ranges `spec` (`--clip`'s, as `--crop` writes them; an open end is
+    /// the grid's edge) on the grid `dims`, checked.
+    pub fn resolve(
+        spec: &crate::volume::region::CropSpec,
+        dims: [usize; 3],
+    ) -> Result<Self, String> {
+        let clip = Self {
+            lo: std::array::from_fn(|a| spec[a].0.unwrap_or(0)),
+            hi: std::array::from_fn(|a| spec[a].1.unwrap_or(dims[a])),
+        };
+        clip.check(dims)?;
+        Ok(clip)
+    }
+
     /// The box in voxel coordinates (voxel i's centre at i): `lo − ½ .. hi − ½` per axis.
     pub fn voxel_bounds(&self) -> ([f32; 3], [f32; 3]) {
         (

@@ -22,7 +22,7 @@ use super::tf::TfColours;
 use super::volume::{DisplayedChannel, LoadedVolume};
 use crate::mapping::CellParams;
 use crate::pipeline::PreparedLevel;
-use crate::render::cpu::corrected;
+use crate::render::cpu::{corrected, ClipBox};
 use crate::tf::{Rgba, TfRaster};
 use crate::volume::Volume;
 use bevy::asset::{uuid_handle, RenderAssetUsages};
@@ -64,9 +64,24 @@ pub struct VolumeParams {
     pub foreground_lo: Vec4,
     /// Highest corner of it.
     pub foreground_hi: Vec4,
+    /// Lowest corner of the clip box in voxel coordinates; w: 1 when a box is set.
+    pub clip_lo: Vec4,
+    /// Highest corner of it.
+    pub clip_hi: Vec4,
 }
 
 impl VolumeParams {
+    /// The clip box as the shader's `clip_lo`/`hi` (w = 0: none).
+    fn clip_box(clip: Option<ClipBox>) -> (Vec4, Vec4) {
+        match clip {
+            None => (Vec4::ZERO, Vec4::ZERO),
+            Some(b) => {
+                let (lo, hi) = b.voxel_bounds();
+                (Vec3::from(lo).extend(1.0), Vec3::from(hi).extend(1.0))
+            }
+        }
+    }
+
     /// The foreground box of `volume` as the shader's `foreground_lo`/`hi` (the whole box when
     /// unmasked), as the CPU renderer's ray skipping takes it.
     fn foreground_box(volume: &Volume) -> (Vec4, Vec4) {
@@ -195,6 +210,8 @@ pub struct MarchSettings {
     pub early_termination: f32,
     /// Background RGB in 0..1 (display values).
     pub background: [f32; 3],
+    /// The box of voxels the rays see (`None`: the whole volume).
+    pub clip: Option<ClipBox>,
 }
 
 /// Settings of the GPU's nearest-landmark search in full-data mode (the cell backend, see
@@ -421,6 +438,8 @@ fn spawn_volume_box(
             raster_size: empty.raster_size,
             foreground_lo,
             foreground_hi,
+            clip_lo: Vec4::ZERO,
+            clip_hi: Vec4::ZERO,
         },
         voxel_data: buffers.add(empty.voxel_data),
         voxel_ids: buffers.add(empty.voxel_ids),
@@ -464,10 +483,28 @@ pub fn rebuild_volume_material(
     mut tf_pending: Local<bool>,
     (mut shown_state, nn): (ResMut<ShownRenderer>, Res<NnSettings>),
 ) {
-    let now = (*renderer, channel.0, *march, *nn);
+    // The clip box is a uniform: changing it uploads no data.
+    let now = (
+        *renderer,
+        channel.0,
+        MarchSettings {
+            clip: None,
+            ..*march
+        },
+        *nn,
+    );
+    let (clip_lo, clip_hi) = VolumeParams::clip_box(march.clip);
     // A TF change waits here until it can be uploaded.
     *tf_pending |= tf.is_changed();
     if shown.is_some_and(|s| s == now) {
+        for handle in &boxes {
+            let stale = materials
+                .get(&handle.0)
+                .is_some_and(|m| m.params.clip_lo != clip_lo || m.params.clip_hi != clip_hi);
+            if let Some(mut m) = materials.get_mut(&handle.0).filter(|_| stale) {
+                (m.params.clip_lo, m.params.clip_hi) = (clip_lo, clip_hi);
+            }
+        }
         // Same data: at most the TF changed.
         if renderer.mode != RenderMode::Channel && *tf_pending && tf.level == renderer.level {
             if let Some(level) = levels.get(renderer.level) {
@@ -552,6 +589,8 @@ pub fn rebuild_volume_material(
             raster_size: upload.raster_size,
             foreground_lo: m.params.foreground_lo,
             foreground_hi: m.params.foreground_hi,
+            clip_lo,
+            clip_hi,
         };
         m.mode = renderer.mode;
         m.beam = cell.beam as u32;

@@ -8,7 +8,7 @@ use super::shapes::{dragged_shape, moved, scaled, shape_bounds};
 use super::{panel_height, OverlayState, PointColour, Tool};
 use crate::app::drill::{shown_points, DrillState, ShownPoints};
 use crate::app::intent::{DrillBack, EditTf, OverlayVisible, StartDrill};
-use crate::app::level::{Levels, RendererMode};
+use crate::app::level::{Levels, RenderMode, RendererMode};
 use crate::app::tf::{TfBase, TfColours, TfHistory, TfWidget};
 use crate::app::volume::LoadedVolume;
 use crate::pipeline::PreparedLevel;
@@ -107,6 +107,7 @@ pub fn tf_panel(
             scatter_plot(ui, &mut state, &p, &mut send, &shown);
             widget_controls(ui, &mut state, &p, &mut send, &shown);
             presets(ui, &mut state, &mut send, &shown);
+            segmentation(ui, &mut state, &p, &shown);
             profile_of_selection(ui, &mut state, &p, &shown);
         });
     Ok(())
@@ -487,6 +488,35 @@ fn presets(ui: &mut egui::Ui, state: &mut OverlayState, send: &mut TfSend, shown
     });
     if !state.message.is_empty() {
         ui.label(state.message.clone());
+    }
+}
+
+/// `export segmentation`: the shown level's widgets as a label volume and table.
+fn segmentation(ui: &mut egui::Ui, state: &mut OverlayState, p: &TfView, shown: &Shown) {
+    ui.horizontal(|ui| {
+        ui.label("segmentation");
+        ui.text_edit_singleline(&mut state.segment_path);
+    });
+    // A drill-down's widgets lie on its own embedding, not the level's.
+    let can = !shown.list.is_empty() && !shown.drilled && p.renderer.mode != RenderMode::Channel;
+    if ui
+        .add_enabled(can, egui::Button::new("export segmentation"))
+        .on_disabled_hover_text(
+            "needs widgets on the shown level, full or position mode, and no drill-down",
+        )
+        .clicked()
+    {
+        let out = PathBuf::from(&state.segment_path);
+        state.message = match crate::app::tf::export_segmentation(
+            &p.volume.0,
+            shown.data,
+            shown.current(),
+            p.renderer.mode,
+            &out,
+        ) {
+            Ok(m) => m,
+            Err(e) => format!("cannot export the segmentation: {e}"),
+        };
     }
 }
 

@@ -1,10 +1,13 @@
-//! The view panel: renderer mode, level, the GPU's NN search settings, the ray step and
-//! early termination, and what the frame costs.
+//! The view panel: renderer mode, level, the GPU's NN search settings, the ray step, early
+//! termination and clip box, and what the frame costs.
 
 use super::{panel_height, OverlayState};
+use crate::app::agreement::SearchAgreement;
 use crate::app::intent::{OverlayVisible, SetLevel, SetMode};
 use crate::app::level::{LevelState, Levels, RenderMode, RendererMode};
 use crate::app::material::{MarchSettings, NnSettings, ShownRenderer};
+use crate::app::volume::LoadedVolume;
+use crate::render::cpu::ClipBox;
 use bevy::ecs::system::SystemParam;
 use bevy::prelude::*;
 use bevy_egui::{egui, EguiContexts};
@@ -16,7 +19,9 @@ pub struct ViewPanel<'w> {
     levels: Res<'w, Levels>,
     shown: Res<'w, ShownRenderer>,
     march: ResMut<'w, MarchSettings>,
+    volume: Res<'w, LoadedVolume>,
     nn: ResMut<'w, NnSettings>,
+    agreement: Res<'w, SearchAgreement>,
     time: Res<'w, Time<Real>>,
     modes: MessageWriter<'w, SetMode>,
     level_requests: MessageWriter<'w, SetLevel>,
@@ -47,6 +52,7 @@ pub fn view_panel(
             ui.heading("hsne-volume");
             mode_and_level(ui, &mut p);
             march_settings(ui, &mut p.march);
+            clip_box(ui, &mut p.march, p.volume.0.dims());
             ui.label(format!(
                 "frame {:.1} ms  ·  showing {}",
                 state.frame_ms,
@@ -126,6 +132,22 @@ fn mode_and_level(ui: &mut egui::Ui, p: &mut ViewPanel) {
             p.nn.0 = cell;
         }
     });
+    // What the setting costs, measured on this view by the search's CPU twin.
+    let (level, a) = (p.renderer.level, &p.agreement);
+    match (a.for_setting(level, p.nn.0), &a.error) {
+        (Some(m), _) => ui.label(format!(
+            "agrees with exact search on {:.2} % of {} samples (CPU twin, this view)",
+            100.0 * m.agreement,
+            m.samples
+        )),
+        _ if p.renderer.mode != RenderMode::Full => {
+            ui.label("(agreement: shown in full-data mode)")
+        }
+        (None, Some(e)) if a.running.is_none() => {
+            ui.colored_label(egui::Color32::LIGHT_RED, format!("agreement: {e}"))
+        }
+        _ => ui.label("measuring the agreement with exact search…"),
+    };
     ui.label("(exact and hnsw backends: `hsne-volume render` / `compare`)");
 }
 
@@ -141,5 +163,33 @@ fn march_settings(ui: &mut egui::Ui, march: &mut ResMut<MarchSettings>) {
     if step != march.step || tau != march.early_termination {
         march.step = step;
         march.early_termination = tau;
+    }
+}
+
+/// The clip box: a switch and, per axis, the first and one-past-last voxel shown.
+fn clip_box(ui: &mut egui::Ui, march: &mut ResMut<MarchSettings>, dims: [usize; 3]) {
+    let mut on = march.clip.is_some();
+    ui.checkbox(&mut on, "clip box (voxels)");
+    let mut clip = march.clip.unwrap_or(ClipBox::whole(dims));
+    if on {
+        for (a, name) in ["x", "y", "z"].into_iter().enumerate() {
+            ui.horizontal(|ui| {
+                ui.label(name);
+                ui.add(egui::Slider::new(&mut clip.lo[a], 0..=dims[a] - 1).text("from"));
+                ui.add(egui::Slider::new(&mut clip.hi[a], 1..=dims[a]).text("to"));
+            });
+            // The box keeps at least one voxel per axis: the bound not being dragged yields.
+            if clip.lo[a] >= clip.hi[a] {
+                if march.clip.is_some_and(|c| c.lo[a] != clip.lo[a]) {
+                    clip.hi[a] = clip.lo[a] + 1;
+                } else {
+                    clip.lo[a] = clip.hi[a] - 1;
+                }
+            }
+        }
+    }
+    let new = on.then_some(clip);
+    if new != march.clip {
+        march.clip = new;
     }
 }

@@ -199,7 +199,7 @@ impl Output {
         let (plan, name) = (scene.plan, &level.name);
         let args = plan.args;
         eprintln!("bench: {name}: empty-TF frame, {mode} {backend}");
-        let (s, samples) = time_frame(plan.runs, args.repeat_below_seconds, f)?;
+        let (s, samples, threads) = time_frame(plan.runs, args.repeat_below_seconds, f)?;
         self.frames.push(vec![
             name.clone(),
             level.points.to_string(),
@@ -208,7 +208,7 @@ impl Output {
             s.describe(3, ""),
             format!(
                 "{:.0}",
-                s.median * 1e9 * plan.threads as f64 / samples.max(1) as f64
+                s.median * 1e9 * threads as f64 / samples.max(1) as f64
             ),
             if mode == "full" && backend == format!("hnsw ef {}", args.ef[0]) {
                 opt(thesis_frame_seconds(level.scale), |s| format!("{s:.2}"))
@@ -266,7 +266,7 @@ impl Output {
     ) -> Result<()> {
         let (plan, name) = (scene.plan, &level.name);
         eprintln!("bench: {name}: {hw}×{hh} empty-TF frame, {mode} {backend}");
-        let (s, samples) = time_frame(plan.runs, plan.args.repeat_below_seconds, f)?;
+        let (s, samples, threads) = time_frame(plan.runs, plan.args.repeat_below_seconds, f)?;
         self.headline.push(vec![
             name.clone(),
             level.points.to_string(),
@@ -276,7 +276,7 @@ impl Output {
             s.describe(3, ""),
             format!(
                 "{:.0}",
-                s.median * 1e9 * plan.threads as f64 / samples.max(1) as f64
+                s.median * 1e9 * threads as f64 / samples.max(1) as f64
             ),
             samples.to_string(),
             if mode == "full" {
@@ -336,6 +336,8 @@ fn frame_table(plan: &Plan) -> Table {
     frame_t.note = format!(
         "CPU reference renderer on {threads} threads, {w}×{h} pixels, step {} voxels, camera at \
          azimuth 35°, elevation 25°; every sample pays for its lookup, as in the thesis's timing. \
+         ns per sample: median frame seconds × the threads that rendered tiles (a frame of one \
+         16×16 tile runs on one) ÷ samples. \
          The thesis rendered 512×512 (or its screen) on a GPU, so compare ratios between scales, \
          not absolute times.",
         plan.args.step

@@ -39,16 +39,21 @@ pub(super) fn repeat<T>(
     Ok((summary, last.expect("at least one run")))
 }
 
-/// The frame time of `f` by [`repeat`], and the samples of its frame.
+/// The frame time of `f` by [`repeat`], and the samples of its last frame and the threads
+/// that rendered it.
 pub(super) fn time_frame(
     runs: usize,
     repeat_below: f64,
     f: &dyn Fn() -> Result<Frame>,
-) -> Result<(Summary, u64)> {
-    repeat(runs, repeat_below, || {
+) -> Result<(Summary, u64, usize)> {
+    let (s, (samples, threads)) = repeat(runs, repeat_below, || {
         let frame = f()?;
-        Ok((frame.stats.wall_seconds, frame.stats.samples))
-    })
+        Ok((
+            frame.stats.wall_seconds,
+            (frame.stats.samples, frame.stats.threads),
+        ))
+    })?;
+    Ok((s, samples, threads))
 }
 
 pub(super) fn timed<T>(f: impl FnOnce() -> Result<T>) -> Result<(f64, T)> {

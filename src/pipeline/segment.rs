@@ -1,16 +1,17 @@
-//! `export --segmentation`: what a person painted on a level's embedding, as a label volume on
-//! the data's grid and affine and a table of every segment.
+//! Segmentation export (`export --segmentation`, the viewer's `export segmentation`): what a
+//! person painted on a level's embedding, as a label volume on the data's grid and affine and
+//! a table of every segment.
 
+use super::PipelineError;
 use crate::mapping::LevelMaps;
 use crate::tf::segment::{landmark_widgets, segment_statistics, voxel_widgets, SegmentStatistics};
 use crate::tf::TransferFunction;
 use crate::volume::Volume;
-use anyhow::{Context, Result};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 /// Which renderer's rule assigns a voxel its landmark.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum SegmentMode {
     /// Full-data mode: the voxel's nearest landmark in attribute space (the level maps').
     Full,
@@ -22,8 +23,9 @@ pub enum SegmentMode {
 pub struct SegmentInput<'a> {
     /// The volume the hierarchy was built on (normalised).
     pub volume: &'a Volume,
-    /// The same voxels as loaded, before normalisation: the table's means are in their units.
-    pub raw: &'a Volume,
+    /// The same voxels as loaded, before normalisation, so that the table's means are in the
+    /// data's units; `None`: the table gives the normalised values (its columns say so).
+    pub raw: Option<&'a Volume>,
     /// The level's maps.
     pub maps: &'a LevelMaps,
     /// The level's embedding, one position per landmark.
@@ -49,7 +51,7 @@ pub fn table_path(out: &Path) -> PathBuf {
 
 /// Writes the segmentation to `out` (3D NIfTI; 0 = no widget, and outside a mask) and its
 /// table beside it ([`table_path`]); returns the segments' statistics.
-pub fn write(input: &SegmentInput, out: &Path) -> Result<Vec<SegmentStatistics>> {
+pub fn write(input: &SegmentInput, out: &Path) -> Result<Vec<SegmentStatistics>, PipelineError> {
     let SegmentInput {
         volume,
         raw,
@@ -58,55 +60,66 @@ pub fn write(input: &SegmentInput, out: &Path) -> Result<Vec<SegmentStatistics>>
         tf,
         mode,
     } = *input;
-    anyhow::ensure!(
-        !tf.widgets.is_empty(),
-        "the transfer function has no widgets: there is nothing to segment"
-    );
-    anyhow::ensure!(
-        embedding.len() == maps.landmarks.len(),
-        "the embedding has {} positions for {} landmarks",
-        embedding.len(),
-        maps.landmarks.len()
-    );
-    anyhow::ensure!(
-        raw.voxel_count() == volume.voxel_count(),
-        "the data as loaded has {} voxels, normalised {}",
-        raw.voxel_count(),
-        volume.voxel_count()
-    );
+    let refuse = |why: String| Err(PipelineError::Segment(why));
+    if tf.widgets.is_empty() {
+        return refuse("the transfer function has no widgets: there is nothing to segment".into());
+    }
+    if embedding.len() != maps.landmarks.len() {
+        return refuse(format!(
+            "the embedding has {} positions for {} landmarks",
+            embedding.len(),
+            maps.landmarks.len()
+        ));
+    }
+    let values = raw.unwrap_or(volume);
+    if values.voxel_count() != volume.voxel_count() {
+        return refuse(format!(
+            "the data as loaded has {} voxels, normalised {}",
+            values.voxel_count(),
+            volume.voxel_count()
+        ));
+    }
     let voxel_landmark = match mode {
         SegmentMode::Full => &maps.nearest,
         SegmentMode::Position => &maps.max_influence,
     };
     let segments = voxel_widgets(voxel_landmark, &landmark_widgets(tf, embedding))?;
-    crate::volume::nifti_io::write_labels(volume, &segments, out)
-        .with_context(|| format!("writing the segmentation {}", out.display()))?;
+    crate::volume::nifti_io::write_labels(volume, &segments, out)?;
     let voxel_volume = volume.spacing().iter().map(|&s| s as f64).product();
     let stats = segment_statistics(
         &segments,
         tf.widgets.len(),
-        raw.attributes_slice(),
-        raw.channel_count(),
+        values.attributes_slice(),
+        values.channel_count(),
         voxel_volume,
     );
     let table = table_path(out);
-    std::fs::write(&table, csv(&stats, tf, raw))
-        .with_context(|| format!("writing the segment table {}", table.display()))?;
+    let text = csv(&stats, tf, values, raw.is_none());
+    std::fs::write(&table, text).map_err(|source| PipelineError::Io {
+        path: table.clone(),
+        source,
+    })?;
     Ok(stats)
 }
 
 /// One row per segment: widget, shape, colour, opacity, voxels, volume, then every channel's
-/// mean and standard deviation.
-fn csv(stats: &[SegmentStatistics], tf: &TransferFunction, raw: &Volume) -> String {
-    let unit = match raw.spacing_unit().symbol() {
+/// mean and standard deviation (`mean_normalised_…` when `normalised`).
+fn csv(
+    stats: &[SegmentStatistics],
+    tf: &TransferFunction,
+    values: &Volume,
+    normalised: bool,
+) -> String {
+    let unit = match values.spacing_unit().symbol() {
         "" => "voxel_units".to_string(),
         "µm" => "um".to_string(),
         u => u.to_string(),
     };
     let mut text = format!("widget,kind,colour,opacity,voxels,volume_{unit}3");
+    let of = if normalised { "_normalised" } else { "" };
     for prefix in ["mean", "std"] {
-        for name in raw.channel_names() {
-            let _ = write!(text, ",{}", quoted(&format!("{prefix}_{name}")));
+        for name in values.channel_names() {
+            let _ = write!(text, ",{}", quoted(&format!("{prefix}{of}_{name}")));
         }
     }
     text.push('\n');
