@@ -253,3 +253,36 @@ fn labels_tf_carries_between_levels_through_voxels() {
         assert_eq!(raster.sample(*p, RasterFilter::Nearest), *c);
     }
 }
+
+/// A preset records the level and data it was painted on, reads back without them from older
+/// files, and says when it is applied elsewhere.
+#[test]
+fn presets_record_where_they_were_painted_and_warn_elsewhere() {
+    let tf = TransferFunction::new(vec![Widget::new(
+        Shape::Rectangle {
+            min: [0.0, 0.0],
+            max: [1.0, 1.0],
+        },
+        [1.0, 0.0, 0.0],
+        0.5,
+    )]);
+    let p = Preset::new("t", &tf).painted_on(2, "abc");
+    let back = Preset::from_json(&p.to_json().unwrap(), "test").unwrap();
+    assert_eq!(back, p);
+    assert_eq!(back.origin_warning(2, "abc"), None);
+    let w = back.origin_warning(3, "abc").unwrap();
+    assert!(w.contains("level 2") && w.contains("level 3"), "{w}");
+    let w = back.origin_warning(2, "xyz").unwrap();
+    assert!(w.contains("other data"), "{w}");
+    let old = Preset::from_json(
+        r#"{"version": 1, "widgets": [{"kind": "rectangle", "min": [0, 0], "max": [1, 1],
+            "colour": [1, 0, 0], "opacity": 0.5}]}"#,
+        "old",
+    )
+    .unwrap();
+    assert_eq!(
+        old.origin_warning(5, "anything"),
+        None,
+        "an old preset names no origin"
+    );
+}

@@ -153,8 +153,11 @@ fn viewer_window_screenshot_shows_the_volume() {
         "48,48,48",
         "--channels",
         "8",
+        // The preview alone (the default start would build the hierarchy first).
+        "--mode",
+        "channel",
         "--size",
-        "400x300",
+        "1000x500",
         "--frames",
         "10",
         "--screenshot",
@@ -460,13 +463,17 @@ fn scripted_drill_down_and_back() {
     let dir = common::tempdir();
     let cache = dir.path().join("cache");
     let shot = |n: &str| dir.path().join(format!("{n}.png"));
+    // The second drill-down paints all of its embedding green; backing up carries that to
+    // level 2.
     let script = format!(
         "mode full; level 2; widget ellipse; wait 3; screenshot {}; segment {}; drill; wait 3; \
-         screenshot {}; back; wait 3; screenshot {}; wait 2; exit",
+         screenshot {}; back; wait 3; screenshot {}; drill; widget rectangle 0.5,0.5 0,1,0 0.6; back; wait 3; \
+         screenshot {}; wait 2; exit",
         shot("before").display(),
         dir.path().join("seg.nii.gz").display(),
         shot("down").display(),
-        shot("up").display()
+        shot("up").display(),
+        shot("carried").display()
     );
     let Some(out) = run_viewer(&[
         "view",
@@ -547,6 +554,27 @@ fn scripted_drill_down_and_back() {
     assert!(
         pu > 45.0,
         "backing up did not restore the level's picture ({pu:.1} dB)"
+    );
+    // Edits made inside a drill-down survive backing up, as colours of the level above.
+    let carried = log
+        .lines()
+        .find(|l| l.starts_with("back up: "))
+        .unwrap_or_else(|| panic!("no edits carried up: {log}"));
+    let green = |img: &image::RgbImage| {
+        img.pixels()
+            .filter(|p| p.0[1] > 100 && p.0[1] as i32 > 2 * p.0[0] as i32 + 20 && p.0[2] < 80)
+            .count() as f64
+            / img.pixels().len() as f64
+    };
+    let after = screenshot_pixels(&shot("carried"));
+    eprintln!(
+        "{carried}; green share before {:.4}, after backing up {:.4}",
+        green(&before),
+        green(&after)
+    );
+    assert!(
+        green(&after) > green(&before) + 0.002,
+        "the green painted in the drill-down did not come back up"
     );
 }
 
@@ -749,4 +777,398 @@ fn scripted_session_on_unlabelled_three_file_data() {
             );
         }
     }
+}
+
+/// The numbers in `text` after `key` up to the next `)` or `]`, e.g. `view pixel (3, 4)`.
+fn numbers_after(text: &str, key: &str) -> Vec<f64> {
+    let rest = text
+        .split(key)
+        .nth(1)
+        .unwrap_or_else(|| panic!("`{key}` not in `{text}`"));
+    let end = rest.find([')', ']']).unwrap_or(rest.len());
+    rest[..end]
+        .replace("..", " ")
+        .split(|c: char| !(c.is_ascii_digit() || c == '.' || c == '-'))
+        .filter(|s| !s.is_empty())
+        .map(|s| s.parse().unwrap())
+        .collect()
+}
+
+/// A pick in the 3D view names the voxel and landmark of the CPU renderer's first visible
+/// sample at that pixel of the same view (`render --pick`): in 2D-position mode with the
+/// overlay's panels beside the view (the pixel is the window's), and in full-data mode.
+#[test]
+fn a_pick_in_3d_is_the_cpu_renderers_first_visible_sample() {
+    let dir = common::tempdir();
+    let cache = dir.path().join("cache");
+    let data = ["phantom", "--dims", "24,24,24", "--levels", "2"];
+    let cache_args = ["--cache", cache.to_str().unwrap()];
+    // Full-data frames are slow on lavapipe: that run is small and without the overlay.
+    let runs = [
+        (
+            "position",
+            "900x500",
+            "true",
+            "pick 450,250; pick 430,200; exit",
+        ),
+        ("full", "160x120", "false", "pick 80,60; pick 70,50; exit"),
+    ];
+    for (mode, size, overlay, script) in runs {
+        let Some(out) = run_viewer(
+            &[
+                &["view"][..],
+                &data,
+                &cache_args,
+                &[
+                    "--mode",
+                    mode,
+                    "--level",
+                    "2",
+                    "--camera-orbit",
+                    "35,25",
+                    "--size",
+                    size,
+                    "--overlay",
+                    overlay,
+                    "--script",
+                    script,
+                ],
+            ]
+            .concat(),
+        ) else {
+            return;
+        };
+        let log = String::from_utf8_lossy(&out.stderr);
+        if overlay == "true" {
+            let view = log
+                .lines()
+                .rfind(|l| l.contains("3D view: x "))
+                .unwrap_or_else(|| panic!("no 3D view laid out: {log}"));
+            let x = numbers_after(view, "3D view: x ");
+            assert!(
+                x[0] > 100.0 && x[1] < 800.0,
+                "the 3D view should lie between the panels: {view}"
+            );
+        }
+        let picks: Vec<&str> = log.lines().filter(|l| l.contains("pick: window")).collect();
+        assert_eq!(picks.len(), 2, "{log}");
+        for line in picks {
+            check_pick(line, mode, &data, &cache_args, dir.path());
+        }
+    }
+}
+
+/// `render --pick` at the view pixel of the viewer's logged pick gives its voxel and, in
+/// full-data mode, its landmark.
+fn check_pick(line: &str, mode: &str, data: &[&str], cache_args: &[&str], dir: &Path) {
+    eprintln!("{line}");
+    let px = numbers_after(line, "view pixel (");
+    let size: Vec<u32> = line
+        .split("of a ")
+        .nth(1)
+        .and_then(|s| s.split(' ').next())
+        .unwrap()
+        .split('×')
+        .map(|n| n.parse().unwrap())
+        .collect();
+    let voxel = numbers_after(line, "voxel [");
+    let cpu = common::json_stdout(&common::run(
+        &[
+            &["render"][..],
+            data,
+            cache_args,
+            &[
+                "--mode",
+                mode,
+                "--level",
+                "2",
+                "--orbit",
+                "35,25",
+                "--size",
+                &format!("{}x{}", size[0], size[1]),
+                "--pick",
+                &format!("{},{}", px[0], px[1]),
+                "--json",
+                "--out",
+                dir.join("cpu.png").to_str().unwrap(),
+            ],
+        ]
+        .concat(),
+    ));
+    let pick = &cpu["pick"];
+    assert!(pick.is_object(), "the CPU frame shows nothing there: {cpu}");
+    let cpu_voxel: Vec<f64> = pick["voxel"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    assert_eq!(voxel, cpu_voxel, "{line} vs {pick}");
+    if mode == "full" {
+        let landmark = line.split("landmark ").nth(1).unwrap().trim();
+        assert_eq!(landmark, pick["landmark"].to_string(), "{line} vs {pick}");
+    }
+}
+
+/// A brush on the embedding changes the 3D image only where rays meet the brushed region's
+/// voxels (the CPU renderer with a TF of the brush's shape alone says where), and clearing it
+/// restores the picture.
+#[test]
+fn a_brush_changes_the_3d_image_only_where_its_voxels_are() {
+    let dir = common::tempdir();
+    let cache = dir.path().join("cache");
+    let shot = |n: &str| dir.path().join(format!("{n}.png"));
+    let data = ["phantom", "--dims", "24,24,24", "--levels", "2"];
+    let view = [
+        "--cache",
+        cache.to_str().unwrap(),
+        "--mode",
+        "position",
+        "--level",
+        "2",
+        "--size",
+        "160x120",
+        "--background",
+        "0,0,0",
+    ];
+    let script = format!(
+        "wait 3; screenshot {}; brush ellipse; wait 3; screenshot {}; brush off; wait 3; \
+         screenshot {}; exit",
+        shot("plain").display(),
+        shot("brushed").display(),
+        shot("cleared").display()
+    );
+    let Some(out) = run_viewer(
+        &[
+            &["view"][..],
+            &data,
+            &view,
+            &[
+                "--camera-orbit",
+                "35,25",
+                "--overlay",
+                "false",
+                "--script",
+                &script,
+            ],
+        ]
+        .concat(),
+    ) else {
+        return;
+    };
+    let log = String::from_utf8_lossy(&out.stderr);
+    let line = log
+        .lines()
+        .find(|l| l.contains("brush: "))
+        .unwrap_or_else(|| panic!("no brush: {log}"));
+    eprintln!("{line}");
+    let widget = &line[line.find('{').expect("the brush as a widget")..];
+    let preset = dir.path().join("brush.json");
+    std::fs::write(
+        &preset,
+        format!("{{\"version\": 1, \"name\": \"brush\", \"widgets\": [{widget}]}}"),
+    )
+    .unwrap();
+    let out = common::run(
+        &[
+            &["render"][..],
+            &data,
+            &view,
+            &[
+                "--orbit",
+                "35,25",
+                "--tf",
+                preset.to_str().unwrap(),
+                "--out",
+                shot("mask").to_str().unwrap(),
+            ],
+        ]
+        .concat(),
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let (plain, brushed, cleared, mask) = (
+        screenshot_pixels(&shot("plain")),
+        screenshot_pixels(&shot("brushed")),
+        screenshot_pixels(&shot("cleared")),
+        screenshot_pixels(&shot("mask")),
+    );
+    let (w, h) = plain.dimensions();
+    // Pixels whose rays meet the brushed region, grown by one pixel for rasterisation.
+    let reached = |x: u32, y: u32| {
+        (x.saturating_sub(1)..=(x + 1).min(w - 1)).any(|i| {
+            (y.saturating_sub(1)..=(y + 1).min(h - 1)).any(|j| mask.get_pixel(i, j).0 != [0; 3])
+        })
+    };
+    let (mut changed, mut outside) = (0, 0);
+    for (x, y, p) in brushed.enumerate_pixels() {
+        if p != plain.get_pixel(x, y) {
+            changed += 1;
+            outside += usize::from(!reached(x, y));
+        }
+    }
+    let mask_share = mask.pixels().filter(|p| p.0 != [0; 3]).count() as f64 / (w * h) as f64;
+    eprintln!(
+        "brush: {changed} pixels changed ({:.1} % of the frame), {outside} of them where no ray \
+         meets the brushed region; the region reaches {:.1} % of the frame",
+        100.0 * changed as f64 / (w * h) as f64,
+        100.0 * mask_share
+    );
+    assert!(changed > 20, "the brush highlighted nothing");
+    assert!(
+        outside * 100 <= changed,
+        "{outside} of {changed} changed pixels lie where the brushed voxels are not"
+    );
+    assert!(
+        mask_share < 0.9,
+        "the brush covers the whole view: a weak test"
+    );
+    assert_eq!(psnr(&plain, &cleared), f64::INFINITY, "clearing the brush");
+}
+
+/// The default start (`--mode auto`) opens on the preview, builds the hierarchy in the
+/// background and shows the coarsest level in 2D-position mode with its embedding, the 3D
+/// view beside the panels.
+#[test]
+fn the_first_run_shows_a_level_with_its_embedding_beside_the_volume() {
+    let dir = common::tempdir();
+    let cache = dir.path().join("cache");
+    let shot = dir.path().join("first.png");
+    let clock = std::time::Instant::now();
+    let Some(out) = run_viewer(&[
+        "view",
+        "phantom",
+        "--dims",
+        "24,24,24",
+        "--levels",
+        "2",
+        "--cache",
+        cache.to_str().unwrap(),
+        "--size",
+        "1000x600",
+        "--frames",
+        "8",
+        "--screenshot",
+        shot.to_str().unwrap(),
+    ]) else {
+        return;
+    };
+    let log = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        log.contains("showing level 2 in 2D-position mode"),
+        "the viewer did not show the coarsest level by itself: {log}"
+    );
+    let view = log
+        .lines()
+        .rfind(|l| l.contains("3D view: x "))
+        .unwrap_or_else(|| panic!("no 3D view laid out: {log}"));
+    let x = numbers_after(view, "3D view: x ");
+    let (x0, x1) = (x[0] as u32, x[1] as u32);
+    let img = screenshot_pixels(&shot);
+    let (w, h) = img.dimensions();
+    let share = |xa: u32, xb: u32| {
+        let mut colours: Vec<[u8; 3]> = (xa..xb)
+            .flat_map(|x| (0..h).map(move |y| (x, y)))
+            .map(|(x, y)| img.get_pixel(x, y).0)
+            .collect();
+        let n = colours.len();
+        let drawn = colours
+            .iter()
+            .filter(|c| far_from_background(&image::Rgb(**c)))
+            .count();
+        colours.sort_unstable();
+        colours.dedup();
+        (drawn as f64 / n as f64, colours.len())
+    };
+    let (volume, _) = share(x0, x1);
+    let (_, tf_colours) = share(x1, w);
+    eprintln!(
+        "first run: level 2 shown after {:.1} s (hierarchy, embedding and maps of the 24³ \
+         phantom included); 3D view x {x0}..{x1} of {w}; volume covers {:.1} % of it; the TF \
+         panel shows {tf_colours} colours",
+        clock.elapsed().as_secs_f64(),
+        100.0 * volume
+    );
+    assert!(x0 > 150 && x1 < w - 200 && x1 - x0 > 300, "{view}");
+    assert!(volume > 0.05, "the volume is not drawn in the 3D view");
+    assert!(tf_colours > 20, "no embedding in the TF panel");
+}
+
+/// A session saved after moving the camera, painting, drilling down, painting inside the
+/// drill-down and clipping, then opened with `--session`, gives the identical screenshot.
+#[test]
+fn a_saved_session_reopens_to_the_identical_picture() {
+    let dir = common::tempdir();
+    let cache = dir.path().join("cache");
+    let session = dir.path().join("session.json");
+    let shot = |n: &str| dir.path().join(format!("{n}.png"));
+    let common_args = [
+        "view",
+        "phantom",
+        "--dims",
+        "24,24,24",
+        "--levels",
+        "2",
+        "--cache",
+        cache.to_str().unwrap(),
+        "--mode",
+        "channel",
+        "--size",
+        "160x120",
+        "--overlay",
+        "false",
+    ];
+    let script = format!(
+        "mode position; level 2; camera 70,20; widget ellipse; drill; widget rectangle 0.5,0.5; \
+         clip 2:22,,3:; save-session {}; wait 3; screenshot {}; exit",
+        session.display(),
+        shot("saved").display()
+    );
+    let Some(_) = run_viewer(&[&common_args[..], &["--script", &script]].concat()) else {
+        return;
+    };
+    let saved: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&session).unwrap()).unwrap();
+    eprintln!(
+        "session: mode {}, level {}, {} drill-down(s), {} widget(s), clip {}",
+        saved["mode"],
+        saved["level"],
+        saved["drill"].as_array().unwrap().len(),
+        saved["tf"]["widgets"].as_array().unwrap().len(),
+        saved["clip"]
+    );
+    assert_eq!(saved["drill"].as_array().unwrap().len(), 1);
+    assert_eq!(saved["tf"]["widgets"].as_array().unwrap().len(), 1);
+    let script = format!("wait 3; screenshot {}; exit", shot("reopened").display());
+    let Some(out) = run_viewer(
+        &[
+            &common_args[..],
+            &["--session", session.to_str().unwrap(), "--script", &script],
+        ]
+        .concat(),
+    ) else {
+        return;
+    };
+    let log = String::from_utf8_lossy(&out.stderr);
+    assert!(log.contains("session: restored"), "{log}");
+    assert!(!log.contains("other data"), "{log}");
+    let (a, b) = (
+        screenshot_pixels(&shot("saved")),
+        screenshot_pixels(&shot("reopened")),
+    );
+    let p = psnr(&a, &b);
+    eprintln!("session: saved vs reopened screenshot PSNR {p} dB");
+    assert_eq!(
+        p,
+        f64::INFINITY,
+        "the reopened session shows another picture"
+    );
+    // A plain start differs: the session, not the defaults, made the picture.
+    assert!(
+        magenta_share(&a) > 0.001,
+        "the painted widget is not visible"
+    );
 }

@@ -3,14 +3,15 @@
 //! embedding, built on a background task. The renderer then shows that level with only the
 //! drilled landmarks coloured: each starts with the colour carried down from the view above
 //! (through original voxels) and can be repainted with widgets on the new embedding. A
-//! breadcrumb goes back up, restoring the widgets of the view above.
+//! breadcrumb goes back up, restoring the widgets of the view above; what was painted in the
+//! drill-down is carried up with it as colours.
 
 use super::intent::{DrillBack, StartDrill, ViewerSet};
 use super::level::{Levels, RendererMode};
 use super::tf::{raster_of, set_widgets, widget_list, widget_tf, TfBase, TfColours, TfWidget};
 use crate::dr::drill::DrillDown;
 use crate::pipeline::PipelineError;
-use crate::tf::carry::{carry_colours, SourceMap};
+use crate::tf::carry::{carry_colours, carry_edits_up, SourceMap};
 use crate::tf::{Rgba, Widget};
 use bevy::prelude::*;
 use bevy::tasks::{block_on, futures_lite::future, Task};
@@ -22,18 +23,29 @@ pub struct DrillView {
     pub from: usize,
     /// The level whose landmarks it shows.
     pub level: usize,
+    /// The landmarks of `from` it was opened on.
+    pub selected: Vec<u32>,
     /// Those landmarks (indices in `level`).
     pub landmarks: Vec<u32>,
     /// Their own embedding.
     pub embedding: Vec<[f32; 2]>,
     /// Their colours carried down from the view above.
     pub base: Vec<Rgba>,
+    /// The colours of `from`'s landmarks when it was opened (edits made here are carried
+    /// back up over them).
+    pub above: Vec<Rgba>,
     /// The widgets of the view above, restored on the way back.
-    saved_widgets: Vec<Widget>,
+    pub saved_widgets: Vec<Widget>,
 }
 
-/// A drill-down being computed: its task, the level it starts from and that level's colours.
-type PendingDrill = (Task<Result<DrillDown, PipelineError>>, usize, Vec<Rgba>);
+/// A drill-down being computed: its task, the level it starts from, the landmarks selected
+/// there and that level's colours.
+type PendingDrill = (
+    Task<Result<DrillDown, PipelineError>>,
+    usize,
+    Vec<u32>,
+    Vec<Rgba>,
+);
 
 /// The drill-down stack (empty: the level's own embedding is shown).
 #[derive(Resource, Default)]
@@ -45,6 +57,11 @@ pub struct DrillState {
 }
 
 impl DrillState {
+    /// The views, outermost first.
+    pub fn stack(&self) -> &[DrillView] {
+        &self.stack
+    }
+
     /// The view shown, when drilled down.
     pub fn top(&self) -> Option<&DrillView> {
         self.stack.last()
@@ -73,10 +90,10 @@ impl DrillState {
             self.message = Some("the selected widget covers no landmark".into());
             return;
         }
-        match levels.spawn_drill_down(level, selected) {
+        match levels.spawn_drill_down(level, selected.clone()) {
             Some(task) => {
                 self.message = None;
-                self.pending = Some((task, level, colours));
+                self.pending = Some((task, level, selected, colours));
             }
             None => self.message = Some("no hierarchy to drill into".into()),
         }
@@ -126,11 +143,11 @@ fn finish_drill(
     let finished = drill
         .pending
         .as_ref()
-        .is_some_and(|(task, _, _)| task.is_finished());
+        .is_some_and(|(task, ..)| task.is_finished());
     if !finished {
         return;
     }
-    let (task, from, colours) = drill.pending.take().expect("checked above");
+    let (task, from, selected, colours) = drill.pending.take().expect("checked above");
     let result = block_on(future::poll_once(task)).expect("finished");
     let Some(parent) = levels.get(from) else {
         drill.message = Some(format!("level {from} is not built"));
@@ -170,9 +187,11 @@ fn finish_drill(
     drill.stack.push(DrillView {
         from,
         level: d.level,
+        selected,
         landmarks: d.landmarks,
         embedding: d.embedding.positions,
         base: base_colours,
+        above: colours,
         saved_widgets,
     });
     base.drilled = Some(d.level);
@@ -180,13 +199,16 @@ fn finish_drill(
     levels.request(d.level);
 }
 
-/// Follows [`DrillBack`]: the view above comes back with its widgets.
+/// Follows [`DrillBack`]: the view above comes back with its widgets; edits made in the
+/// drill-down come with it, as colours of the landmarks above whose voxels they recoloured
+/// (the view above's widgets are then part of those colours).
 fn back(
     mut commands: Commands,
     mut requests: MessageReader<DrillBack>,
     mut drill: ResMut<DrillState>,
     mut base: ResMut<TfBase>,
     mut renderer: ResMut<RendererMode>,
+    levels: Res<Levels>,
     widgets: Query<(Entity, &TfWidget)>,
 ) {
     if requests.read().count() == 0 {
@@ -196,12 +218,67 @@ fn back(
         return;
     };
     base.drilled = drill.top().map(|v| v.level);
-    set_widgets(
-        &mut commands,
-        widgets.iter().map(|(e, _)| e),
-        &view.saved_widgets,
-    );
     renderer.level = view.from;
+    let entities = widgets.iter().map(|(e, _)| e);
+    let edits = widget_tf(&widgets);
+    if edits.widgets.is_empty() {
+        set_widgets(&mut commands, entities, &view.saved_widgets);
+        return;
+    }
+    match carried_up(&view, &edits, &levels) {
+        Ok((colours, changed)) => {
+            eprintln!(
+                "back up: {changed} landmarks of level {} take the colours painted in the \
+                 drill-down",
+                view.from
+            );
+            match drill.stack.last_mut().filter(|v| v.level == view.from) {
+                // Back into another drill-down: its carried-down colours take the edits.
+                Some(parent) => {
+                    for (b, &l) in parent.base.iter_mut().zip(&parent.landmarks) {
+                        *b = colours[l as usize];
+                    }
+                }
+                None => {
+                    base.carried.insert(view.from, colours);
+                    base.home = Some(view.from);
+                }
+            }
+            set_widgets(&mut commands, entities, &[]);
+        }
+        Err(e) => {
+            drill.message = Some(format!("cannot carry the drill-down's edits up: {e}"));
+            set_widgets(&mut commands, entities, &view.saved_widgets);
+        }
+    }
+}
+
+/// The colours of `view.from`'s landmarks with `edits` (painted on the drill-down `view`)
+/// carried up, and how many changed.
+fn carried_up(
+    view: &DrillView,
+    edits: &crate::tf::TransferFunction,
+    levels: &Levels,
+) -> Result<(Vec<Rgba>, usize), String> {
+    let (Some(finer), Some(above)) = (levels.get(view.level), levels.get(view.from)) else {
+        return Err("a level of the drill-down is not built".into());
+    };
+    let n = finer.embedding.len();
+    let (mut colours, mut edited) = (vec![[0.0; 4]; n], vec![false; n]);
+    for (&l, &p) in view.landmarks.iter().zip(&view.embedding) {
+        if let Some(w) = edits.top_widget(p) {
+            colours[l as usize] = w.rgba();
+            edited[l as usize] = true;
+        }
+    }
+    carry_edits_up(
+        &view.above,
+        &colours,
+        &edited,
+        &finer.maps.max_influence,
+        above.maps.landmarks.original_voxel(),
+    )
+    .map_err(|e| e.to_string())
 }
 
 /// Colours the shown drill-down view after the TF plugin's colours (which know nothing of

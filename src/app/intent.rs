@@ -85,6 +85,18 @@ pub struct RecordComparison {
     pub out: PathBuf,
 }
 
+/// Pick what the 3D view shows at this window pixel (physical pixels, row 0 at the top).
+#[derive(Message, Debug, Clone, Copy, PartialEq)]
+pub struct PickAt(pub Vec2);
+
+/// Brush this region of the shown embedding (`None`: clear the brush).
+#[derive(Message, Debug, Clone, PartialEq)]
+pub struct Brush(pub Option<Shape>);
+
+/// Save the session to this file.
+#[derive(Message, Debug, Clone, PartialEq)]
+pub struct SaveSession(pub PathBuf);
+
 /// Whether the overlay is drawn (hidden while comparison screenshots are taken).
 #[derive(Resource, Debug, Clone, Copy)]
 pub struct OverlayVisible(pub bool);
@@ -115,6 +127,9 @@ impl Plugin for IntentPlugin {
             .add_message::<StartDrill>()
             .add_message::<DrillBack>()
             .add_message::<RecordComparison>()
+            .add_message::<PickAt>()
+            .add_message::<Brush>()
+            .add_message::<SaveSession>()
             .configure_sets(
                 Update,
                 (

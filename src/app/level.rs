@@ -26,16 +26,62 @@ pub struct RendererMode {
     pub level: usize,
 }
 
-/// Long steps of a level build, logged: the viewer shows level state in the overlay.
-struct LogProgress;
+/// The stage a background build is in, shown by the overlay and logged.
+#[derive(Default)]
+pub struct StageProgress {
+    stage: std::sync::Mutex<Option<(String, u64, Instant)>>,
+    done: std::sync::atomic::AtomicU64,
+}
 
-impl Progress for LogProgress {
+/// What [`StageProgress`] shows: the stage's name, the share of it done (when it counts its
+/// work) and its seconds so far.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StageSnapshot {
+    /// The stage's name.
+    pub name: String,
+    /// Done / total, when the stage has a total.
+    pub fraction: Option<f32>,
+    /// Seconds since the stage began.
+    pub seconds: f64,
+}
+
+impl StageProgress {
+    /// The current stage, if one is running.
+    pub fn snapshot(&self) -> Option<StageSnapshot> {
+        let stage = self.stage.lock().ok()?;
+        let (name, total, since) = stage.as_ref()?;
+        let done = self.done.load(std::sync::atomic::Ordering::Relaxed);
+        Some(StageSnapshot {
+            name: name.clone(),
+            fraction: (*total > 0).then(|| (done as f64 / *total as f64).min(1.0) as f32),
+            seconds: since.elapsed().as_secs_f64(),
+        })
+    }
+}
+
+impl Progress for StageProgress {
     fn stage(&self, name: &str, total: u64) {
         info!("{name} ({total})");
+        self.done.store(0, std::sync::atomic::Ordering::Relaxed);
+        if let Ok(mut s) = self.stage.lock() {
+            *s = Some((name.to_string(), total, Instant::now()));
+        }
+    }
+
+    fn advance(&self, units: u64) {
+        self.done
+            .fetch_add(units, std::sync::atomic::Ordering::Relaxed);
+    }
+
+    fn finish(&self) {
+        if let Ok(mut s) = self.stage.lock() {
+            *s = None;
+        }
     }
 
     fn note(&self, text: &str) {
-        warn!("{text}");
+        // Checkpoints and rebuilt cache files: worth a line, not a warning.
+        info!("{text}");
     }
 }
 
@@ -46,6 +92,7 @@ pub struct Levels {
     built: HashMap<usize, Arc<PreparedLevel>>,
     building: HashMap<usize, (Task<Result<PreparedLevel, PipelineError>>, Instant)>,
     failed: HashMap<usize, String>,
+    progress: Arc<StageProgress>,
 }
 
 /// Where a level stands.
@@ -69,6 +116,7 @@ impl Levels {
             built: HashMap::new(),
             building: HashMap::new(),
             failed: HashMap::new(),
+            progress: Arc::default(),
         }
     }
 
@@ -93,8 +141,9 @@ impl Levels {
             );
             return None;
         };
+        let progress = self.progress.clone();
         let task =
-            AsyncComputeTaskPool::get().spawn(async move { source.level(level, &LogProgress) });
+            AsyncComputeTaskPool::get().spawn(async move { source.level(level, &*progress) });
         self.building.insert(level, (task, Instant::now()));
         None
     }
@@ -123,11 +172,16 @@ impl Levels {
         level: usize,
         selected: Vec<u32>,
     ) -> Option<Task<Result<DrillDown, PipelineError>>> {
-        let source = self.source.clone()?;
+        let (source, progress) = (self.source.clone()?, self.progress.clone());
         Some(
             AsyncComputeTaskPool::get()
-                .spawn(async move { source.drill_down(level, &selected, &LogProgress) }),
+                .spawn(async move { source.drill_down(level, &selected, &*progress) }),
         )
+    }
+
+    /// The stage the background builds are in.
+    pub fn progress(&self) -> Option<StageSnapshot> {
+        self.progress.snapshot()
     }
 
     /// True while some level is being built.
@@ -176,12 +230,36 @@ pub struct RendererPlugin {
     pub start: RendererMode,
     /// Where levels come from (`None`: only the channel preview).
     pub source: Option<Arc<dyn LevelSource>>,
+    /// Build the coarsest level at once and show it in 2D-position mode when it is ready.
+    pub auto_start: bool,
 }
+
+/// The level the viewer shows by itself once built (`viewer --mode auto`), until the person
+/// picks a view.
+#[derive(Resource, Debug, Clone, Copy, Default)]
+struct AutoStart(Option<usize>);
 
 impl Plugin for RendererPlugin {
     fn build(&self, app: &mut App) {
+        let levels = Levels::new(self.source.clone());
+        let auto = self.auto_start.then(|| levels.count()).filter(|&n| n > 0);
         app.insert_resource(self.start)
-            .insert_resource(Levels::new(self.source.clone()))
+            .insert_resource(AutoStart(auto))
+            .add_systems(
+                Startup,
+                |auto: Res<AutoStart>, mut levels: ResMut<Levels>| {
+                    if let Some(l) = auto.0 {
+                        levels.request(l);
+                    }
+                },
+            )
+            .add_systems(
+                Update,
+                (show_the_first_level, yield_to_builds)
+                    .after(apply_renderer_intents)
+                    .in_set(ViewerSet::Levels),
+            )
+            .insert_resource(levels)
             .add_systems(Update, switch_renderer_with_keys.in_set(ViewerSet::Input))
             .add_systems(
                 Update,
@@ -210,6 +288,67 @@ fn apply_renderer_intents(
     // Only a real change marks the resource changed.
     if next != *renderer {
         *renderer = next;
+    }
+}
+
+/// `--mode auto`: shows the level asked for at start once it is built, unless the person has
+/// chosen a view meanwhile; a hierarchy with fewer levels than asked for shows its coarsest.
+fn show_the_first_level(
+    mut auto: ResMut<AutoStart>,
+    mut levels: ResMut<Levels>,
+    mut renderer: ResMut<RendererMode>,
+    mut start: Local<Option<RendererMode>>,
+) {
+    let Some(level) = auto.0 else {
+        return;
+    };
+    let start = *start.get_or_insert(*renderer);
+    if *renderer != start {
+        auto.0 = None;
+        return;
+    }
+    match levels.state(level) {
+        LevelState::Ready => {
+            info!("showing level {level} in 2D-position mode");
+            *renderer = RendererMode {
+                mode: RenderMode::Position,
+                level,
+            };
+            auto.0 = None;
+        }
+        LevelState::Failed(_) if (1..level).contains(&levels.count()) => {
+            let coarsest = levels.count();
+            levels.request(coarsest);
+            auto.0 = Some(coarsest);
+        }
+        LevelState::Failed(_) => auto.0 = None,
+        _ => {}
+    }
+}
+
+/// While a level builds behind the channel preview, the window redraws twice a second (and
+/// on input) instead of continuously: the preview does not change, and on a software renderer
+/// every frame takes a core from the build.
+fn yield_to_builds(
+    levels: Res<Levels>,
+    renderer: Res<RendererMode>,
+    winit: Option<ResMut<bevy::winit::WinitSettings>>,
+) {
+    use bevy::winit::{UpdateMode, WinitSettings};
+    let Some(mut winit) = winit else {
+        return;
+    };
+    let want = if levels.busy() && renderer.mode == RenderMode::Channel {
+        let slow = UpdateMode::reactive(std::time::Duration::from_millis(500));
+        WinitSettings {
+            focused_mode: slow,
+            unfocused_mode: slow,
+        }
+    } else {
+        WinitSettings::default()
+    };
+    if (winit.focused_mode, winit.unfocused_mode) != (want.focused_mode, want.unfocused_mode) {
+        *winit = want;
     }
 }
 

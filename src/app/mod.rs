@@ -14,6 +14,9 @@
 //!   comparison), each sending intents;
 //! - [`compare::ComparePlugin`] records comparison grids;
 //! - [`drill::DrillPlugin`] opens drill-down views of the level below a selection;
+//! - [`selection::SelectionPlugin`] links the views: a pick in 3D rings its landmark in the
+//!   embedding, a brush in the embedding highlights its voxels in 3D;
+//! - [`session::SessionPlugin`] saves sessions and restores one at start (`--session`);
 //! - [`script::ScriptPlugin`] runs `--script` steps by sending the same intents (tests use it);
 //! - [`capture::CapturePlugin`] takes a screenshot at a given frame, logs the frame time and
 //!   exits (tests use it).
@@ -28,6 +31,8 @@ pub mod level;
 pub mod material;
 pub mod overlay;
 pub mod script;
+pub mod selection;
+pub mod session;
 pub mod tf;
 pub mod volume;
 
@@ -61,6 +66,11 @@ pub struct ViewerOptions {
     pub script: Vec<script::Step>,
     /// Draw the egui overlay.
     pub overlay: bool,
+    /// Start building the hierarchy at once and show its coarsest level in 2D-position mode
+    /// when it is ready (unless the person chose another view first).
+    pub auto_start: bool,
+    /// A saved session to restore (`--session`).
+    pub session: Option<crate::pipeline::session::Session>,
 }
 
 /// Opens the viewer window on `volume` and runs until it is closed (or the screenshot is
@@ -94,6 +104,7 @@ pub fn run(volume: Arc<Volume>, options: ViewerOptions) -> anyhow::Result<()> {
         level::RendererPlugin {
             start: options.renderer,
             source: options.levels,
+            auto_start: options.auto_start,
         },
         material::VolumeMaterialPlugin,
         tf::TfPlugin,
@@ -105,6 +116,10 @@ pub fn run(volume: Arc<Volume>, options: ViewerOptions) -> anyhow::Result<()> {
         compare::ComparePlugin,
         drill::DrillPlugin,
         agreement::AgreementPlugin,
+        selection::SelectionPlugin,
+        session::SessionPlugin {
+            restore: options.session,
+        },
     ));
     app.insert_resource(intent::OverlayVisible(options.overlay));
     if !options.script.is_empty() {

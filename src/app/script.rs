@@ -4,10 +4,17 @@
 //!
 //! - `level L` — show level L;
 //! - `mode full|position|channel` — switch the renderer;
-//! - `widget rectangle|ellipse|lasso [FX,FY]` — add a widget on the shown level's embedding
-//!   (centred at fractions FX, FY of its bounding box, a tenth of its extent each way, when
-//!   given; otherwise on the most common visible colour's landmarks, as large as it can be
-//!   without covering a landmark of another colour), magenta at opacity 0.8;
+//! - `widget rectangle|ellipse|lasso [FX,FY [R,G,B]]` — add a widget on the shown level's
+//!   embedding (centred at fractions FX, FY of its bounding box, a tenth of its extent each
+//!   way, when given; otherwise on the most common visible colour's landmarks, as large as it
+//!   can be without covering a landmark of another colour), magenta (or R,G,B) at opacity 0.8
+//!   (`widget KIND R,G,B` colours one placed by the second rule; `widget KIND FX,FY R,G,B S`
+//!   makes it S of the box each way instead of a tenth);
+//! - `brush rectangle|ellipse|lasso [FX,FY]` — brush that shape on the shown embedding (placed
+//!   as `widget` places it): its landmarks' voxels are highlighted in 3D; `brush off`;
+//! - `pick PX,PY` — pick what the window shows at physical pixel PX,PY (as a click does);
+//! - `camera YAW,PITCH` — turn the orbit camera (degrees);
+//! - `save-session FILE.json` — save the session (as the view panel's `save session`);
 //! - `drill` — drill down into the landmarks under the top widget; `back` — back up;
 //! - `clip X0:X1,Y0:Y1,Z0:Z1` — show only the voxels of this box (as `--clip`); `clip off`;
 //! - `segment OUT.nii.gz` — export the shown level's widgets as a segmentation by the shown
@@ -21,7 +28,8 @@
 use super::compare::ComparisonRequest;
 use super::drill::{shown_points, DrillState};
 use super::intent::{
-    DrillBack, EditTf, RecordComparison, SetLevel, SetMode, StartDrill, ViewerSet,
+    Brush, DrillBack, EditTf, PickAt, RecordComparison, SaveSession, SetLevel, SetMode, StartDrill,
+    ViewerSet,
 };
 use super::level::{Levels, RenderMode, RendererMode};
 use super::material::{MarchSettings, ShownRenderer};
@@ -42,8 +50,17 @@ pub enum Step {
     /// Switch the renderer.
     Mode(RenderMode),
     /// Add a widget of this kind, optionally centred at these fractions of the embedding's
-    /// bounding box.
-    Widget(String, Option<[f32; 2]>),
+    /// bounding box (with this half extent, as a fraction of the box; a tenth when not given),
+    /// in this colour (magenta when not given).
+    Widget(String, Option<[f32; 2]>, Option<[f32; 3]>, Option<f32>),
+    /// Brush a shape of this kind (`None`: clear the brush), placed as [`Step::Widget`].
+    Brush(Option<(String, Option<[f32; 2]>)>),
+    /// Pick at a window pixel.
+    Pick([f32; 2]),
+    /// Save the session.
+    SaveSession(PathBuf),
+    /// Turn the orbit camera to yaw, pitch (degrees).
+    Camera([f32; 2]),
     /// Drill down into the landmarks under the top widget.
     Drill,
     /// Go back up from a drill-down.
@@ -88,19 +105,43 @@ pub fn parse(script: &str) -> Result<Vec<Step>, String> {
             Ok(match words[0] {
                 "level" => Step::Level(arg(1)?.parse().map_err(|e| format!("`{s}`: {e}"))?),
                 "mode" => Step::Mode(parse_mode(arg(1)?)?),
-                "widget" => match arg(1)? {
-                    k @ ("rectangle" | "ellipse" | "lasso") => Step::Widget(
-                        k.into(),
-                        match words.get(2) {
-                            Some(at) => Some(
-                                crate::pipeline::options::parse_floats::<2>(at)
-                                    .map_err(|e| format!("`{s}`: {e}"))?,
-                            ),
-                            None => None,
-                        },
-                    ),
-                    k => return Err(format!("unknown widget `{k}`")),
-                },
+                "widget" => {
+                    // `widget KIND R,G,B` colours a widget placed by the rule of no FX,FY.
+                    let rgb_only = words.get(2).is_some_and(|w| w.matches(',').count() == 2);
+                    let mut words = words.clone();
+                    if rgb_only {
+                        words.insert(2, "");
+                    }
+                    let (k, at) = scripted_kind(s, &words)?;
+                    let colour = match words.get(3) {
+                        Some(c) => Some(
+                            crate::pipeline::options::parse_floats::<3>(c)
+                                .map_err(|e| format!("`{s}`: {e}"))?,
+                        ),
+                        None => None,
+                    };
+                    let half = match words.get(4) {
+                        Some(h) => Some(
+                            h.parse::<f32>()
+                                .ok()
+                                .filter(|h| h.is_finite() && *h > 0.0)
+                                .ok_or_else(|| format!("`{s}`: `{h}` is not a positive size"))?,
+                        ),
+                        None => None,
+                    };
+                    Step::Widget(k, at, colour, half)
+                }
+                "brush" if words.get(1) == Some(&"off") => Step::Brush(None),
+                "brush" => Step::Brush(Some(scripted_kind(s, &words)?)),
+                "save-session" => Step::SaveSession(PathBuf::from(arg(1)?)),
+                "camera" => Step::Camera(
+                    crate::pipeline::options::parse_floats::<2>(arg(1)?)
+                        .map_err(|e| format!("`{s}`: {e}"))?,
+                ),
+                "pick" => Step::Pick(
+                    crate::pipeline::options::parse_floats::<2>(arg(1)?)
+                        .map_err(|e| format!("`{s}`: {e}"))?,
+                ),
                 "compare" => Step::Compare(
                     arg(1)?
                         .split(',')
@@ -129,6 +170,27 @@ pub fn parse(script: &str) -> Result<Vec<Step>, String> {
             })
         })
         .collect()
+}
+
+/// The shape kind and optional placement of a `widget` or `brush` step.
+fn scripted_kind(step: &str, words: &[&str]) -> Result<(String, Option<[f32; 2]>), String> {
+    let kind = match words.get(1).copied() {
+        Some(k @ ("rectangle" | "ellipse" | "lasso")) => k.to_string(),
+        Some(k) => {
+            return Err(format!(
+                "`{step}`: unknown shape `{k}` (rectangle, ellipse, lasso)"
+            ))
+        }
+        None => return Err(format!("`{step}`: missing argument 1")),
+    };
+    let at = match words.get(2).filter(|w| !w.is_empty()) {
+        Some(at) => Some(
+            crate::pipeline::options::parse_floats::<2>(at)
+                .map_err(|e| format!("`{step}`: {e}"))?,
+        ),
+        None => None,
+    };
+    Ok((kind, at))
 }
 
 /// Runs a parsed script.
@@ -169,6 +231,9 @@ struct Intents<'w> {
     drills: MessageWriter<'w, StartDrill>,
     backs: MessageWriter<'w, DrillBack>,
     comparisons: MessageWriter<'w, RecordComparison>,
+    picks: MessageWriter<'w, PickAt>,
+    brushes: MessageWriter<'w, Brush>,
+    sessions: MessageWriter<'w, SaveSession>,
     exit: MessageWriter<'w, AppExit>,
 }
 
@@ -181,6 +246,7 @@ struct Session<'w, 's> {
     compare: Res<'w, ComparisonRequest>,
     colours: Res<'w, TfColours>,
     drill: Res<'w, DrillState>,
+    restore: Res<'w, super::session::SessionRestore>,
     widgets: Query<'w, 's, (Entity, &'static TfWidget)>,
 }
 
@@ -189,6 +255,7 @@ impl Session<'_, '_> {
     fn settled(&self) -> bool {
         !self.levels.busy()
             && !self.drill.busy()
+            && !self.restore.busy()
             && !self.compare.running()
             && (self.renderer.mode == RenderMode::Channel || self.shown.0 == Some(*self.renderer))
     }
@@ -210,6 +277,7 @@ fn run_script(
     session: Session,
     mut send: Intents,
     (mut march, volume): (ResMut<MarchSettings>, Res<LoadedVolume>),
+    mut cameras: Query<&mut bevy_panorbit_camera::PanOrbitCamera>,
 ) {
     script.frames += 1;
     if !session.settled() || script.frames < script.wait {
@@ -236,21 +304,46 @@ fn run_script(
         Step::Mode(m) => {
             send.modes.write(SetMode(m));
         }
-        Step::Widget(kind, at) => {
+        Step::Widget(kind, at, colour, half) => {
             let Some(data) = session.levels.get(level) else {
                 error!("script: no level shown to paint a widget on");
                 send.exit.write(AppExit::error());
                 return;
             };
-            let colours = (session.colours.level == level)
-                .then_some(session.colours.landmark_colours.as_slice());
-            let Some(shape) = scripted_shape(&kind, at, &data.embedding, colours) else {
+            let Some(shape) = shown_shape(&session, &data, &kind, at, half) else {
                 return;
             };
+            // As the overlay does: painting in a drill-down never moves the TF's home.
+            let drilled = session.drill.top().is_some_and(|v| v.level == level);
             send.edits.write(EditTf::Add {
-                widget: Widget::new(shape, [1.0, 0.0, 1.0], 0.8),
-                rehome: true,
+                widget: Widget::new(shape, colour.unwrap_or([1.0, 0.0, 1.0]), 0.8),
+                rehome: !drilled,
             });
+        }
+        Step::Brush(None) => {
+            send.brushes.write(Brush(None));
+        }
+        Step::Brush(Some((kind, at))) => {
+            let Some(data) = session.levels.get(level) else {
+                error!("script: no level shown to brush on");
+                send.exit.write(AppExit::error());
+                return;
+            };
+            send.brushes
+                .write(Brush(shown_shape(&session, &data, &kind, at, None)));
+        }
+        Step::Pick([x, y]) => {
+            send.picks.write(PickAt(Vec2::new(x, y)));
+        }
+        Step::SaveSession(path) => {
+            send.sessions.write(SaveSession(path));
+        }
+        Step::Camera([yaw, pitch]) => {
+            for mut c in &mut cameras {
+                (c.yaw, c.target_yaw) = (Some(yaw.to_radians()), yaw.to_radians());
+                (c.pitch, c.target_pitch) = (Some(pitch.to_radians()), pitch.to_radians());
+                c.force_update = true;
+            }
         }
         Step::Drill => {
             let Some(data) = session.levels.get(level) else {
@@ -277,31 +370,14 @@ fn run_script(
         Step::Back => {
             send.backs.write(DrillBack);
         }
-        Step::Segment(out) => {
-            let drilled = session.drill.top().is_some_and(|v| v.level == level);
-            let result = match session.levels.get(level) {
-                _ if drilled => Err("`segment` works on a level, not inside a drill-down".into()),
-                None => Err("no level shown".into()),
-                Some(data) => super::tf::export_segmentation(
-                    &volume.0,
-                    &data,
-                    widget_list(&session.widgets)
-                        .into_iter()
-                        .map(|(_, w)| w.widget)
-                        .collect(),
-                    session.renderer.mode,
-                    &out,
-                ),
-            };
-            match result {
-                Ok(m) => info!("script: {m}"),
-                Err(e) => {
-                    error!("script: {e}");
-                    send.exit.write(AppExit::error());
-                    return;
-                }
+        Step::Segment(out) => match segment_step(&session, &volume, &out) {
+            Ok(m) => info!("script: {m}"),
+            Err(e) => {
+                error!("script: {e}");
+                send.exit.write(AppExit::error());
+                return;
             }
-        }
+        },
         Step::Clip(spec) => {
             match spec
                 .map(|spec| ClipBox::resolve(&spec, volume.0.dims()))
@@ -334,11 +410,58 @@ fn run_script(
     script.wait = wait;
 }
 
+/// `segment OUT`: the shown level's widgets as a segmentation by the shown mode's rule.
+fn segment_step(
+    session: &Session,
+    volume: &LoadedVolume,
+    out: &std::path::Path,
+) -> Result<String, String> {
+    let level = session.renderer.level;
+    let drilled = session.drill.top().is_some_and(|v| v.level == level);
+    match session.levels.get(level) {
+        _ if drilled => Err("`segment` works on a level, not inside a drill-down".into()),
+        None => Err("no level shown".into()),
+        Some(data) => super::tf::export_segmentation(
+            &volume.0,
+            &data,
+            widget_list(&session.widgets)
+                .into_iter()
+                .map(|(_, w)| w.widget)
+                .collect(),
+            session.renderer.mode,
+            out,
+        ),
+    }
+}
+
+/// The shape of a scripted `widget` or `brush` step on the points the TF panel shows (the
+/// level's embedding, or the drill-down's).
+fn shown_shape(
+    session: &Session,
+    data: &crate::pipeline::PreparedLevel,
+    kind: &str,
+    at: Option<[f32; 2]>,
+    half: Option<f32>,
+) -> Option<Shape> {
+    let level = session.renderer.level;
+    let shown = shown_points(&session.drill, level, &data.embedding);
+    let here = session.colours.level == level;
+    let (points, colours): (Vec<[f32; 2]>, Vec<Rgba>) = shown
+        .iter()
+        .map(|(l, p)| {
+            let c = session.colours.landmark_colours.get(l as usize);
+            (p, c.copied().filter(|_| here).unwrap_or([0.0; 4]))
+        })
+        .unzip();
+    scripted_shape(kind, at, half, &points, here.then_some(colours.as_slice()))
+}
+
 /// The shape of a scripted `widget KIND [FX,FY]` step on `embedding` (see the module
 /// documentation); `colours` are the landmarks' shown colours, when known.
 fn scripted_shape(
     kind: &str,
     at: Option<[f32; 2]>,
+    half: Option<f32>,
     embedding: &[[f32; 2]],
     colours: Option<&[Rgba]>,
 ) -> Option<Shape> {
@@ -374,8 +497,8 @@ fn scripted_shape(
     let (c, rx, ry) = match at {
         Some(f) => (
             [b.min[0] + f[0] * w, b.min[1] + f[1] * h],
-            w / 10.0,
-            h / 10.0,
+            w * half.unwrap_or(0.1),
+            h * half.unwrap_or(0.1),
         ),
         None => {
             // The member farthest from every landmark of another colour, and a circle that
@@ -461,6 +584,38 @@ mod tests {
             ]
         );
         assert!(parse("clip").is_err());
+        assert_eq!(
+            parse("brush ellipse 0.2,0.8; brush off; pick 10,20").unwrap(),
+            vec![
+                Step::Brush(Some(("ellipse".into(), Some([0.2, 0.8])))),
+                Step::Brush(None),
+                Step::Pick([10.0, 20.0])
+            ]
+        );
+        assert!(parse("brush star").unwrap_err().contains("star"));
+        assert_eq!(
+            parse("widget rectangle 0.5,0.5 0,1,0 0.6").unwrap(),
+            vec![Step::Widget(
+                "rectangle".into(),
+                Some([0.5, 0.5]),
+                Some([0.0, 1.0, 0.0]),
+                Some(0.6)
+            )]
+        );
+        assert!(parse("widget rectangle 0.5,0.5 0,1,0 -1").is_err());
+        assert_eq!(
+            parse("widget ellipse 0,1,0; widget lasso 0.5,0.5 1,1,0").unwrap(),
+            vec![
+                Step::Widget("ellipse".into(), None, Some([0.0, 1.0, 0.0]), None),
+                Step::Widget(
+                    "lasso".into(),
+                    Some([0.5, 0.5]),
+                    Some([1.0, 1.0, 0.0]),
+                    None
+                )
+            ]
+        );
+        assert!(parse("pick 3").is_err());
         assert!(parse("clip sideways")
             .unwrap_err()
             .contains("clip sideways"));

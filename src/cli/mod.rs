@@ -133,9 +133,11 @@ pub struct ViewArgs {
     #[arg(long, default_value_t = 10)]
     frames: u32,
     /// Steps to run, separated by `;`: `level L`, `mode full|position|channel`, `widget
-    /// rectangle|ellipse|lasso`, `clip X0:X1,Y0:Y1,Z0:Z1|off`, `segment OUT.nii.gz`, `compare
-    /// LEVELS MODES OUT.png`, `screenshot OUT.png`, `wait N`, `exit` (each waits for the
-    /// previous one's maps and comparisons).
+    /// rectangle|ellipse|lasso [FX,FY [R,G,B [SIZE]]]`, `brush rectangle|ellipse|lasso
+    /// [FX,FY]|off`, `pick PX,PY`, `camera YAW,PITCH`, `save-session FILE.json`, `drill`,
+    /// `back`, `clip X0:X1,Y0:Y1,Z0:Z1|off`, `segment OUT.nii.gz`, `compare LEVELS MODES
+    /// OUT.png`, `screenshot OUT.png`, `wait N`, `exit` (each waits for the previous one's
+    /// maps, drill-downs and comparisons).
     #[arg(long)]
     script: Option<String>,
     /// Draw the egui overlay (TF editor, pickers, statistics).
@@ -147,10 +149,13 @@ pub struct ViewArgs {
     /// Channel of the preview (switch with [ and ] in the viewer).
     #[arg(long, default_value_t = 0)]
     channel: usize,
-    /// Renderer shown first: `channel` (maximum intensity of --channel, needs no hierarchy),
+    /// Renderer shown first: `auto` (the channel preview at once, while the hierarchy loads or
+    /// builds in the background, then the coarsest level in 2D-position mode, the quickest to
+    /// show), `channel` (maximum intensity of --channel; a level is built when asked for),
     /// `full` (full-data mode, cell search) or `position` (2D-position mode); the last two
-    /// load or build the hierarchy and colour the level with the labels TF.
-    #[arg(long, value_enum, default_value_t = ViewModeArg::Channel)]
+    /// load or build the hierarchy first. Levels open with the labels TF on labelled data and
+    /// the embedding's colours otherwise.
+    #[arg(long, value_enum, default_value_t = ViewModeArg::Auto)]
     mode: ViewModeArg,
     /// Landmark level of full and position mode (1 = finest).
     #[arg(long, default_value_t = 1)]
@@ -173,6 +178,12 @@ pub struct ViewArgs {
     early_termination: f32,
     #[command(flatten)]
     clip: ClipArg,
+    /// Restore a session saved by the viewer (`save session` in the view panel, or the script
+    /// step `save-session FILE`): level, mode, camera, widgets and their home level, the
+    /// drill-down stack, the clip box, step and search settings. It overrides --mode, --level,
+    /// --step, --early-termination and --clip; other data than it was saved on is warned of.
+    #[arg(long, value_name = "FILE.json")]
+    session: Option<PathBuf>,
     #[command(flatten)]
     hierarchy: preprocess::HierarchyArgs,
     #[command(flatten)]
@@ -182,6 +193,9 @@ pub struct ViewArgs {
 /// `view --mode` values.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 enum ViewModeArg {
+    /// The channel preview until the coarsest level is built, then that level in 2D-position
+    /// mode.
+    Auto,
     /// Maximum intensity of one channel.
     Channel,
     /// Full-data mode.
@@ -219,14 +233,16 @@ fn export(args: &ExportArgs) -> Result<()> {
         );
     }
     // A bad preset is refused before the hierarchy is loaded or built.
-    let tf = match &args.tf {
+    let preset = match &args.tf {
         Some(path) => Some(
             crate::tf::preset::Preset::load(path)
-                .with_context(|| format!("--tf {}", path.display()))?
-                .transfer_function(),
+                .with_context(|| format!("--tf {}", path.display()))?,
         ),
         None => None,
     };
+    let tf = preset
+        .as_ref()
+        .map(crate::tf::preset::Preset::transfer_function);
     anyhow::ensure!(
         tf.as_ref().is_none_or(|t| !t.widgets.is_empty()),
         "--tf: the preset has no widgets, so there is nothing to segment"
@@ -236,6 +252,12 @@ fn export(args: &ExportArgs) -> Result<()> {
         "--segmentation needs a landmark level (--tf-level 1 or above); level 0 has no level maps"
     );
     let volume = args.data.load_normalised()?;
+    if let (Some(p), Some(path)) = (&preset, &args.tf) {
+        let here = crate::pipeline::session::dataset_checksum(&volume);
+        if let Some(w) = p.origin_warning(args.level, &here) {
+            eprintln!("warning: --tf {}: {w}", path.display());
+        }
+    }
     let labels = match &args.labels {
         Some(_) => Some(volume.labels().context(
             "--labels needs labelled data (the phantom, or --label-file FILE); this data has none",
@@ -441,12 +463,17 @@ fn view(args: ViewArgs) -> Result<()> {
     );
     crate::render::cpu::check_step(args.step, volume.dims())
         .map_err(|e| anyhow::anyhow!("--step: {e}"))?;
+    let session = args
+        .session
+        .as_deref()
+        .map(crate::pipeline::session::Session::load)
+        .transpose()?;
     let script = match &args.script {
         Some(s) => crate::app::script::parse(s).map_err(|e| anyhow::anyhow!("--script: {e}"))?,
         None => Vec::new(),
     };
     let mode = match args.mode {
-        ViewModeArg::Channel => RenderMode::Channel,
+        ViewModeArg::Auto | ViewModeArg::Channel => RenderMode::Channel,
         ViewModeArg::Full => RenderMode::Full,
         ViewModeArg::Position => RenderMode::Position,
     };
@@ -460,9 +487,7 @@ fn view(args: ViewArgs) -> Result<()> {
         );
         Some(Arc::new(LazyHierarchyLevels::new(
             volume.clone(),
-            Box::new(move || {
-                crate::pipeline::load_or_build(&v, &params, &store, &progress::Bars::default())
-            }),
+            Box::new(move |progress| crate::pipeline::load_or_build(&v, &params, &store, progress)),
             args.tsne.params(seed),
             crate::tf::raster::DEFAULT_RESOLUTION,
             args.hierarchy.levels,
@@ -509,6 +534,8 @@ fn view(args: ViewArgs) -> Result<()> {
             },
             script,
             overlay: args.overlay,
+            auto_start: args.mode == ViewModeArg::Auto && session.is_none(),
+            session,
         },
     )
 }

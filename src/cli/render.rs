@@ -172,6 +172,19 @@ pub struct RenderArgs {
     /// Print a JSON summary on stdout.
     #[arg(long)]
     json: bool,
+    /// Also report what a click on pixel PX,PY picks (row 0 at the top): the first visible
+    /// sample of its ray, its nearest voxel and, in full mode, its landmark by exact search
+    /// (`pick` in the JSON summary).
+    #[arg(long, value_name = "PX,PY", value_parser = parse_pixel)]
+    pick: Option<[u32; 2]>,
+}
+
+fn parse_pixel(s: &str) -> Result<[u32; 2], String> {
+    let [x, y] = crate::pipeline::options::parse_floats::<2>(s)?;
+    if x < 0.0 || y < 0.0 || x.fract() != 0.0 || y.fract() != 0.0 {
+        return Err(format!("`{s}`: a pixel is two whole numbers X,Y"));
+    }
+    Ok([x as u32, y as u32])
 }
 
 pub(crate) fn parse_pair(s: &str) -> Result<(f32, f32), String> {
@@ -420,32 +433,29 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         )?,
     };
     crate::render::metrics::save_png(&frame.image, &args.out)?;
-
-    let mut reference = serde_json::Value::Null;
-    if args.reference {
-        let exact_frame = full(exact.as_ref().expect("maps exist above level 0"))?;
-        let agreement = match (&frame.samples, &exact_frame.samples) {
-            (Some(a), Some(b)) if args.mode == ModeArg::Full => {
-                Some(sample_agreement(b, a)?.share())
-            }
-            _ => None,
-        };
-        reference = serde_json::json!({
-            "sample_agreement": agreement,
-            "psnr_vs_exact_db": psnr(&exact_frame.image, &frame.image)?,
-            "differing_pixel_share": differing_pixel_share(&exact_frame.image, &frame.image, 0)?,
-            "exact_frame_seconds": exact_frame.stats.wall_seconds,
-        });
-    }
-    // The ground-truth frame costs a whole render: only for the JSON summary that shows it.
-    let truth = match volume.labels() {
-        Some(labels) if args.json && (args.tf == "labels" || args.tf == "auto") => {
-            let tf = LabelTf::for_table(labels, volume.label_table());
-            let gt = ground_truth(&volume, &camera, &tf, &settings)?;
-            Some(psnr(&gt.image, &frame.image)?)
+    let picked = match args.pick {
+        Some(pixel) => {
+            let exact = exact.as_ref().map(|e| e as &dyn NearestLandmark);
+            let scene = (&volume, &camera, &settings);
+            let backends = (args.mode == ModeArg::Full).then_some((exact, prepared.as_ref()));
+            pick_summary(
+                scene,
+                pixel,
+                backends,
+                voxel_positions.as_deref(),
+                &colouring,
+            )?
         }
-        _ => None,
+        None => serde_json::Value::Null,
     };
+    let reference = match &exact {
+        Some(exact) if args.reference => reference_summary(args, &frame, &full(exact)?)?,
+        None if args.reference => {
+            bail!("--reference needs a landmark level (--level 1 or above): level 0 has no maps")
+        }
+        _ => serde_json::Value::Null,
+    };
+    let truth = truth_psnr(args, (&volume, &camera, &settings), &frame)?;
     report(
         args,
         &frame,
@@ -455,7 +465,74 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         maps.as_ref(),
         &reference,
         truth,
+        picked,
     )
+}
+
+/// PSNR of `frame` against the ground truth (each sample its nearest voxel's label colour),
+/// for the JSON summary of labelled data under the labels TF: it costs a whole render.
+fn truth_psnr(
+    args: &RenderArgs,
+    (volume, camera, settings): (&Volume, &Camera, &RenderSettings),
+    frame: &Frame,
+) -> Result<Option<f64>> {
+    Ok(match volume.labels() {
+        Some(labels) if args.json && (args.tf == "labels" || args.tf == "auto") => {
+            let tf = LabelTf::for_table(labels, volume.label_table());
+            let gt = ground_truth(volume, camera, &tf, settings)?;
+            Some(psnr(&gt.image, &frame.image)?)
+        }
+        _ => None,
+    })
+}
+
+/// What `--pick` reports: the first visible sample at `pixel` of the frame's `scene`. In
+/// full-data mode (`backends` given) its landmark comes from exact search where the level has
+/// maps, and from the frame's own backend at level 0.
+fn pick_summary(
+    (volume, camera, settings): (&Volume, &Camera, &RenderSettings),
+    pixel: [u32; 2],
+    backends: Option<(Option<&dyn NearestLandmark>, Option<&PreparedBackend>)>,
+    positions: Option<&[[f32; 2]]>,
+    colouring: &Colouring,
+) -> Result<serde_json::Value> {
+    let fallback = match backends {
+        Some((None, Some(p))) => Some(p.nearest()?),
+        _ => None,
+    };
+    let backend = backends.and_then(|(exact, _)| exact.or(fallback.as_deref()));
+    let mode = match (backend, positions) {
+        (Some(backend), _) => Mode::Full {
+            backend,
+            colours: &colouring.landmark_colours,
+        },
+        (None, Some(positions)) => Mode::Position {
+            positions,
+            raster: &colouring.raster,
+            filter: RasterFilter::Nearest,
+        },
+        (None, None) => bail!("--pick: nothing to pick with"),
+    };
+    let found = crate::render::cpu::pick(volume, camera, &mode, settings, pixel)?;
+    Ok(serde_json::to_value(found)?)
+}
+
+/// What `--reference` reports: `frame` against `exact_frame`, the exact backend's.
+fn reference_summary(
+    args: &RenderArgs,
+    frame: &Frame,
+    exact_frame: &Frame,
+) -> Result<serde_json::Value> {
+    let agreement = match (&frame.samples, &exact_frame.samples) {
+        (Some(a), Some(b)) if args.mode == ModeArg::Full => Some(sample_agreement(b, a)?.share()),
+        _ => None,
+    };
+    Ok(serde_json::json!({
+        "sample_agreement": agreement,
+        "psnr_vs_exact_db": psnr(&exact_frame.image, &frame.image)?,
+        "differing_pixel_share": differing_pixel_share(&exact_frame.image, &frame.image, 0)?,
+        "exact_frame_seconds": exact_frame.stats.wall_seconds,
+    }))
 }
 
 /// Prints the frame's summary: JSON on stdout with --json, else one line on stderr.
@@ -470,6 +547,7 @@ fn report(
     maps: Option<&LevelMaps>,
     reference: &serde_json::Value,
     truth: Option<f64>,
+    picked: serde_json::Value,
 ) -> Result<()> {
     let st = &frame.stats;
     let cpu = |ns: u64| ns as f64 * 1e-9;
@@ -514,6 +592,7 @@ fn report(
         "differing_pixel_share_vs_exact": reference.get("differing_pixel_share"),
         "exact_frame_seconds": reference.get("exact_frame_seconds"),
         "psnr_vs_ground_truth_db": truth,
+        "pick": picked,
         "out": args.out,
     });
     if args.json {

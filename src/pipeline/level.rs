@@ -197,7 +197,8 @@ impl LevelSource for HierarchyLevels {
 }
 
 /// A loader of the cached hierarchy (or its build), run on first use.
-pub type HierarchyLoader = Box<dyn Fn() -> Result<Loaded, PipelineError> + Send + Sync>;
+pub type HierarchyLoader =
+    Box<dyn Fn(&dyn Progress) -> Result<Loaded, PipelineError> + Send + Sync>;
 
 /// [`HierarchyLevels`] whose hierarchy is loaded or built the first time a level is asked
 /// for, on the level task: the viewer opens at once on the channel preview, and picking full
@@ -231,9 +232,9 @@ impl LazyHierarchyLevels {
         }
     }
 
-    fn levels(&self) -> Result<&HierarchyLevels, PipelineError> {
+    fn levels(&self, progress: &dyn Progress) -> Result<&HierarchyLevels, PipelineError> {
         let inner = self.inner.get_or_init(|| {
-            (self.load)()
+            (self.load)(progress)
                 .map(|loaded| {
                     HierarchyLevels::new(self.volume.clone(), loaded, self.tsne, self.raster_side)
                 })
@@ -255,7 +256,7 @@ impl LevelSource for LazyHierarchyLevels {
     }
 
     fn level(&self, level: usize, progress: &dyn Progress) -> Result<PreparedLevel, PipelineError> {
-        self.levels()?.level(level, progress)
+        self.levels(progress)?.level(level, progress)
     }
 
     fn drill_down(
@@ -264,6 +265,6 @@ impl LevelSource for LazyHierarchyLevels {
         selected: &[u32],
         progress: &dyn Progress,
     ) -> Result<DrillDown, PipelineError> {
-        self.levels()?.drill_down(level, selected, progress)
+        self.levels(progress)?.drill_down(level, selected, progress)
     }
 }

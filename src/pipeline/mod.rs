@@ -11,6 +11,7 @@
 //! - [`backend`]: the one factory from a nearest-landmark backend choice, with its validation,
 //!   to a `Box<dyn NearestLandmark>`;
 //! - [`options`]: option values shared by the command line and the viewer's scripts.
+//! - [`session`]: the viewer's saved sessions and the checksum that names a dataset.
 //!
 //! It sits below `cli` and `app` and above the core: it imports `volume`, `dr`, `mapping`,
 //! `tf` and `render`, and neither of its users.
@@ -23,6 +24,7 @@ pub mod maps;
 pub mod memory;
 pub mod options;
 pub mod segment;
+pub mod session;
 pub mod store;
 
 pub use backend::{Backend, PreparedBackend};

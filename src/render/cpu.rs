@@ -437,6 +437,23 @@ impl Marcher<'_> {
         ids: &mut Vec<u32>,
         lap: &mut Lap,
     ) -> [f32; 4] {
+        self.march_until(o, d, s, stats, ids, lap, |_, _, _| false)
+    }
+
+    /// [`Self::march`], calling `stop(k, s, i)` after compositing sample `k` of the ray (entry
+    /// `i` of the chunk in `s`); the ray ends when it returns true.
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    fn march_until(
+        &self,
+        o: Vec3,
+        d: Vec3,
+        s: &mut Scratch,
+        stats: &mut RenderStats,
+        ids: &mut Vec<u32>,
+        lap: &mut Lap,
+        mut stop: impl FnMut(u64, &Scratch, usize) -> bool,
+    ) -> [f32; 4] {
         let mut acc = [0.0f32; 4];
         let Some((t0, t1)) = self.grid.intersect(o, d) else {
             lap.lap(&mut stats.ray_setup_ns);
@@ -479,6 +496,10 @@ impl Marcher<'_> {
                 }
                 if self.terminate.is_some_and(|tau| acc[3] >= tau) {
                     stats.terminated_early += 1;
+                    done = true;
+                    break;
+                }
+                if stop(k + i as u64, s, i) {
                     done = true;
                     break;
                 }
@@ -639,6 +660,105 @@ struct TileOut {
     thread: Option<usize>,
 }
 
+impl<'a> Marcher<'a> {
+    /// The marcher and pixel-to-ray mapping of a frame, after checking its settings.
+    fn new(
+        volume: &'a Volume,
+        camera: &Camera,
+        mode: &Mode<'a>,
+        settings: &RenderSettings,
+    ) -> Result<(Self, super::camera::RayGenerator), RenderError> {
+        check_settings(settings)?;
+        let dims = volume.dims();
+        check_step(settings.step, dims).map_err(RenderError::BadSettings)?;
+        let rays = camera.rays(settings.width, settings.height)?;
+        if let Some(clip) = &settings.clip {
+            clip.check(dims).map_err(RenderError::BadSettings)?;
+        }
+        let marcher = Marcher {
+            grid: Grid {
+                clip: settings.clip,
+                ..Grid::of(volume)
+            },
+            prepared: Prepared::new(volume, mode, settings.step)?,
+            step: settings.step,
+            terminate: (settings.early_termination < 1.0).then_some(settings.early_termination),
+            record: settings.record_samples && !matches!(mode, Mode::Position { .. }),
+        };
+        Ok((marcher, rays))
+    }
+}
+
+/// The first visible sample of one pixel's ray: what a click on that pixel picks.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Pick {
+    /// The pixel (x, y), row 0 at the top.
+    pub pixel: [u32; 2],
+    /// The sample's index along the ray, counted from the volume's entry.
+    pub sample: u64,
+    /// Its position in voxel coordinates (voxel `i`'s centre at `i`).
+    pub point: [f32; 3],
+    /// Its nearest voxel.
+    pub voxel: [usize; 3],
+    /// Its landmark in full mode (its voxel's row in nearest-voxel mode); `None` in position
+    /// mode, whose samples have a 2D position instead.
+    pub landmark: Option<u32>,
+    /// Its opacity after the step correction, above 0 by definition.
+    pub opacity: f32,
+}
+
+/// The first sample along pixel `pixel`'s ray whose colour is not fully transparent, as
+/// [`render`] would composite it (same samples, clip box, mask and early termination);
+/// `None` when every sample of the ray is transparent or it misses the volume.
+pub fn pick(
+    volume: &Volume,
+    camera: &Camera,
+    mode: &Mode<'_>,
+    settings: &RenderSettings,
+    pixel: [u32; 2],
+) -> Result<Option<Pick>, RenderError> {
+    let (marcher, rays) = Marcher::new(volume, camera, mode, settings)?;
+    if pixel[0] >= settings.width || pixel[1] >= settings.height {
+        return Err(RenderError::BadSettings(format!(
+            "pixel {},{} lies outside the {}×{} image",
+            pixel[0], pixel[1], settings.width, settings.height
+        )));
+    }
+    let spacing = Vec3::from(volume.spacing());
+    let (o, dir) = rays.ray(pixel[0], pixel[1]);
+    let (ov, dv) = (o / spacing - Vec3::splat(0.5), (dir / spacing).normalize());
+    let mut scratch = Scratch::new(padded_len(volume.channel_count()));
+    let (mut stats, mut lap, mut ids) = (RenderStats::default(), Lap(Instant::now()), Vec::new());
+    let dims = volume.dims();
+    let full = !matches!(mode, Mode::Position { .. });
+    let mut found = None;
+    marcher.march_until(
+        ov,
+        dv,
+        &mut scratch,
+        &mut stats,
+        &mut ids,
+        &mut lap,
+        |k, s, i| {
+            let c = s.colours[i];
+            if c[3] <= 0.0 {
+                return false;
+            }
+            let p = s.points[i];
+            found = Some(Pick {
+                pixel,
+                sample: k,
+                point: p,
+                voxel: std::array::from_fn(|a| (p[a].round().max(0.0) as usize).min(dims[a] - 1)),
+                landmark: full.then_some(s.ids[i]),
+                opacity: c[3],
+            });
+            true
+        },
+    );
+    Ok(found)
+}
+
 /// Renders one frame of `volume` seen by `camera`, coloured by `mode`.
 pub fn render(
     volume: &Volume,
@@ -647,25 +767,9 @@ pub fn render(
     settings: &RenderSettings,
 ) -> Result<Frame, RenderError> {
     let clock = Instant::now();
-    check_settings(settings)?;
-    let dims = volume.dims();
-    check_step(settings.step, dims).map_err(RenderError::BadSettings)?;
-    let rays = camera.rays(settings.width, settings.height)?;
+    let (marcher, rays) = Marcher::new(volume, camera, mode, settings)?;
     let spacing = Vec3::from(volume.spacing());
     let stride = padded_len(volume.channel_count());
-    if let Some(clip) = &settings.clip {
-        clip.check(dims).map_err(RenderError::BadSettings)?;
-    }
-    let marcher = Marcher {
-        grid: Grid {
-            clip: settings.clip,
-            ..Grid::of(volume)
-        },
-        prepared: Prepared::new(volume, mode, settings.step)?,
-        step: settings.step,
-        terminate: (settings.early_termination < 1.0).then_some(settings.early_termination),
-        record: settings.record_samples && !matches!(mode, Mode::Position { .. }),
-    };
     let (w, h) = (settings.width, settings.height);
     let tiles: Vec<(u32, u32)> = (0..h.div_ceil(TILE))
         .flat_map(|ty| (0..w.div_ceil(TILE)).map(move |tx| (tx * TILE, ty * TILE)))

@@ -15,6 +15,7 @@
 
 pub mod carry;
 mod error;
+pub mod highlight;
 pub mod labels;
 pub mod preset;
 pub mod raster;

@@ -34,6 +34,13 @@ pub struct Preset {
     pub name: String,
     /// Widgets, bottom first.
     pub widgets: Vec<Widget>,
+    /// The level whose embedding the widgets were painted on, when known.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub level: Option<usize>,
+    /// The checksum of the data it was painted on, when known
+    /// (`pipeline::session::dataset_checksum`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dataset: Option<String>,
 }
 
 impl Preset {
@@ -43,7 +50,38 @@ impl Preset {
             version: PRESET_VERSION,
             name: name.into(),
             widgets: tf.widgets.clone(),
+            level: None,
+            dataset: None,
         }
+    }
+
+    /// The preset, recording that it was painted on `level` of the data with checksum
+    /// `dataset`.
+    pub fn painted_on(mut self, level: usize, dataset: impl Into<String>) -> Self {
+        self.level = Some(level);
+        self.dataset = Some(dataset.into());
+        self
+    }
+
+    /// Why the preset may not fit `level` of the data with checksum `dataset`: widgets lie
+    /// in one level's embedding coordinates, which another level or dataset does not share.
+    /// `None` when it was painted there, or says nothing of where it was painted.
+    pub fn origin_warning(&self, level: usize, dataset: &str) -> Option<String> {
+        let mut why = Vec::new();
+        if let Some(l) = self.level.filter(|&l| l != level) {
+            why.push(format!("painted on level {l}, applied to level {level}"));
+        }
+        if let Some(d) = self.dataset.as_deref().filter(|&d| d != dataset) {
+            why.push(format!(
+                "painted on other data (checksum {d}, here {dataset})"
+            ));
+        }
+        (!why.is_empty()).then(|| {
+            format!(
+                "the preset was {}: its widgets may not cover what they covered there",
+                why.join(" and ")
+            )
+        })
     }
 
     /// The preset's transfer function.

@@ -18,6 +18,7 @@
 
 use super::intent::ViewerSet;
 use super::level::{LevelState, Levels, RenderMode, RendererMode};
+use super::selection::state::{Brushed, Selection};
 use super::tf::TfColours;
 use super::volume::{DisplayedChannel, LoadedVolume};
 use crate::mapping::CellParams;
@@ -319,6 +320,7 @@ impl Upload {
         tf: Option<&TfColours>,
         step: f32,
         cell: CellParams,
+        brush: Option<&Brushed>,
     ) -> Self {
         let maps = &level.maps;
         let set = &maps.landmarks;
@@ -338,7 +340,7 @@ impl Upload {
         Self {
             voxel_data: buffer(volume.attributes_slice()),
             voxel_ids: buffer(&ids),
-            colour_table: Self::colour_table(RenderMode::Full, level, tf, step),
+            colour_table: Self::colour_table(RenderMode::Full, level, tf, step, brush),
             landmark_rows: buffer(&rows),
             landmark_graph: buffer(maps.search_graph.as_slice()),
             search: UVec4::new(
@@ -374,21 +376,44 @@ impl Upload {
         level: &PreparedLevel,
         tf: Option<&TfColours>,
         step: f32,
+        brush: Option<&Brushed>,
     ) -> ShaderBuffer {
+        use crate::tf::highlight::{highlight_landmarks, highlight_raster};
         let (landmarks, raster) = Self::colours(level, tf);
-        let source = match mode {
-            RenderMode::Full => landmarks,
-            _ => &raster.texels,
+        let lit;
+        let source = match (mode, brush) {
+            (RenderMode::Full, None) => landmarks,
+            (RenderMode::Full, Some(b)) => {
+                lit = highlight_landmarks(landmarks, &b.landmarks);
+                &lit
+            }
+            (_, None) => &raster.texels,
+            // A drill-down's points are not where the level's raster is: its brushed
+            // landmarks are highlighted and the raster redrawn from the landmarks.
+            (_, Some(b)) if b.drilled => {
+                lit = super::tf::raster_of(level, &highlight_landmarks(landmarks, &b.landmarks))
+                    .texels;
+                &lit
+            }
+            (_, Some(b)) => {
+                lit = highlight_raster(raster, &b.shape).texels;
+                &lit
+            }
         };
         let texels: Vec<[f32; 4]> = source.iter().map(|&c| corrected(c, step)).collect();
         buffer(&texels)
     }
 
-    fn position(level: &PreparedLevel, tf: Option<&TfColours>, step: f32) -> Self {
+    fn position(
+        level: &PreparedLevel,
+        tf: Option<&TfColours>,
+        step: f32,
+        brush: Option<&Brushed>,
+    ) -> Self {
         let (_, r) = Self::colours(level, tf);
         Self {
             voxel_data: buffer(&level.voxel_positions),
-            colour_table: Self::colour_table(RenderMode::Position, level, tf, step),
+            colour_table: Self::colour_table(RenderMode::Position, level, tf, step, brush),
             raster_bounds: Vec4::new(
                 r.bounds.min[0],
                 r.bounds.min[1],
@@ -481,8 +506,9 @@ pub fn rebuild_volume_material(
     mut materials: ResMut<Assets<VolumeMaterial>>,
     mut shown: Local<Option<(RendererMode, usize, MarchSettings, NnSettings)>>,
     mut tf_pending: Local<bool>,
-    (mut shown_state, nn): (ResMut<ShownRenderer>, Res<NnSettings>),
+    (mut shown_state, nn, selection): (ResMut<ShownRenderer>, Res<NnSettings>, Res<Selection>),
 ) {
+    let brush = selection.brush_on(renderer.level);
     // The clip box is a uniform: changing it uploads no data.
     let now = (
         *renderer,
@@ -495,7 +521,7 @@ pub fn rebuild_volume_material(
     );
     let (clip_lo, clip_hi) = VolumeParams::clip_box(march.clip);
     // A TF change waits here until it can be uploaded.
-    *tf_pending |= tf.is_changed();
+    *tf_pending |= tf.is_changed() || selection.is_changed();
     if shown.is_some_and(|s| s == now) {
         for handle in &boxes {
             let stale = materials
@@ -508,7 +534,8 @@ pub fn rebuild_volume_material(
         // Same data: at most the TF changed.
         if renderer.mode != RenderMode::Channel && *tf_pending && tf.level == renderer.level {
             if let Some(level) = levels.get(renderer.level) {
-                let table = Upload::colour_table(renderer.mode, &level, Some(&tf), march.step);
+                let table =
+                    Upload::colour_table(renderer.mode, &level, Some(&tf), march.step, brush);
                 for handle in &boxes {
                     if let Some(mut m) = materials.get_mut(&handle.0) {
                         m.colour_table = buffers.add(table.clone());
@@ -532,8 +559,8 @@ pub fn rebuild_volume_material(
         RenderMode::Channel => Ok(Upload::channel(vol, channel.0)),
         mode => match levels.request(renderer.level) {
             Some(level) => Ok(match mode {
-                RenderMode::Full => Upload::full(vol, &level, tf_here, march.step, cell),
-                _ => Upload::position(&level, tf_here, march.step),
+                RenderMode::Full => Upload::full(vol, &level, tf_here, march.step, cell, brush),
+                _ => Upload::position(&level, tf_here, march.step, brush),
             }),
             None => match levels.state(renderer.level) {
                 LevelState::Failed(e) => Err(anyhow::anyhow!(e)),

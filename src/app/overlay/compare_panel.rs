@@ -1,12 +1,12 @@
 //! The comparison panel: which levels and modes go into the grid, and where it is written.
 
-use super::{panel_height, OverlayState};
+use super::OverlayState;
 use crate::app::compare::ComparisonRequest;
-use crate::app::intent::{OverlayVisible, RecordComparison};
+use crate::app::intent::RecordComparison;
 use crate::app::level::{Levels, RenderMode};
 use bevy::ecs::system::SystemParam;
 use bevy::prelude::*;
-use bevy_egui::{egui, EguiContexts};
+use bevy_egui::egui;
 use std::path::PathBuf;
 
 /// What the comparison panel reads and sends.
@@ -17,39 +17,29 @@ pub struct ComparePanel<'w> {
     record: MessageWriter<'w, RecordComparison>,
 }
 
-/// Draws the comparison panel.
-pub fn compare_panel(
-    mut contexts: EguiContexts,
-    visible: Res<OverlayVisible>,
-    mut state: ResMut<OverlayState>,
-    mut p: ComparePanel,
-) -> Result {
-    if !visible.0 || p.levels.count() == 0 {
-        return Ok(());
+/// Draws the comparison section of the left panel (collapsed at first).
+pub fn compare_section(ui: &mut egui::Ui, state: &mut OverlayState, p: &mut ComparePanel) {
+    if p.levels.count() == 0 {
+        return;
     }
-    let ctx = contexts.ctx_mut()?;
-    // Pinned to the bottom left, below the view panel, clear of the volume's middle.
-    egui::Window::new("comparison grid")
-        .anchor(egui::Align2::LEFT_BOTTOM, [8.0, -8.0])
-        .max_height(panel_height(ctx))
-        .default_width(360.0)
+    egui::CollapsingHeader::new("comparison grid")
         .default_open(false)
-        .show(ctx, |ui| {
+        .show(ui, |ui| {
             ui.label("the same view, each level × mode");
-            ui.horizontal(|ui| {
+            ui.horizontal_wrapped(|ui| {
                 ui.label("levels");
                 ui.text_edit_singleline(&mut state.compare_levels);
             });
-            ui.horizontal(|ui| {
+            ui.horizontal_wrapped(|ui| {
                 ui.checkbox(&mut state.compare_full, "full data");
                 ui.checkbox(&mut state.compare_position, "2D position");
             });
-            ui.horizontal(|ui| {
+            ui.horizontal_wrapped(|ui| {
                 ui.label("out");
                 ui.text_edit_singleline(&mut state.compare_out);
             });
             if p.compare.running() {
-                ui.horizontal(|ui| {
+                ui.horizontal_wrapped(|ui| {
                     ui.spinner();
                     ui.label(p.compare.progress());
                 });
@@ -78,5 +68,4 @@ pub fn compare_panel(
                 ui.label(m);
             }
         });
-    Ok(())
 }

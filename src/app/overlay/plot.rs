@@ -84,7 +84,38 @@ pub fn draw_shape(painter: &egui::Painter, frame: &PlotFrame, w: &Widget, select
             egui_colour(w.rgba())
         },
     );
-    let outline: Vec<egui::Pos2> = match &w.shape {
+    let outline = outline_of(frame, &w.shape);
+    if outline.len() >= 3 {
+        painter.add(egui::Shape::closed_line(outline.clone(), stroke));
+        if !matches!(w.shape, Shape::Lasso { .. }) {
+            painter.add(egui::Shape::convex_polygon(
+                outline,
+                fill,
+                egui::Stroke::NONE,
+            ));
+        }
+    }
+}
+
+/// The outline of `shape` in `colour`, without a fill (the brush).
+pub fn draw_outline(
+    painter: &egui::Painter,
+    frame: &PlotFrame,
+    shape: &Shape,
+    colour: egui::Color32,
+) {
+    let outline = outline_of(frame, shape);
+    if outline.len() >= 3 {
+        painter.add(egui::Shape::closed_line(
+            outline,
+            egui::Stroke::new(2.0, colour),
+        ));
+    }
+}
+
+/// The screen polygon of `shape` (ellipses as 48 points).
+fn outline_of(frame: &PlotFrame, shape: &Shape) -> Vec<egui::Pos2> {
+    match shape {
         Shape::Rectangle { min, max } => [
             [min[0], min[1]],
             [max[0], min[1]],
@@ -109,15 +140,5 @@ pub fn draw_shape(painter: &egui::Painter, frame: &PlotFrame, w: &Widget, select
                 .collect()
         }
         Shape::Lasso { points } => points.iter().map(|&p| frame.to_screen(p)).collect(),
-    };
-    if outline.len() >= 3 {
-        painter.add(egui::Shape::closed_line(outline.clone(), stroke));
-        if !matches!(w.shape, Shape::Lasso { .. }) {
-            painter.add(egui::Shape::convex_polygon(
-                outline,
-                fill,
-                egui::Stroke::NONE,
-            ));
-        }
     }
 }

@@ -5,10 +5,11 @@
 use super::plot::{draw_shape, egui_colour, ramp, PlotFrame};
 use super::profile::profile;
 use super::shapes::{dragged_shape, moved, scaled, shape_bounds};
-use super::{panel_height, OverlayState, PointColour, Tool};
+use super::{OverlayState, PointColour, Tool};
 use crate::app::drill::{shown_points, DrillState, ShownPoints};
-use crate::app::intent::{DrillBack, EditTf, OverlayVisible, StartDrill};
+use crate::app::intent::{Brush, DrillBack, EditTf, OverlayVisible, StartDrill};
 use crate::app::level::{Levels, RenderMode, RendererMode};
+use crate::app::selection::Selection;
 use crate::app::tf::{TfBase, TfColours, TfHistory, TfWidget};
 use crate::app::volume::LoadedVolume;
 use crate::pipeline::PreparedLevel;
@@ -29,6 +30,7 @@ pub struct TfView<'w, 's> {
     base: Res<'w, TfBase>,
     volume: Res<'w, LoadedVolume>,
     drill: Res<'w, DrillState>,
+    selection: Res<'w, Selection>,
     widgets: Query<'w, 's, (Entity, &'static TfWidget)>,
 }
 
@@ -38,6 +40,7 @@ pub struct TfSend<'w> {
     edits: MessageWriter<'w, EditTf>,
     drills: MessageWriter<'w, StartDrill>,
     backs: MessageWriter<'w, DrillBack>,
+    brushes: MessageWriter<'w, Brush>,
 }
 
 /// What one frame of the panel works on: the shown level, its widgets in stacking order (none
@@ -69,47 +72,54 @@ pub fn tf_panel(
     mut send: TfSend,
 ) -> Result {
     if !visible.0 || p.levels.count() == 0 {
+        state.tf_right = None;
         return Ok(());
     }
     let ctx = contexts.ctx_mut()?;
     let level = p.renderer.level;
     let data = p.levels.get(level);
-    let height = panel_height(ctx);
-    let width = ctx.content_rect().width();
+    let mut root = super::root_ui(ctx, "transfer function panel");
     // On the right, so that it and the view panel on the left leave the middle to the volume.
-    egui::Window::new("transfer function")
-        .default_pos([(width - 380.0).max(8.0), 8.0])
-        .default_width(360.0)
-        .max_height((height - 40.0).max(200.0))
-        .vscroll(true)
-        .show(ctx, |ui| {
-            let Some(data) = data.as_deref() else {
-                ui.label("(the embedding appears once the level is built)");
-                return;
-            };
-            let mut list: Vec<(Entity, TfWidget)> =
-                p.widgets.iter().map(|(e, w)| (e, w.clone())).collect();
-            list.sort_by_key(|(e, w)| (w.order, *e));
-            let drilled = p.drill.top().is_some_and(|v| v.level == level);
-            // The widgets live on the TF's home level; elsewhere the level shows them carried.
-            if p.base.home.is_some_and(|h| h != level) && !drilled {
-                list.clear();
-            }
-            let shown = Shown {
-                level,
-                list,
-                data,
-                points: shown_points(&p.drill, level, &data.embedding),
-                drilled,
-            };
-            breadcrumb(ui, &p, &mut send, &shown);
-            tools(ui, &mut state, p.volume.0.channel_count());
-            scatter_plot(ui, &mut state, &p, &mut send, &shown);
-            widget_controls(ui, &mut state, &p, &mut send, &shown);
-            presets(ui, &mut state, &mut send, &shown);
-            segmentation(ui, &mut state, &p, &shown);
-            profile_of_selection(ui, &mut state, &p, &shown);
+    let panel = egui::Panel::right("transfer function panel")
+        .resizable(true)
+        .default_size(360.0)
+        .min_size(240.0)
+        .max_size(460.0)
+        .show(&mut root, |ui| {
+            egui::ScrollArea::vertical()
+                .auto_shrink([false, false])
+                .show(ui, |ui| {
+                    ui.heading("transfer function");
+                    let Some(data) = data.as_deref() else {
+                        ui.label("(the embedding appears once the level is built)");
+                        return;
+                    };
+                    let mut list: Vec<(Entity, TfWidget)> =
+                        p.widgets.iter().map(|(e, w)| (e, w.clone())).collect();
+                    list.sort_by_key(|(e, w)| (w.order, *e));
+                    let drilled = p.drill.top().is_some_and(|v| v.level == level);
+                    // The widgets live on the TF's home level; elsewhere the level shows them carried.
+                    if p.base.home.is_some_and(|h| h != level) && !drilled {
+                        list.clear();
+                    }
+                    let shown = Shown {
+                        level,
+                        list,
+                        data,
+                        points: shown_points(&p.drill, level, &data.embedding),
+                        drilled,
+                    };
+                    breadcrumb(ui, &p, &mut send, &shown);
+                    tools(ui, &mut state, p.volume.0.channel_count());
+                    scatter_plot(ui, &mut state, &p, &mut send, &shown);
+                    selection_details(ui, &p, &mut send, &shown);
+                    widget_controls(ui, &mut state, &p, &mut send, &shown);
+                    presets(ui, &mut state, &p, &mut send, &shown);
+                    segmentation(ui, &mut state, &p, &shown);
+                    profile_of_selection(ui, &mut state, &p, &shown);
+                });
         });
+    state.tf_right = Some(panel.response.rect.left());
     Ok(())
 }
 
@@ -146,13 +156,19 @@ fn breadcrumb(ui: &mut egui::Ui, p: &TfView, send: &mut TfSend, shown: &Shown) {
 }
 
 fn tools(ui: &mut egui::Ui, state: &mut OverlayState, channels: usize) {
-    ui.horizontal(|ui| {
+    ui.horizontal_wrapped(|ui| {
         ui.selectable_value(&mut state.tool, Tool::Select, "select");
         ui.selectable_value(&mut state.tool, Tool::Rectangle, "rectangle");
         ui.selectable_value(&mut state.tool, Tool::Ellipse, "ellipse");
         ui.selectable_value(&mut state.tool, Tool::Lasso, "lasso");
     });
-    ui.horizontal(|ui| {
+    ui.horizontal_wrapped(|ui| {
+        ui.label("a drawn shape");
+        ui.selectable_value(&mut state.brushing, false, "adds a widget");
+        ui.selectable_value(&mut state.brushing, true, "brushes")
+            .on_hover_text("highlights the voxels of the landmarks in it, without editing the TF");
+    });
+    ui.horizontal_wrapped(|ui| {
         ui.label("colour by");
         let mut pc = state.point_colour;
         ui.selectable_value(&mut pc, PointColour::Tf, "TF");
@@ -212,6 +228,7 @@ fn scatter_plot(
     for (e, w) in &shown.list {
         draw_shape(&painter, &frame, &w.widget, Some(*e) == selected);
     }
+    draw_selection(&painter, &frame, state, p, shown);
     // The selected widget's resize handle: its bounding box's top-right corner.
     let handle = selected.and_then(|e| shown.find(e)).map(|w| {
         let (_, hi) = shape_bounds(&w.widget.shape);
@@ -225,6 +242,82 @@ fn scatter_plot(
         );
     }
     pointer_edits(ui, &response, &painter, &frame, handle, state, send, shown);
+}
+
+/// The brush's outline and brushed points, and a ring around the picked landmark.
+fn draw_selection(
+    painter: &egui::Painter,
+    frame: &PlotFrame,
+    state: &OverlayState,
+    p: &TfView,
+    shown: &Shown,
+) {
+    let lit = egui::Color32::from_rgb(255, 217, 26);
+    if let Some(b) = p.selection.brush_on(shown.level) {
+        super::plot::draw_outline(painter, frame, &b.shape, lit);
+        let brushed: std::collections::HashSet<u32> = b.landmarks.iter().copied().collect();
+        for (l, pos) in shown.points.iter().filter(|(l, _)| brushed.contains(l)) {
+            let _ = l;
+            painter.circle_filled(frame.to_screen(pos), state.point_size + 0.5, lit);
+        }
+    }
+    let picked = p
+        .selection
+        .picked
+        .as_ref()
+        .filter(|k| k.level == shown.level);
+    if let Some(l) = picked.and_then(|k| k.landmark) {
+        if let Some((_, pos)) = shown.points.iter().find(|(m, _)| *m == l) {
+            let at = frame.to_screen(pos);
+            painter.circle_stroke(at, 7.0, egui::Stroke::new(2.5, egui::Color32::BLACK));
+            painter.circle_stroke(at, 7.0, egui::Stroke::new(1.5, egui::Color32::WHITE));
+        }
+    }
+}
+
+/// The picked voxel's landmark and attributes, and the brush's size, under the plot.
+fn selection_details(ui: &mut egui::Ui, p: &TfView, send: &mut TfSend, shown: &Shown) {
+    let sel = &*p.selection;
+    if let Some(b) = sel.brush_on(shown.level) {
+        ui.horizontal_wrapped(|ui| {
+            ui.label(format!(
+                "brush: {} landmarks highlighted",
+                b.landmarks.len()
+            ));
+            if ui.button("clear brush").clicked() {
+                send.brushes.write(Brush(None));
+            }
+        });
+    }
+    match (&sel.picked, &sel.message) {
+        (Some(k), _) => {
+            egui::CollapsingHeader::new(format!(
+                "picked voxel {:?} · landmark {} of level {}",
+                k.voxel,
+                k.landmark.map_or("none".into(), |l| l.to_string()),
+                k.level
+            ))
+            .default_open(true)
+            .show(ui, |ui| {
+                egui::Grid::new("picked values")
+                    .striped(true)
+                    .show(ui, |ui| {
+                        for (name, v) in &k.values {
+                            ui.label(name);
+                            ui.label(format!("{v:.4}"));
+                            ui.end_row();
+                        }
+                    });
+                ui.label("(normalised values)");
+            });
+        }
+        (None, Some(m)) => {
+            ui.label(format!("pick: {m}"));
+        }
+        _ => {
+            ui.label("click the volume to pick a voxel");
+        }
+    }
 }
 
 fn draw_points(
@@ -318,7 +411,9 @@ fn pointer_edits(
                 .zip(end)
                 .and_then(|(a, b)| dragged_shape(tool, a, b)),
         };
-        if let Some(shape) = shape {
+        if let Some(shape) = shape.clone().filter(|_| state.brushing) {
+            send.brushes.write(Brush(Some(shape)));
+        } else if let Some(shape) = shape {
             send.edits.write(EditTf::Add {
                 widget: Widget::new(shape, state.colour, state.opacity),
                 rehome: !shown.drilled,
@@ -401,7 +496,7 @@ fn widget_controls(
     shown: &Shown,
 ) {
     let level = shown.level;
-    ui.horizontal(|ui| {
+    ui.horizontal_wrapped(|ui| {
         ui.label("new widget");
         ui.color_edit_button_rgb(&mut state.colour);
         ui.add(egui::Slider::new(&mut state.opacity, 0.0..=1.0).text("opacity"));
@@ -409,7 +504,7 @@ fn widget_controls(
     if let Some((e, w)) = selection(state, shown).and_then(|e| shown.find(e).map(|w| (e, w))) {
         let mut c = w.widget.colour;
         let mut o = w.widget.opacity;
-        ui.horizontal(|ui| {
+        ui.horizontal_wrapped(|ui| {
             ui.label("selected");
             ui.color_edit_button_rgb(&mut c);
             ui.add(egui::Slider::new(&mut o, 0.0..=1.0).text("opacity"));
@@ -434,7 +529,7 @@ fn widget_controls(
             state.selected = None;
         }
     }
-    ui.horizontal(|ui| {
+    ui.horizontal_wrapped(|ui| {
         let (can_undo, can_redo) = p.history.can();
         let undo = ui
             .add_enabled(can_undo, egui::Button::new("undo"))
@@ -458,29 +553,42 @@ fn widget_controls(
     });
 }
 
-fn presets(ui: &mut egui::Ui, state: &mut OverlayState, send: &mut TfSend, shown: &Shown) {
-    ui.horizontal(|ui| {
+fn presets(
+    ui: &mut egui::Ui,
+    state: &mut OverlayState,
+    p: &TfView,
+    send: &mut TfSend,
+    shown: &Shown,
+) {
+    // Presets record the level and data they were painted on, and warn when loaded elsewhere.
+    let dataset = || crate::pipeline::session::dataset_checksum(&p.volume.0);
+    ui.horizontal_wrapped(|ui| {
         ui.label("preset");
         ui.text_edit_singleline(&mut state.preset_path);
     });
-    ui.horizontal(|ui| {
+    ui.horizontal_wrapped(|ui| {
         let path = PathBuf::from(&state.preset_path);
         if ui.button("save").clicked() {
             let tf = TransferFunction::new(shown.current());
-            state.message = match Preset::new(format!("level {}", shown.level), &tf).save(&path) {
+            let preset = Preset::new(format!("level {}", shown.level), &tf)
+                .painted_on(shown.level, dataset());
+            state.message = match preset.save(&path) {
                 Ok(()) => format!("saved {}", path.display()),
                 Err(e) => format!("cannot save: {e}"),
             };
         }
         if ui.button("load").clicked() {
-            state.message = match Preset::load(&path).and_then(|p| {
-                let tf = p.transfer_function();
-                tf.validate().map(|_| tf)
-            }) {
-                Ok(tf) => {
-                    send.edits.write(EditTf::Load(tf.widgets));
+            state.message = match Preset::load(&path) {
+                Ok(preset) => {
+                    send.edits.write(EditTf::Load(preset.widgets.clone()));
                     state.selected = None;
-                    format!("loaded {}", path.display())
+                    match preset.origin_warning(shown.level, &dataset()) {
+                        Some(w) => {
+                            warn!("{}: {w}", path.display());
+                            format!("loaded {}; {w}", path.display())
+                        }
+                        None => format!("loaded {}", path.display()),
+                    }
                 }
                 Err(e) => format!("cannot load: {e}"),
             };
@@ -493,7 +601,7 @@ fn presets(ui: &mut egui::Ui, state: &mut OverlayState, send: &mut TfSend, shown
 
 /// `export segmentation`: the shown level's widgets as a label volume and table.
 fn segmentation(ui: &mut egui::Ui, state: &mut OverlayState, p: &TfView, shown: &Shown) {
-    ui.horizontal(|ui| {
+    ui.horizontal_wrapped(|ui| {
         ui.label("segmentation");
         ui.text_edit_singleline(&mut state.segment_path);
     });
@@ -547,7 +655,7 @@ fn profile_of_selection(ui: &mut egui::Ui, state: &mut OverlayState, p: &TfView,
     ));
     let names = p.volume.0.channel_names();
     for (c, (m, sd)) in stats.iter().enumerate() {
-        ui.horizontal(|ui| {
+        ui.horizontal_wrapped(|ui| {
             let name = names.get(c).cloned().unwrap_or_else(|| format!("ch {c}"));
             ui.add_sized(
                 [70.0, 12.0],

@@ -1,11 +1,13 @@
 //! The view panel: renderer mode, level, the GPU's NN search settings, the ray step, early
 //! termination and clip box, and what the frame costs.
 
-use super::{panel_height, OverlayState};
+use super::compare_panel::{compare_section, ComparePanel};
+use super::OverlayState;
 use crate::app::agreement::SearchAgreement;
-use crate::app::intent::{OverlayVisible, SetLevel, SetMode};
+use crate::app::intent::{OverlayVisible, SaveSession, SetLevel, SetMode};
 use crate::app::level::{LevelState, Levels, RenderMode, RendererMode};
 use crate::app::material::{MarchSettings, NnSettings, ShownRenderer};
+use crate::app::session::SessionRestore;
 use crate::app::volume::LoadedVolume;
 use crate::render::cpu::ClipBox;
 use bevy::ecs::system::SystemParam;
@@ -25,6 +27,8 @@ pub struct ViewPanel<'w> {
     time: Res<'w, Time<Real>>,
     modes: MessageWriter<'w, SetMode>,
     level_requests: MessageWriter<'w, SetLevel>,
+    sessions: MessageWriter<'w, SaveSession>,
+    restore: Res<'w, SessionRestore>,
 }
 
 /// Draws the view panel.
@@ -33,6 +37,7 @@ pub fn view_panel(
     visible: Res<OverlayVisible>,
     mut state: ResMut<OverlayState>,
     mut p: ViewPanel,
+    mut compare: ComparePanel,
 ) -> Result {
     let dt = p.time.delta_secs_f64() * 1e3;
     state.frame_ms = if state.frame_ms == 0.0 {
@@ -41,35 +46,82 @@ pub fn view_panel(
         0.9 * state.frame_ms + 0.1 * dt
     };
     if !visible.0 {
+        state.view_left = 0.0;
         return Ok(());
     }
     let ctx = contexts.ctx_mut()?;
-    egui::Window::new("hsne-volume")
-        .default_pos([8.0, 8.0])
-        .default_width(360.0)
-        .max_height(panel_height(ctx))
-        .show(ctx, |ui| {
-            ui.heading("hsne-volume");
-            mode_and_level(ui, &mut p);
-            march_settings(ui, &mut p.march);
-            clip_box(ui, &mut p.march, p.volume.0.dims());
-            ui.label(format!(
-                "frame {:.1} ms  ·  showing {}",
-                state.frame_ms,
-                match p.shown.0 {
-                    Some(r) if r.mode != RenderMode::Channel =>
-                        format!("{:?}, level {}", r.mode, r.level),
-                    Some(r) => format!("{:?}", r.mode),
-                    None => "nothing yet".into(),
-                }
-            ));
-            ui.label("camera: drag orbit, right-drag pan, wheel zoom; R reset, 1–3 saved views");
+    let mut root = super::root_ui(ctx, "view panel");
+    let panel = egui::Panel::left("view panel")
+        .resizable(true)
+        .default_size(260.0)
+        .min_size(200.0)
+        .max_size(340.0)
+        .show(&mut root, |ui| {
+            egui::ScrollArea::vertical()
+                .auto_shrink([false, false])
+                .show(ui, |ui| {
+                    ui.heading("hsne-volume");
+                    mode_and_level(ui, &mut p);
+                    build_progress(ui, &p.levels);
+                    march_settings(ui, &mut p.march);
+                    clip_box(ui, &mut p.march, p.volume.0.dims());
+                    ui.label(format!(
+                        "frame {:.1} ms  ·  showing {}",
+                        state.frame_ms,
+                        match p.shown.0 {
+                            Some(r) if r.mode != RenderMode::Channel =>
+                                format!("{:?}, level {}", r.mode, r.level),
+                            Some(r) => format!("{:?}", r.mode),
+                            None => "nothing yet".into(),
+                        }
+                    ));
+                    ui.label(
+                    "camera: drag orbit, right-drag pan, wheel zoom; R reset, 1–3 saved views; \
+                     click the volume to pick a voxel",
+                );
+                    ui.separator();
+                    session_row(ui, &mut state, &mut p);
+                    compare_section(ui, &mut state, &mut compare);
+                });
         });
+    state.view_left = panel.response.rect.right();
     Ok(())
 }
 
+/// File → save session: everything set here, to reopen with `--session FILE`.
+fn session_row(ui: &mut egui::Ui, state: &mut OverlayState, p: &mut ViewPanel) {
+    ui.horizontal_wrapped(|ui| {
+        ui.label("session");
+        ui.text_edit_singleline(&mut state.session_path);
+        if ui.button("save session").clicked() {
+            p.sessions
+                .write(SaveSession(std::path::PathBuf::from(&state.session_path)));
+        }
+    });
+    if p.restore.busy() {
+        ui.horizontal_wrapped(|ui| {
+            ui.spinner();
+            ui.label("restoring the session…");
+        });
+    }
+    if let Some(m) = &p.restore.message {
+        ui.label(m);
+    }
+}
+
+/// What the background build is doing, with a bar when its stage counts its work.
+fn build_progress(ui: &mut egui::Ui, levels: &Levels) {
+    let Some(s) = levels.progress() else {
+        return;
+    };
+    ui.label(format!("{} ({:.0} s)", s.name, s.seconds));
+    if let Some(f) = s.fraction {
+        ui.add(egui::ProgressBar::new(f).show_percentage());
+    }
+}
+
 fn mode_and_level(ui: &mut egui::Ui, p: &mut ViewPanel) {
-    ui.horizontal(|ui| {
+    ui.horizontal_wrapped(|ui| {
         ui.label("mode");
         let mut mode = p.renderer.mode;
         ui.selectable_value(&mut mode, RenderMode::Channel, "channel");
@@ -84,7 +136,7 @@ fn mode_and_level(ui: &mut egui::Ui, p: &mut ViewPanel) {
     if p.levels.count() == 0 {
         return;
     }
-    ui.horizontal(|ui| {
+    ui.horizontal_wrapped(|ui| {
         ui.label("level");
         let mut l = p.renderer.level;
         egui::ComboBox::from_id_salt("level")
@@ -108,9 +160,7 @@ fn mode_and_level(ui: &mut egui::Ui, p: &mut ViewPanel) {
             }
             LevelState::Building(s) => {
                 ui.spinner();
-                ui.label(format!(
-                    "loading the level (hierarchy, embedding, maps)… {s:.0} s"
-                ));
+                ui.label(format!("building the level… {s:.0} s"));
             }
             LevelState::Failed(e) => {
                 ui.colored_label(egui::Color32::LIGHT_RED, e);
@@ -118,7 +168,7 @@ fn mode_and_level(ui: &mut egui::Ui, p: &mut ViewPanel) {
             LevelState::Absent => {}
         }
     });
-    ui.horizontal(|ui| {
+    ui.horizontal_wrapped(|ui| {
         ui.label("NN search (GPU: cell)");
         let mut cell = p.nn.0;
         let mut beam = cell.beam as u32;
@@ -173,11 +223,11 @@ fn clip_box(ui: &mut egui::Ui, march: &mut ResMut<MarchSettings>, dims: [usize; 
     let mut clip = march.clip.unwrap_or(ClipBox::whole(dims));
     if on {
         for (a, name) in ["x", "y", "z"].into_iter().enumerate() {
-            ui.horizontal(|ui| {
-                ui.label(name);
-                ui.add(egui::Slider::new(&mut clip.lo[a], 0..=dims[a] - 1).text("from"));
-                ui.add(egui::Slider::new(&mut clip.hi[a], 1..=dims[a]).text("to"));
-            });
+            // One slider per line: two side by side do not fit the panel.
+            ui.add(
+                egui::Slider::new(&mut clip.lo[a], 0..=dims[a] - 1).text(format!("{name} from")),
+            );
+            ui.add(egui::Slider::new(&mut clip.hi[a], 1..=dims[a]).text(format!("{name} to")));
             // The box keeps at least one voxel per axis: the bound not being dragged yields.
             if clip.lo[a] >= clip.hi[a] {
                 if march.clip.is_some_and(|c| c.lo[a] != clip.lo[a]) {
