@@ -326,7 +326,7 @@ fn show_the_first_level(
     }
 }
 
-/// While a level builds behind the channel preview, the window redraws twice a second (and
+/// While a level builds behind the channel preview, the window redraws once a second (and
 /// on input) instead of continuously: the preview does not change, and on a software renderer
 /// every frame takes a core from the build.
 fn yield_to_builds(
@@ -339,7 +339,7 @@ fn yield_to_builds(
         return;
     };
     let want = if levels.busy() && renderer.mode == RenderMode::Channel {
-        let slow = UpdateMode::reactive(std::time::Duration::from_millis(500));
+        let slow = UpdateMode::reactive(std::time::Duration::from_secs(1));
         WinitSettings {
             focused_mode: slow,
             unfocused_mode: slow,

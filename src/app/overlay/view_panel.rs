@@ -159,8 +159,9 @@ fn mode_and_level(ui: &mut egui::Ui, p: &mut ViewPanel) {
                 ui.label(format!("{n} landmarks"));
             }
             LevelState::Building(s) => {
-                ui.spinner();
-                ui.label(format!("building the level… {s:.0} s"));
+                // No spinner: it would redraw the window every frame, taking a core from the
+                // build on a software renderer (the text is refreshed once a second).
+                ui.label(format!("⏳ building the level… {s:.0} s"));
             }
             LevelState::Failed(e) => {
                 ui.colored_label(egui::Color32::LIGHT_RED, e);
