@@ -240,17 +240,24 @@ fn a_writer_killed_mid_write_leaves_no_file_that_a_later_run_trusts() {
     let reference = summary(&spawn(&args).wait_with_output().unwrap());
     let file = PathBuf::from(reference["cache_file"].as_str().unwrap());
     let whole = std::fs::read(&file).unwrap();
-    let rounds = 3;
+    let rounds = 4;
     let mut mid_write = 0;
+    let mut checkpoints = 0;
     for round in 0..rounds {
         std::fs::remove_dir_all(dir.path()).unwrap();
         std::fs::create_dir_all(dir.path()).unwrap();
         // Kill (SIGKILL: no destructor, no cleanup) as soon as the temporary file appears,
-        // that is, while the hierarchy is being written.
+        // that is, while a stage's checkpoint (even rounds) or the hierarchy (odd rounds) is
+        // being written.
+        let target = if round % 2 == 0 {
+            ".partial-checkpoint-"
+        } else {
+            ".partial-hierarchy-"
+        };
         let mut child = spawn(&args);
         let clock = Instant::now();
         while clock.elapsed().as_secs() < 60 {
-            if names(dir.path()).iter().any(|n| n.starts_with(".partial-")) {
+            if names(dir.path()).iter().any(|n| n.starts_with(target)) {
                 let _ = child.kill();
                 break;
             }
@@ -266,6 +273,11 @@ fn a_writer_killed_mid_write_leaves_no_file_that_a_later_run_trusts() {
                 // The rename came first: the file under the final name is whole.
                 assert_eq!(std::fs::read(dir.path().join(&name)).unwrap(), whole);
                 cache::load(&dir.path().join(&name), key).expect("a whole file loads");
+            } else if name.starts_with("checkpoint-") && name.ends_with(".hsck") {
+                // A stage finished before the kill (the kill may also have come while a
+                // stage's checkpoint was written): the later run below resumes from it and
+                // must still give the reference hierarchy.
+                checkpoints += 1;
             } else {
                 panic!("unexpected file {name}");
             }
@@ -281,7 +293,8 @@ fn a_writer_killed_mid_write_leaves_no_file_that_a_later_run_trusts() {
         assert_eq!(std::fs::read(&file).unwrap(), whole);
     }
     eprintln!(
-        "{mid_write} of {rounds} kills left a temporary file ({} bytes when whole)",
+        "{mid_write} of {rounds} kills left a temporary file ({} bytes when whole); \
+         {checkpoints} stage checkpoints were left for the next run",
         whole.len()
     );
 }
