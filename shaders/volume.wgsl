@@ -31,7 +31,8 @@ struct VolumeParams {
     dims: vec4<u32>,
     // xyz: voxel size in world units; w: step Δs in voxels
     spacing: vec4<f32>,
-    // x: early termination (≥ 1 never stops a ray), y: display gain of the channel preview
+    // x: early termination (≥ 1 never stops a ray), y: display gain of the channel preview,
+    // z: step factor of progressive refinement (≤ 1: the full step, src/app/refine.rs)
     march: vec4<f32>,
     // rgb: background in display values (what the CPU renderer composites over)
     background: vec4<f32>,
@@ -330,6 +331,17 @@ fn raster_colour(e: vec2<f32>) -> vec4<f32> {
 }
 #endif
 
+// A premultiplied colour whose opacity was corrected for the step, corrected again for
+// `factor` times that step: α' = 1 − (1 − α)^factor, the colour scaled with it. Factor 1
+// returns the colour as it is, so full-step frames equal the CPU renderer's.
+fn coarsened(c: vec4<f32>, factor: f32) -> vec4<f32> {
+    if factor == 1.0 || c.a <= 0.0 {
+        return c;
+    }
+    let a = 1.0 - pow(max(1.0 - c.a, 0.0), factor);
+    return c * (a / c.a);
+}
+
 #ifndef MODE_FULL
 #ifndef MODE_POSITION
 // A perceptually ordered ramp from dark violet through orange to pale yellow.
@@ -377,7 +389,10 @@ fn fragment(in: VertexOutput) -> @location(0) vec4<f32> {
     }
     var acc = vec4<f32>(0.0);
     if t0 < t1 {
-        let ds = params.spacing.w;
+        // A coarse frame (camera moving) takes `coarse` times the step; its colours' opacity
+        // is corrected for it below.
+        let coarse = max(params.march.z, 1.0);
+        let ds = params.spacing.w * coarse;
         // At most 2^24 samples, as on the CPU (render::cpu::MAX_SAMPLES_PER_RAY): below that
         // f32(k) is exact, so t advances without drift; the CPU refuses steps that need more.
         var n = u32(min(max(ceil((t1 - t0) / ds - 0.5), 0.0), 16777216.0));
@@ -460,14 +475,14 @@ fn fragment(in: VertexOutput) -> @location(0) vec4<f32> {
             cur = cell;
             let id = cell_search(previous);
             previous = id;
-            let c = colour_table[id];
+            let tf_colour = colour_table[id];
 #else
 #ifdef MODE_POSITION
             var e = vec2<f32>(0.0);
             for (var j = 0u; j < 8u; j++) {
                 e += cell.weights[j] * voxel_data[cell.corners[j]];
             }
-            let c = raster_colour(e);
+            let tf_colour = raster_colour(e);
 #else
             var v = 0.0;
             for (var j = 0u; j < 8u; j++) {
@@ -476,6 +491,12 @@ fn fragment(in: VertexOutput) -> @location(0) vec4<f32> {
             peak = max(peak, v);
             let c = vec4<f32>(0.0);
 #endif
+#endif
+#ifdef MODE_FULL
+            let c = coarsened(tf_colour, coarse);
+#endif
+#ifdef MODE_POSITION
+            let c = coarsened(tf_colour, coarse);
 #endif
             let rest = 1.0 - acc.a;
             acc += rest * c;

@@ -230,6 +230,17 @@ fn gpu_vs_cpu(mode: &str, orbit: &str) -> Option<f64> {
 
 /// [`gpu_vs_cpu`] on the data that `data` (DATA arguments and data options) names.
 fn gpu_vs_cpu_on(data: &[&str], mode: &str, orbit: &str) -> Option<f64> {
+    gpu_vs_cpu_drafted(data, mode, orbit, None)
+}
+
+/// [`gpu_vs_cpu_on`]; with `draft` = (step, factor) the viewer marches at `step` in draft
+/// (coarse frames at `factor` times it) and the CPU at `step · factor`.
+fn gpu_vs_cpu_drafted(
+    data: &[&str],
+    mode: &str,
+    orbit: &str,
+    draft: Option<(f32, f32)>,
+) -> Option<f64> {
     let dir = common::tempdir();
     let cache = dir.path().join("cache");
     let (cpu, gpu) = (dir.path().join("cpu.png"), dir.path().join("gpu.png"));
@@ -247,12 +258,22 @@ fn gpu_vs_cpu_on(data: &[&str], mode: &str, orbit: &str) -> Option<f64> {
         "--size",
         "160x120",
     ];
+    let (cpu_step, view_step, factor) = match draft {
+        Some((step, factor)) => (step * factor, step, factor),
+        None => (0.5, 0.5, 4.0),
+    };
+    let (cpu_step, view_step, factor) = (
+        cpu_step.to_string(),
+        view_step.to_string(),
+        factor.to_string(),
+    );
     // The CPU frame first: it builds the cached hierarchy and embedding the viewer then loads.
     let out = common::run(
         &[
             &["render"][..],
             data,
             &common_args,
+            &["--step", &cpu_step],
             &["--orbit", orbit, "--out", cpu.to_str().unwrap()],
         ]
         .concat(),
@@ -262,11 +283,18 @@ fn gpu_vs_cpu_on(data: &[&str], mode: &str, orbit: &str) -> Option<f64> {
         "render failed: {}",
         String::from_utf8_lossy(&out.stderr)
     );
+    let script = format!("draft on; wait 3; screenshot {}; exit", gpu.display());
+    let shot: Vec<&str> = if draft.is_some() {
+        vec!["--script", &script]
+    } else {
+        vec!["--frames", "6", "--screenshot", gpu.to_str().unwrap()]
+    };
     let out = run_viewer(
         &[
             &["view"][..],
             data,
             &common_args,
+            &["--step", &view_step, "--coarse-step", &factor],
             &[
                 "--camera-orbit",
                 orbit,
@@ -274,27 +302,46 @@ fn gpu_vs_cpu_on(data: &[&str], mode: &str, orbit: &str) -> Option<f64> {
                 "false",
                 "--background",
                 "0,0,0",
-                "--frames",
-                "6",
-                "--screenshot",
-                gpu.to_str().unwrap(),
             ],
+            &shot,
         ]
         .concat(),
     )?;
     let stderr = String::from_utf8_lossy(&out.stderr);
-    let frame_time = stderr
-        .lines()
-        .find(|l| l.starts_with("frame time"))
-        .unwrap_or_else(|| panic!("the viewer logged no frame time: {stderr}"))
-        .to_string();
+    let frame_time = match stderr.lines().find(|l| l.starts_with("frame time")) {
+        Some(l) => l.to_string(),
+        None if draft.is_some() => "(scripted: no frame time)".into(),
+        None => panic!("the viewer logged no frame time: {stderr}"),
+    };
     let p = psnr(&screenshot_pixels(&cpu), &screenshot_pixels(&gpu));
     eprintln!(
-        "comparison: {mode} mode, orbit {orbit}, {}, GPU vs CPU at 160×120: PSNR {p:.1} dB; \
-         GPU {frame_time}",
-        data.join(" ")
+        "comparison: {mode} mode, orbit {orbit}, {}, GPU step {view_step}{} vs CPU step \
+         {cpu_step} at 160×120: PSNR {p:.1} dB; GPU {frame_time}",
+        data.join(" "),
+        if draft.is_some() {
+            format!(" in draft (×{factor})")
+        } else {
+            String::new()
+        }
     );
     Some(p)
+}
+
+/// A draft frame (step 0.5 marched at 4× with the opacity corrected in the shader) is the full
+/// frame of step 2 on the CPU, in both modes: the coarse frames drawn while the camera moves
+/// are the same rule at a longer step, not another picture.
+#[test]
+fn a_draft_frame_is_the_cpu_frame_at_the_longer_step() {
+    for mode in ["position", "full"] {
+        let orbit = CAMERAS[0];
+        let data = ["phantom", "--dims", "24,24,24"];
+        if let Some(p) = gpu_vs_cpu_drafted(&data, mode, orbit, Some((0.5, 4.0))) {
+            assert!(
+                p >= GPU_VS_CPU_DB,
+                "{mode} mode draft, orbit {orbit}: PSNR {p:.1} dB < {GPU_VS_CPU_DB} dB"
+            );
+        }
+    }
 }
 
 #[test]

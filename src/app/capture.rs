@@ -47,13 +47,15 @@ fn request_screenshot(
     renderer: Res<RendererMode>,
     levels: Res<Levels>,
     shown: Res<ShownRenderer>,
+    refinement: Res<super::refine::Refinement>,
     mut frame: Local<u32>,
     mut timed: Local<(u32, f64)>,
 ) {
     // Frames count from when the requested renderer and level are shown (levels are built in
-    // the background).
-    let ready =
-        !levels.busy() && (renderer.mode == RenderMode::Channel || shown.0 == Some(*renderer));
+    // the background) at the full step.
+    let ready = refinement.settled()
+        && !levels.busy()
+        && (renderer.mode == RenderMode::Channel || shown.0 == Some(*renderer));
     if !ready {
         return;
     }

@@ -137,6 +137,7 @@ fn record(
     march: Res<MarchSettings>,
     cameras: Query<(&GlobalTransform, &Projection), With<Camera3d>>,
     windows: Query<&Window>,
+    refinement: Res<super::refine::Refinement>,
 ) {
     if request.finishing.is_some() || request.next >= request.configs.len() {
         return;
@@ -210,7 +211,8 @@ fn record(
         }
         return;
     }
-    let ready = shown.0 == Some(target) && !levels.busy() && colours.level == level;
+    let ready =
+        refinement.settled() && shown.0 == Some(target) && !levels.busy() && colours.level == level;
     if !ready {
         return;
     }

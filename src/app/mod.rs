@@ -16,6 +16,8 @@
 //! - [`drill::DrillPlugin`] opens drill-down views of the level below a selection;
 //! - [`selection::SelectionPlugin`] links the views: a pick in 3D rings its landmark in the
 //!   embedding, a brush in the embedding highlights its voxels in 3D;
+//! - [`refine::RefinePlugin`] marches at a coarser step while the camera moves or a level
+//!   builds behind the preview, and at the full step once it is still;
 //! - [`session::SessionPlugin`] saves sessions and restores one at start (`--session`);
 //! - [`script::ScriptPlugin`] runs `--script` steps by sending the same intents (tests use it);
 //! - [`capture::CapturePlugin`] takes a screenshot at a given frame, logs the frame time and
@@ -30,6 +32,7 @@ pub mod intent;
 pub mod level;
 pub mod material;
 pub mod overlay;
+pub mod refine;
 pub mod script;
 pub mod selection;
 pub mod session;
@@ -71,6 +74,9 @@ pub struct ViewerOptions {
     pub auto_start: bool,
     /// A saved session to restore (`--session`).
     pub session: Option<crate::pipeline::session::Session>,
+    /// Step factor of the coarse frames drawn while the camera moves or a level builds behind
+    /// the preview (1: always the full step).
+    pub coarse_factor: f32,
 }
 
 /// Opens the viewer window on `volume` and runs until it is closed (or the screenshot is
@@ -119,6 +125,9 @@ pub fn run(volume: Arc<Volume>, options: ViewerOptions) -> anyhow::Result<()> {
         selection::SelectionPlugin,
         session::SessionPlugin {
             restore: options.session,
+        },
+        refine::RefinePlugin {
+            coarse_factor: options.coarse_factor,
         },
     ));
     app.insert_resource(intent::OverlayVisible(options.overlay));

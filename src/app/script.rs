@@ -21,6 +21,8 @@
 //!   mode's rule, with `OUT.csv` beside it (the overlay's `export segmentation`);
 //! - `compare LEVELS MODES OUT.png` — record a comparison grid (e.g. `compare 1,2
 //!   full,position grid.png`);
+//! - `draft on|off` — draw coarse frames all the time (the view panel's `draft`, at
+//!   `--coarse-step` times the step), or only while the camera moves;
 //! - `screenshot OUT.png` — save the window;
 //! - `wait N` — let N frames pass;
 //! - `exit` — quit.
@@ -67,6 +69,8 @@ pub enum Step {
     Back,
     /// Export the segmentation of the shown level's widgets.
     Segment(PathBuf),
+    /// Draft frames on or off.
+    Draft(bool),
     /// Set the clip box (`None`: the whole volume); open ends are the grid's edges.
     Clip(Option<crate::volume::region::CropSpec>),
     /// Record a comparison grid.
@@ -166,6 +170,11 @@ pub fn parse(script: &str) -> Result<Vec<Step>, String> {
                     ),
                 }),
                 "back" => Step::Back,
+                "draft" => Step::Draft(match arg(1)? {
+                    "on" => true,
+                    "off" => false,
+                    w => return Err(format!("`{s}`: `{w}` is not on or off")),
+                }),
                 other => return Err(format!("unknown script step `{other}`")),
             })
         })
@@ -247,13 +256,16 @@ struct Session<'w, 's> {
     colours: Res<'w, TfColours>,
     drill: Res<'w, DrillState>,
     restore: Res<'w, super::session::SessionRestore>,
+    refinement: ResMut<'w, super::refine::Refinement>,
     widgets: Query<'w, 's, (Entity, &'static TfWidget)>,
 }
 
 impl Session<'_, '_> {
-    /// Nothing is being built, drilled or recorded, and the asked-for picture is shown.
+    /// Nothing is being built, drilled or recorded, and the asked-for picture is shown at the
+    /// full step.
     fn settled(&self) -> bool {
-        !self.levels.busy()
+        self.refinement.settled()
+            && !self.levels.busy()
             && !self.drill.busy()
             && !self.restore.busy()
             && !self.compare.running()
@@ -274,7 +286,7 @@ impl Session<'_, '_> {
 fn run_script(
     mut commands: Commands,
     mut script: ResMut<Script>,
-    session: Session,
+    mut session: Session,
     mut send: Intents,
     (mut march, volume): (ResMut<MarchSettings>, Res<LoadedVolume>),
     mut cameras: Query<&mut bevy_panorbit_camera::PanOrbitCamera>,
@@ -400,6 +412,7 @@ fn run_script(
                 .spawn(Screenshot::primary_window())
                 .observe(save_to_disk(path));
         }
+        Step::Draft(on) => session.refinement.draft = on,
         Step::Wait(_) => {}
         Step::Exit => {
             send.exit.write(AppExit::Success);
@@ -593,6 +606,11 @@ mod tests {
             ]
         );
         assert!(parse("brush star").unwrap_err().contains("star"));
+        assert_eq!(
+            parse("draft on; draft off").unwrap(),
+            vec![Step::Draft(true), Step::Draft(false)]
+        );
+        assert!(parse("draft maybe").unwrap_err().contains("maybe"));
         assert_eq!(
             parse("widget rectangle 0.5,0.5 0,1,0 0.6").unwrap(),
             vec![Step::Widget(

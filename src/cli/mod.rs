@@ -178,6 +178,12 @@ pub struct ViewArgs {
     early_termination: f32,
     #[command(flatten)]
     clip: ClipArg,
+    /// Progressive refinement: while the camera moves (and while a level builds behind the
+    /// channel preview) the GPU marches at this many times the step, with opacity corrected
+    /// for it, and draws the full-step frame once the camera is still for a quarter second;
+    /// 1 always draws the full step. Screenshots always wait for the full frame.
+    #[arg(long, value_name = "FACTOR", default_value_t = 4.0)]
+    coarse_step: f32,
     /// Restore a session saved by the viewer (`save session` in the view panel, or the script
     /// step `save-session FILE`): level, mode, camera, widgets and their home level, the
     /// drill-down stack, the clip box, step and search settings. It overrides --mode, --level,
@@ -442,6 +448,11 @@ fn check_view_options(args: &ViewArgs) -> Result<()> {
         args.background
     );
     anyhow::ensure!(
+        args.coarse_step.is_finite() && (1.0..=64.0).contains(&args.coarse_step),
+        "--coarse-step must lie in [1, 64] (1: always the full step), got {}",
+        args.coarse_step
+    );
+    anyhow::ensure!(
         args.frames >= 1,
         "--frames must be at least 1 (the frame of --screenshot)"
     );
@@ -536,6 +547,7 @@ fn view(args: ViewArgs) -> Result<()> {
             overlay: args.overlay,
             auto_start: args.mode == ViewModeArg::Auto && session.is_none(),
             session,
+            coarse_factor: args.coarse_step,
         },
     )
 }

@@ -7,6 +7,7 @@ use crate::app::agreement::SearchAgreement;
 use crate::app::intent::{OverlayVisible, SaveSession, SetLevel, SetMode};
 use crate::app::level::{LevelState, Levels, RenderMode, RendererMode};
 use crate::app::material::{MarchSettings, NnSettings, ShownRenderer};
+use crate::app::refine::Refinement;
 use crate::app::session::SessionRestore;
 use crate::app::volume::LoadedVolume;
 use crate::render::cpu::ClipBox;
@@ -29,6 +30,7 @@ pub struct ViewPanel<'w> {
     level_requests: MessageWriter<'w, SetLevel>,
     sessions: MessageWriter<'w, SaveSession>,
     restore: Res<'w, SessionRestore>,
+    refinement: ResMut<'w, Refinement>,
 }
 
 /// Draws the view panel.
@@ -64,6 +66,7 @@ pub fn view_panel(
                     mode_and_level(ui, &mut p);
                     build_progress(ui, &p.levels);
                     march_settings(ui, &mut p.march);
+                    draft(ui, &mut p.refinement);
                     clip_box(ui, &mut p.march, p.volume.0.dims());
                     ui.label(format!(
                         "frame {:.1} ms  ·  showing {}",
@@ -214,6 +217,22 @@ fn march_settings(ui: &mut egui::Ui, march: &mut ResMut<MarchSettings>) {
     if step != march.step || tau != march.early_termination {
         march.step = step;
         march.early_termination = tau;
+    }
+}
+
+/// Draft frames: coarse all the time, not only while the camera moves.
+fn draft(ui: &mut egui::Ui, refinement: &mut ResMut<Refinement>) {
+    if refinement.coarse_factor <= 1.0 {
+        return;
+    }
+    let mut on = refinement.draft;
+    ui.checkbox(
+        &mut on,
+        format!("draft (×{} step)", refinement.coarse_factor),
+    )
+    .on_hover_text("coarse frames all the time; otherwise only while the camera moves");
+    if on != refinement.draft {
+        refinement.draft = on;
     }
 }
 
