@@ -119,6 +119,7 @@ fn frames(c: &mut Criterion) {
         positions: &positions,
         raster: &raster,
         filter: RasterFilter::Nearest,
+        skip: None,
     };
     let s128 = settings(128, false);
     report("cell 128²", &full(&volume, &cell, &s128));

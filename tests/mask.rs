@@ -190,6 +190,7 @@ fn full_and_position_modes_draw_nothing_outside_the_mask() {
                 positions: &positions,
                 raster: &raster,
                 filter: RasterFilter::Nearest,
+                skip: None,
             },
             &settings(),
         )

@@ -170,6 +170,7 @@ fn sharp_boundary_matches_hand_computed_colours_in_every_mode() {
         positions: &positions,
         raster: &raster,
         filter: RasterFilter::Nearest,
+        skip: None,
     };
     let f = render(&volume, &camera, &mode, &s).unwrap();
     for px in f.image.pixels() {
@@ -615,6 +616,7 @@ fn position_mode_differs_from_full_mode_where_classes_meet() {
                 positions: &positions,
                 raster: &raster,
                 filter,
+                skip: None,
             },
             &s,
         )
@@ -744,7 +746,8 @@ fn bad_input_is_refused_without_panicking() {
         &Mode::Position {
             positions: &[[0.0, 0.0]; 3],
             raster: &raster,
-            filter: RasterFilter::Nearest
+            filter: RasterFilter::Nearest,
+            skip: None,
         },
         &s
     )

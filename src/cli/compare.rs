@@ -279,6 +279,7 @@ fn render_cell(
                     positions: &positions,
                     raster: &colouring.raster,
                     filter: RasterFilter::Nearest,
+                    skip: None,
                 },
                 scene.settings,
             )?;

@@ -177,6 +177,11 @@ pub struct RenderArgs {
     /// (`pick` in the JSON summary).
     #[arg(long, value_name = "PX,PY", value_parser = parse_pixel)]
     pick: Option<[u32; 2]>,
+    /// Empty-space skipping in position mode: rays pass the cells whose samples no painted
+    /// texel can colour (and jump over bricks of 8³ such cells) without interpolating. It
+    /// changes no pixel; `empty_space` in the JSON summary says what it skipped and cost.
+    #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
+    skip_empty: bool,
 }
 
 fn parse_pixel(s: &str) -> Result<[u32; 2], String> {
@@ -414,17 +419,19 @@ pub fn run(args: &RenderArgs) -> Result<()> {
             &settings,
         )?)
     };
+    let mut empty_space = serde_json::Value::Null;
     let frame = match args.mode {
-        ModeArg::Position => render(
-            &volume,
-            &camera,
-            &Mode::Position {
-                positions: voxel_positions.as_deref().expect("built for position mode"),
-                raster: &colouring.raster,
-                filter: RasterFilter::Nearest,
-            },
-            &settings,
-        )?,
+        ModeArg::Position => {
+            let positions = voxel_positions.as_deref().expect("built for position mode");
+            let (frame, skipped) = render_position(
+                args,
+                (&volume, &camera, &settings),
+                positions,
+                &colouring.raster,
+            )?;
+            empty_space = skipped;
+            frame
+        }
         ModeArg::Full => full(
             &*prepared
                 .as_ref()
@@ -465,8 +472,75 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         maps.as_ref(),
         &reference,
         truth,
-        picked,
+        [picked, empty_space],
     )
+}
+
+/// A position-mode frame, with empty-space skipping unless `--skip-empty false`, and the
+/// skipping's summary (`null` without it).
+fn render_position(
+    args: &RenderArgs,
+    (volume, camera, settings): (&crate::volume::Volume, &Camera, &RenderSettings),
+    positions: &[[f32; 2]],
+    raster: &crate::tf::TfRaster,
+) -> Result<(Frame, serde_json::Value)> {
+    let skipping = args
+        .skip_empty
+        .then(|| EmptySpace::new(volume, positions, raster))
+        .transpose()?;
+    let frame = render(
+        volume,
+        camera,
+        &Mode::Position {
+            positions,
+            raster,
+            filter: RasterFilter::Nearest,
+            skip: skipping.as_ref().map(|s| &s.occupancy),
+        },
+        settings,
+    )?;
+    let summary = skipping
+        .as_ref()
+        .map_or(serde_json::Value::Null, |s| s.summary(&frame));
+    Ok((frame, summary))
+}
+
+/// Position mode's empty-space skipping for one frame, with what building it cost.
+struct EmptySpace {
+    occupancy: crate::render::skip::Occupancy,
+    footprint_seconds: f64,
+    occupancy_seconds: f64,
+}
+
+impl EmptySpace {
+    fn new(
+        volume: &crate::volume::Volume,
+        positions: &[[f32; 2]],
+        raster: &crate::tf::TfRaster,
+    ) -> Result<Self> {
+        use crate::render::skip::{Occupancy, PositionFootprints};
+        let clock = std::time::Instant::now();
+        let footprints =
+            PositionFootprints::new(crate::mapping::SampleGrid::of(volume), positions, raster)?;
+        let footprint_seconds = clock.elapsed().as_secs_f64();
+        let clock = std::time::Instant::now();
+        let occupancy = Occupancy::new(&footprints, raster, RasterFilter::Nearest)?;
+        Ok(Self {
+            occupancy,
+            footprint_seconds,
+            occupancy_seconds: clock.elapsed().as_secs_f64(),
+        })
+    }
+
+    fn summary(&self, frame: &Frame) -> serde_json::Value {
+        serde_json::json!({
+            "footprints_seconds": self.footprint_seconds,
+            "occupancy_seconds": self.occupancy_seconds,
+            "occupied_cell_share": self.occupancy.occupied_share(),
+            "occupied_brick_share": self.occupancy.occupied_brick_share(),
+            "samples_passed_over": frame.stats.skipped,
+        })
+    }
 }
 
 /// PSNR of `frame` against the ground truth (each sample its nearest voxel's label colour),
@@ -510,6 +584,7 @@ fn pick_summary(
             positions,
             raster: &colouring.raster,
             filter: RasterFilter::Nearest,
+            skip: None,
         },
         (None, None) => bail!("--pick: nothing to pick with"),
     };
@@ -547,7 +622,7 @@ fn report(
     maps: Option<&LevelMaps>,
     reference: &serde_json::Value,
     truth: Option<f64>,
-    picked: serde_json::Value,
+    [picked, empty_space]: [serde_json::Value; 2],
 ) -> Result<()> {
     let st = &frame.stats;
     let cpu = |ns: u64| ns as f64 * 1e-9;
@@ -593,6 +668,7 @@ fn report(
         "exact_frame_seconds": reference.get("exact_frame_seconds"),
         "psnr_vs_ground_truth_db": truth,
         "pick": picked,
+        "empty_space": empty_space,
         "out": args.out,
     });
     if args.json {

@@ -420,6 +420,12 @@ impl<'a> SampleGrid<'a> {
         self.rows.is_some()
     }
 
+    /// The row table of a masked volume: per grid voxel its attribute row, or
+    /// [`Foreground::OUTSIDE`].
+    pub fn rows(&self) -> Option<&'a [u32]> {
+        self.rows
+    }
+
     /// The context of a sample at voxel-coordinate point `p`, `None` in empty space.
     #[inline(always)]
     pub fn context(&self, p: [f32; 3]) -> Option<CellContext> {

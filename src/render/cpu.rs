@@ -31,6 +31,7 @@ pub use super::settings::{
     check_step, corrected, sample_t, ClipBox, RenderSettings, DEFAULT_EARLY_TERMINATION,
     DEFAULT_STEP, MAX_IMAGE_SIDE, MAX_SAMPLES_PER_RAY, MIN_STEP,
 };
+use super::skip::{Occupancy, BRICK};
 use super::RenderError;
 use crate::mapping::{interpolate, padded_len, CellContext, NearestLandmark, SampleGrid};
 use crate::tf::{RasterFilter, Rgba, TfRaster};
@@ -63,6 +64,9 @@ pub enum Mode<'a> {
         raster: &'a TfRaster,
         /// Raster filter.
         filter: RasterFilter,
+        /// The cells that can show a sample under `raster` ([`super::skip`]): rays pass the
+        /// others without interpolating; `None` samples every cell. It changes no pixel.
+        skip: Option<&'a Occupancy>,
     },
     /// Ground truth: each sample takes `colours[labels[v]]` of its nearest voxel `v` (no
     /// interpolation), e.g. the phantom's labels under [`crate::tf::labels::LabelTf`].
@@ -83,11 +87,17 @@ pub struct RenderStats {
     pub rays_hit: u64,
     /// Samples composited.
     pub samples: u64,
-    /// Samples whose attributes were interpolated (full mode; the cell backend's
-    /// uniform-cell shortcut skips the rest).
+    /// Samples whose attributes (full mode; the cell backend's uniform-cell shortcut skips
+    /// the rest) or positions (position mode; empty-space skipping passes over the samples of
+    /// unoccupied cells) were interpolated.
     pub interpolated: u64,
     /// Rays stopped by early termination.
     pub terminated_early: u64,
+    /// Samples passed over by empty-space skipping in bricks of no occupied cell (not
+    /// composited; samples in unoccupied cells of occupied bricks are composited as
+    /// transparent without interpolation).
+    #[serde(default)]
+    pub skipped: u64,
     /// Pixel → ray, ray–box intersection (nanoseconds summed over threads).
     pub ray_setup_ns: u64,
     /// Sample positions, corner voxels and weights, trilinear reconstruction.
@@ -110,6 +120,7 @@ impl RenderStats {
         self.samples += o.samples;
         self.interpolated += o.interpolated;
         self.terminated_early += o.terminated_early;
+        self.skipped += o.skipped;
         self.ray_setup_ns += o.ray_setup_ns;
         self.interpolation_ns += o.interpolation_ns;
         self.classify_ns += o.classify_ns;
@@ -250,11 +261,22 @@ enum Prepared<'a> {
         raster: &'a TfRaster,
         texels: Vec<[f32; 4]>,
         filter: RasterFilter,
+        skip: Option<&'a Occupancy>,
     },
     NearestVoxel {
         labels: &'a [u32],
         table: Vec<[f32; 4]>,
     },
+}
+
+impl Prepared<'_> {
+    /// The occupancy that rays may skip by.
+    fn skip(&self) -> Option<&Occupancy> {
+        match self {
+            Prepared::Position { skip, .. } => *skip,
+            _ => None,
+        }
+    }
 }
 
 fn mismatch(what: &'static str, expected: usize, found: usize) -> RenderError {
@@ -310,7 +332,17 @@ impl<'a> Prepared<'a> {
                 positions,
                 raster,
                 filter,
+                skip,
             } => {
+                if let Some(o) = skip {
+                    if o.dims() != volume.dims() {
+                        return Err(mismatch(
+                            "skipping occupancy cells vs grid voxels",
+                            volume.grid_voxel_count(),
+                            o.dims().iter().product(),
+                        ));
+                    }
+                }
                 if positions.len() != n {
                     return Err(mismatch("voxel positions vs voxels", n, positions.len()));
                 }
@@ -326,6 +358,7 @@ impl<'a> Prepared<'a> {
                     raster,
                     texels: fix(&raster.texels),
                     filter,
+                    skip,
                 }
             }
             Mode::NearestVoxel { labels, colours } => {
@@ -475,7 +508,16 @@ impl Marcher<'_> {
         } else {
             MAX_CHUNK
         };
+        let skip = self.prepared.skip();
         while k < n {
+            if let Some(occupancy) = skip {
+                let next = self.next_occupied(occupancy, o, d, t0, k, n);
+                stats.skipped += next - k;
+                k = next;
+                if k >= n {
+                    break;
+                }
+            }
             let m = chunk.min((n - k) as usize);
             for (i, p) in s.points[..m].iter_mut().enumerate() {
                 let t = sample_t(t0, k + i as u64, self.step);
@@ -549,6 +591,7 @@ impl Marcher<'_> {
                 raster,
                 texels,
                 filter,
+                skip,
             } => {
                 let mut uv = [[0.0f32; 2]; MAX_CHUNK];
                 let mut empty = [false; MAX_CHUNK];
@@ -557,6 +600,11 @@ impl Marcher<'_> {
                         *out = true;
                         continue;
                     };
+                    if skip.is_some_and(|o| !o.cell(ctx.cell)) {
+                        *out = true;
+                        continue;
+                    }
+                    stats.interpolated += 1;
                     let mut e = [0.0f32; 2];
                     for (&c, &w) in ctx.corners.iter().zip(&ctx.weights) {
                         let pos = positions[c as usize];
@@ -606,6 +654,60 @@ impl Marcher<'_> {
 }
 
 impl Marcher<'_> {
+    /// The first sample from `k` on (before `n`) whose brick holds an occupied cell: each
+    /// empty brick is left at once, at the first sample past its exit face less a margin that
+    /// absorbs the rounding of sample positions, then the landing sample's brick is looked up
+    /// as the classification will see it. Every sample passed over lies in an empty brick.
+    fn next_occupied(
+        &self,
+        occupancy: &Occupancy,
+        o: Vec3,
+        d: Vec3,
+        t0: f32,
+        mut k: u64,
+        n: u64,
+    ) -> u64 {
+        let dims = occupancy.dims();
+        let bricks = dims.map(|n| n.div_ceil(BRICK));
+        // The cell index per axis as VoxelGrid::context takes it (clamped to the grid).
+        let cell = |x: f32, dim: usize| {
+            let hi = dim - 1;
+            if hi == 0 {
+                0
+            } else {
+                (x.clamp(0.0, hi as f32) as usize).min(hi - 1)
+            }
+        };
+        while k < n {
+            let p: [f32; 3] = (o + d * sample_t(t0, k, self.step)).into();
+            let b = [0, 1, 2].map(|a| cell(p[a], dims[a]) / BRICK);
+            if occupancy.brick(b) {
+                return k;
+            }
+            let mut exit = f64::INFINITY;
+            for a in 0..3 {
+                // The last brick along an axis holds every point past the grid (clamped), the
+                // first every point before it: no exit face there.
+                let face = if d[a] > 0.0 && b[a] + 1 < bricks[a] {
+                    ((b[a] + 1) * BRICK) as f64
+                } else if d[a] < 0.0 && b[a] > 0 {
+                    (b[a] * BRICK) as f64
+                } else {
+                    continue;
+                };
+                exit = exit.min((face - o[a] as f64) / d[a] as f64);
+            }
+            if !exit.is_finite() {
+                return n;
+            }
+            let scale = 1.0 + o.abs().max_element() as f64 + exit.abs();
+            let margin = 1e-4 * scale;
+            let target = ((exit - margin - t0 as f64) / self.step as f64 - 0.5).ceil();
+            k = (target.max(0.0) as u64).max(k + 1).min(n);
+        }
+        n
+    }
+
     /// Full mode in a masked volume: the samples in the foreground are interpolated and
     /// searched as one batch (so a backend sees consecutive samples of the ray), those in
     /// empty space are transparent with id [`EMPTY_SAMPLE`].

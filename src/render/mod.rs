@@ -10,6 +10,7 @@ pub mod cpu;
 pub mod grid;
 pub mod metrics;
 pub mod settings;
+pub mod skip;
 
 pub use camera::{Camera, Projection};
 pub use cpu::{render, Frame, Mode, RenderSettings, RenderStats, SampleIds};

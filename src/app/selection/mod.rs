@@ -219,6 +219,7 @@ fn pick_at(scene: &PickScene, at: Vec2) -> Result<Option<Picked>, String> {
                 _ => &data.raster,
             },
             filter: RasterFilter::Nearest,
+            skip: None,
         },
     };
     // A fixed camera is the CPU renderer's own orbit camera: use it as `render` does.

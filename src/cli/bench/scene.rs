@@ -87,6 +87,7 @@ impl<'a> Scene<'a> {
             positions: p,
             raster,
             filter: RasterFilter::Nearest,
+            skip: None,
         };
         Ok(render(self.volume, &self.camera, &mode, s)?)
     }
