@@ -32,7 +32,8 @@ struct VolumeParams {
     // xyz: voxel size in world units; w: step Δs in voxels
     spacing: vec4<f32>,
     // x: early termination (≥ 1 never stops a ray), y: display gain of the channel preview,
-    // z: step factor of progressive refinement (≤ 1: the full step, src/app/refine.rs)
+    // z: step factor of progressive refinement (≤ 1: the full step, src/app/refine.rs),
+    // w: 1 when position mode skips the cells that `occupancy` leaves unset
     march: vec4<f32>,
     // rgb: background in display values (what the CPU renderer composites over)
     background: vec4<f32>,
@@ -60,6 +61,9 @@ struct VolumeParams {
 @group(#{MATERIAL_BIND_GROUP}) @binding(1) var<storage, read> voxel_data: array<vec2<f32>>;
 // The TF raster, opacity step-corrected and premultiplied, row-major from the smallest y.
 @group(#{MATERIAL_BIND_GROUP}) @binding(3) var<storage, read> colour_table: array<vec4<f32>>;
+// One bit per grid cell (its lowest corner's voxel), 32 a word: set where a sample can take a
+// texel of non-zero opacity (render::skip::Occupancy); read when march.w is 1.
+@group(#{MATERIAL_BIND_GROUP}) @binding(7) var<storage, read> occupancy: array<u32>;
 #else
 // Full mode: N × D attributes, voxel-major; preview: one channel scaled to [0, 1].
 @group(#{MATERIAL_BIND_GROUP}) @binding(1) var<storage, read> voxel_data: array<f32>;
@@ -478,6 +482,12 @@ fn fragment(in: VertexOutput) -> @location(0) vec4<f32> {
             let tf_colour = colour_table[id];
 #else
 #ifdef MODE_POSITION
+            // Empty-space skipping: no sample of this cell can take a visible texel, and a
+            // transparent sample adds nothing.
+            let id = cell.voxels[0];
+            if params.march.w > 0.5 && ((occupancy[id >> 5u] >> (id & 31u)) & 1u) == 0u {
+                continue;
+            }
             var e = vec2<f32>(0.0);
             for (var j = 0u; j < 8u; j++) {
                 e += cell.weights[j] * voxel_data[cell.corners[j]];

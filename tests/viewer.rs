@@ -313,6 +313,17 @@ fn gpu_vs_cpu_drafted(
         None if draft.is_some() => "(scripted: no frame time)".into(),
         None => panic!("the viewer logged no frame time: {stderr}"),
     };
+    if mode == "position" {
+        // The GPU skips the cells no painted texel can colour; the picture must not show it.
+        let sampled: f64 = stderr
+            .split("empty-space skipping: ")
+            .nth(1)
+            .and_then(|rest| rest.split(' ').next())
+            .and_then(|share| share.parse().ok())
+            .unwrap_or_else(|| panic!("position mode did not skip empty space: {stderr}"));
+        assert!(sampled < 100.0, "every cell sampled: {stderr}");
+        eprintln!("GPU position mode samples {sampled} % of the cells");
+    }
     let p = psnr(&screenshot_pixels(&cpu), &screenshot_pixels(&gpu));
     eprintln!(
         "comparison: {mode} mode, orbit {orbit}, {}, GPU step {view_step}{} vs CPU step \

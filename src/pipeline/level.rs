@@ -32,6 +32,27 @@ pub struct PreparedLevel {
     pub embedding: Vec<[f32; 2]>,
     /// Each landmark's weight (the voxels it stands for).
     pub weights: Vec<f32>,
+    /// Position mode's empty-space footprints on the raster geometry of [`Self::raster`],
+    /// worked out the first time they are asked for (`None`: they could not be made).
+    footprints: OnceLock<Option<crate::render::skip::PositionFootprints>>,
+}
+
+impl PreparedLevel {
+    /// The cells' texel footprints of position mode on `volume`'s grid and this level's
+    /// raster geometry, for empty-space skipping (made once; `None` if the raster is too large
+    /// for them).
+    pub fn footprints(&self, volume: &Volume) -> Option<&crate::render::skip::PositionFootprints> {
+        self.footprints
+            .get_or_init(|| {
+                crate::render::skip::PositionFootprints::new(
+                    crate::mapping::SampleGrid::of(volume),
+                    &self.voxel_positions,
+                    &self.raster,
+                )
+                .ok()
+            })
+            .as_ref()
+    }
 }
 
 /// Prepares landmark level `level` of `loaded` (the hierarchy of `volume`): its embedding
@@ -66,6 +87,7 @@ pub fn prepare_level(
         raster,
         embedding,
         weights: levels[level - 1].weights.clone(),
+        footprints: OnceLock::new(),
     })
 }
 

@@ -51,7 +51,8 @@ pub struct VolumeParams {
     pub dims: UVec4,
     /// Voxel size in world units; w: step in voxels.
     pub spacing: Vec4,
-    /// x: early termination, y: display gain of the preview.
+    /// x: early termination, y: display gain of the preview, z: step factor of coarse frames
+    /// (`app::refine`), w: 1 when `occupancy` holds the cells to skip (position mode).
     pub march: Vec4,
     /// Background RGB (display values).
     pub background: Vec4,
@@ -135,6 +136,10 @@ pub struct VolumeMaterial {
     /// mode; a placeholder otherwise.
     #[storage(6, read_only, visibility(fragment))]
     pub voxel_rows: Handle<ShaderBuffer>,
+    /// Position mode: one bit per grid cell, set where a sample can be coloured under the
+    /// uploaded raster (empty-space skipping, `render::skip`); a placeholder otherwise.
+    #[storage(7, read_only, visibility(fragment))]
+    pub occupancy: Handle<ShaderBuffer>,
     /// Whether the volume is masked (a shader def).
     pub masked: bool,
     /// The renderer (a shader def, hence part of the pipeline key).
@@ -288,6 +293,9 @@ struct Upload {
     colour_table: ShaderBuffer,
     landmark_rows: ShaderBuffer,
     landmark_graph: ShaderBuffer,
+    occupancy: ShaderBuffer,
+    /// The share of cells `occupancy` leaves to sample (`None`: it holds nothing to skip by).
+    skip: Option<f64>,
     search: UVec4,
     raster_bounds: Vec4,
     raster_size: UVec4,
@@ -301,6 +309,8 @@ impl Upload {
             colour_table: placeholder(),
             landmark_rows: placeholder(),
             landmark_graph: placeholder(),
+            occupancy: placeholder(),
+            skip: None,
             search: UVec4::ZERO,
             raster_bounds: Vec4::ZERO,
             raster_size: UVec4::ONE,
@@ -340,7 +350,13 @@ impl Upload {
         Self {
             voxel_data: buffer(volume.attributes_slice()),
             voxel_ids: buffer(&ids),
-            colour_table: Self::colour_table(RenderMode::Full, level, tf, step, brush),
+            colour_table: buffer(&Self::colour_texels(
+                RenderMode::Full,
+                level,
+                tf,
+                step,
+                brush,
+            )),
             landmark_rows: buffer(&rows),
             landmark_graph: buffer(maps.search_graph.as_slice()),
             search: UVec4::new(
@@ -369,15 +385,56 @@ impl Upload {
         }
     }
 
+    /// Position mode's cells to skip under `texels` (what the colour table uploads, on the
+    /// geometry of `raster`), as one bit per grid cell, and the share of cells occupied
+    /// (`None`: no skipping, the shader samples every cell).
+    fn occupancy(
+        volume: &Volume,
+        level: &PreparedLevel,
+        raster: &TfRaster,
+        texels: Vec<[f32; 4]>,
+    ) -> (ShaderBuffer, Option<f64>) {
+        use crate::render::skip::Occupancy;
+        let uploaded = TfRaster {
+            width: raster.width,
+            height: raster.height,
+            bounds: raster.bounds,
+            texels,
+        };
+        let occupancy = level
+            .footprints(volume)
+            .and_then(|f| Occupancy::new(f, &uploaded, crate::tf::RasterFilter::Nearest).ok());
+        match occupancy {
+            Some(o) => (buffer(&o.cell_words()), Some(o.occupied_share())),
+            None => (placeholder(), None),
+        }
+    }
+
+    /// The colour table of `mode` and, in position mode, the cells to skip under it
+    /// ([`Self::occupancy`]).
+    fn colours_and_occupancy(
+        mode: RenderMode,
+        (volume, level): (&Volume, &PreparedLevel),
+        tf: Option<&TfColours>,
+        step: f32,
+        brush: Option<&Brushed>,
+    ) -> (ShaderBuffer, Option<(ShaderBuffer, Option<f64>)>) {
+        let texels = Self::colour_texels(mode, level, tf, step, brush);
+        let table = buffer(&texels);
+        let skip = (mode == RenderMode::Position)
+            .then(|| Self::occupancy(volume, level, Self::colours(level, tf).1, texels));
+        (table, skip)
+    }
+
     /// The colour table of `mode`: per-landmark RGBA (full) or the raster's texels
     /// (position), opacity corrected for the step.
-    fn colour_table(
+    fn colour_texels(
         mode: RenderMode,
         level: &PreparedLevel,
         tf: Option<&TfColours>,
         step: f32,
         brush: Option<&Brushed>,
-    ) -> ShaderBuffer {
+    ) -> Vec<[f32; 4]> {
         use crate::tf::highlight::{highlight_landmarks, highlight_raster};
         let (landmarks, raster) = Self::colours(level, tf);
         let lit;
@@ -400,20 +457,25 @@ impl Upload {
                 &lit
             }
         };
-        let texels: Vec<[f32; 4]> = source.iter().map(|&c| corrected(c, step)).collect();
-        buffer(&texels)
+        source.iter().map(|&c| corrected(c, step)).collect()
     }
 
     fn position(
+        volume: &Volume,
         level: &PreparedLevel,
         tf: Option<&TfColours>,
         step: f32,
         brush: Option<&Brushed>,
     ) -> Self {
         let (_, r) = Self::colours(level, tf);
+        let (colour_table, skip) =
+            Self::colours_and_occupancy(RenderMode::Position, (volume, level), tf, step, brush);
+        let (occupancy, skip) = skip.expect("position mode has an occupancy");
         Self {
+            occupancy,
+            skip,
             voxel_data: buffer(&level.voxel_positions),
-            colour_table: Self::colour_table(RenderMode::Position, level, tf, step, brush),
+            colour_table,
             raster_bounds: Vec4::new(
                 r.bounds.min[0],
                 r.bounds.min[1],
@@ -432,6 +494,7 @@ impl Upload {
             &self.colour_table,
             &self.landmark_rows,
             &self.landmark_graph,
+            &self.occupancy,
         ]
         .iter()
         .map(|b| b.data.as_ref().map_or(0, |d| d.len() as u64))
@@ -471,6 +534,7 @@ fn spawn_volume_box(
         colour_table: buffers.add(empty.colour_table),
         landmark_rows: buffers.add(empty.landmark_rows),
         landmark_graph: buffers.add(empty.landmark_graph),
+        occupancy: buffers.add(empty.occupancy),
         // The row table is the volume's: uploaded once, read by every mode.
         voxel_rows: buffers.add(match volume.0.row_table() {
             Some(rows) => buffer(rows),
@@ -485,6 +549,24 @@ fn spawn_volume_box(
         MeshMaterial3d(materials.add(material)),
         Transform::from_translation(extent / 2.0),
     ));
+}
+
+/// Uploads a new colour table (and position mode's cells to skip under it).
+fn set_colours(
+    (table, occupancy): (ShaderBuffer, Option<(ShaderBuffer, Option<f64>)>),
+    boxes: &Query<&MeshMaterial3d<VolumeMaterial>>,
+    buffers: &mut Assets<ShaderBuffer>,
+    materials: &mut Assets<VolumeMaterial>,
+) {
+    for handle in boxes {
+        if let Some(mut m) = materials.get_mut(&handle.0) {
+            m.colour_table = buffers.add(table.clone());
+            if let Some((bits, share)) = &occupancy {
+                m.occupancy = buffers.add(bits.clone());
+                m.params.march.w = f32::from(u8::from(share.is_some()));
+            }
+        }
+    }
 }
 
 /// Rebuilds the material's GPU data when the renderer, level, channel or march settings
@@ -534,13 +616,14 @@ pub fn rebuild_volume_material(
         // Same data: at most the TF changed.
         if renderer.mode != RenderMode::Channel && *tf_pending && tf.level == renderer.level {
             if let Some(level) = levels.get(renderer.level) {
-                let table =
-                    Upload::colour_table(renderer.mode, &level, Some(&tf), march.step, brush);
-                for handle in &boxes {
-                    if let Some(mut m) = materials.get_mut(&handle.0) {
-                        m.colour_table = buffers.add(table.clone());
-                    }
-                }
+                let upload = Upload::colours_and_occupancy(
+                    renderer.mode,
+                    (&volume.0, &level),
+                    Some(&tf),
+                    march.step,
+                    brush,
+                );
+                set_colours(upload, &boxes, &mut buffers, &mut materials);
                 *tf_pending = false;
             }
         }
@@ -560,7 +643,7 @@ pub fn rebuild_volume_material(
         mode => match levels.request(renderer.level) {
             Some(level) => Ok(match mode {
                 RenderMode::Full => Upload::full(vol, &level, tf_here, march.step, cell, brush),
-                _ => Upload::position(&level, tf_here, march.step, brush),
+                _ => Upload::position(vol, &level, tf_here, march.step, brush),
             }),
             None => match levels.state(renderer.level) {
                 LevelState::Failed(e) => Err(anyhow::anyhow!(e)),
@@ -609,7 +692,12 @@ pub fn rebuild_volume_material(
                 vol.channel_count() as u32,
             ),
             spacing: Vec4::new(s[0], s[1], s[2], march.step),
-            march: Vec4::new(march.early_termination, 1.0, 0.0, 0.0),
+            march: Vec4::new(
+                march.early_termination,
+                1.0,
+                m.params.march.z,
+                f32::from(u8::from(upload.skip.is_some())),
+            ),
             background: Vec3::from(march.background).extend(1.0),
             search: upload.search,
             raster_bounds: upload.raster_bounds,
@@ -627,14 +715,27 @@ pub fn rebuild_volume_material(
         m.colour_table = buffers.add(upload.colour_table.clone());
         m.landmark_rows = buffers.add(upload.landmark_rows.clone());
         m.landmark_graph = buffers.add(upload.landmark_graph.clone());
+        m.occupancy = buffers.add(upload.occupancy.clone());
     }
+    log_upload(&renderer, channel.0, upload.skip);
+}
+
+/// Says what the material shows now.
+fn log_upload(renderer: &RendererMode, channel: usize, skip: Option<f64>) {
     info!(
-        "volume material: {:?} mode{}",
+        "volume material: {:?} mode{}{}",
         renderer.mode,
         if renderer.mode == RenderMode::Channel {
-            format!(", channel {}", channel.0)
+            format!(", channel {channel}")
         } else {
             format!(", level {}", renderer.level)
+        },
+        match skip {
+            Some(share) => format!(
+                "; empty-space skipping: {:.1} % of cells sampled",
+                100.0 * share
+            ),
+            None => String::new(),
         }
     );
 }
