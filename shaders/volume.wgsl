@@ -324,11 +324,14 @@ fn cell_search(previous: u32) -> u32 {
 fn raster_colour(e: vec2<f32>) -> vec4<f32> {
     let lo = params.raster_bounds.xy;
     let hi = params.raster_bounds.zw;
-    if e.x < lo.x || e.x > hi.x || e.y < lo.y || e.y > hi.y {
+    // Bounds::snap: within 64 ε · max(|lo|, |hi|) of the box a point is on its edge (the
+    // extreme landmarks lie on it); NaN fails both tests, as on the CPU.
+    let slack = 64.0 * 1.1920929e-7 * max(abs(lo), abs(hi));
+    if !(all(e >= lo - slack) && all(e <= hi + slack)) {
         return vec4<f32>(0.0);
     }
     let size = params.raster_size.xy;
-    let uv = (e - lo) / (hi - lo) * vec2<f32>(size);
+    let uv = (clamp(e, lo, hi) - lo) / (hi - lo) * vec2<f32>(size);
     let i = min(u32(uv.x), size.x - 1u);
     let j = min(u32(uv.y), size.y - 1u);
     return colour_table[j * size.x + i];

@@ -16,41 +16,6 @@ fn on_path(tool: &str) -> bool {
         .is_some_and(|p| std::env::split_paths(&p).any(|d| d.join(tool).is_file()))
 }
 
-/// Skips (or, when CI requires GPU tests, fails) with a reason.
-fn skip(reason: &str) {
-    if std::env::var("HSNE_VOLUME_REQUIRE_GPU").is_ok_and(|v| v == "1") {
-        panic!("GPU test required (HSNE_VOLUME_REQUIRE_GPU=1) but it cannot run: {reason}");
-    }
-    eprintln!("SKIPPED: viewer screenshot test: {reason}");
-}
-
-/// Folders where Vulkan loaders look for driver manifests (ICDs).
-const ICD_DIRS: [&str; 4] = [
-    "/usr/share/vulkan/icd.d",
-    "/etc/vulkan/icd.d",
-    "/usr/local/share/vulkan/icd.d",
-    "/usr/local/etc/vulkan/icd.d",
-];
-
-/// Whether a Vulkan driver is installed: a manifest named by `VK_ICD_FILENAMES` /
-/// `VK_DRIVER_FILES`, or one in the loader's standard folders (lavapipe's
-/// `lvp_icd.*.json`, NVIDIA's `nvidia_icd.json`, …).
-fn vulkan_driver() -> Option<String> {
-    for var in ["VK_DRIVER_FILES", "VK_ICD_FILENAMES"] {
-        if let Some(v) = std::env::var_os(var) {
-            if std::env::split_paths(&v).any(|p| p.is_file()) {
-                return Some(format!("{var}={}", v.to_string_lossy()));
-            }
-        }
-    }
-    ICD_DIRS.iter().find_map(|d| {
-        std::fs::read_dir(d).ok()?.flatten().find_map(|e| {
-            let p = e.path();
-            (p.extension().is_some_and(|x| x == "json")).then(|| p.display().to_string())
-        })
-    })
-}
-
 /// Why the viewer cannot run here, decided before it is started: no display (and no
 /// xvfb-run), or no Vulkan driver. `None`: it can run, and any failure is a failure.
 fn cannot_run() -> Option<String> {
@@ -58,10 +23,10 @@ fn cannot_run() -> Option<String> {
     if !has_display && !on_path("xvfb-run") {
         return Some("no DISPLAY and no xvfb-run (install xvfb)".into());
     }
-    if vulkan_driver().is_none() {
+    if common::vulkan_driver().is_none() {
         return Some(format!(
             "no Vulkan driver manifest in {} (install mesa-vulkan-drivers)",
-            ICD_DIRS.join(", ")
+            common::ICD_DIRS.join(", ")
         ));
     }
     None
@@ -82,7 +47,7 @@ const VIEWER_TIMEOUT_S: u32 = 1200;
 
 fn run_viewer(args: &[&str]) -> Option<std::process::Output> {
     if let Some(reason) = cannot_run() {
-        skip(&reason);
+        common::skip_gpu_test("viewer screenshot test", &reason);
         return None;
     }
     // A test that failed while holding the lock leaves it poisoned; the next may still run.

@@ -92,33 +92,46 @@ fn view_radius(volume: &LoadedVolume) -> f32 {
     volume.world_extent().length() * 1.3
 }
 
-fn spawn_camera(mut commands: Commands, volume: Res<LoadedVolume>, setup: Res<CameraSetup>) {
+/// A camera that draws the shader's output as it is, as the CPU renderer does: the
+/// perspective of `fov_degrees` (near and far planes scaled to the volume), no tonemapping,
+/// dithering or MSAA.
+pub fn plain_camera(
+    volume: &LoadedVolume,
+    fov_degrees: f32,
+) -> (Camera3d, Projection, Tonemapping, DebandDither, Msaa) {
     let size = volume.world_extent().length();
     let projection = Projection::Perspective(PerspectiveProjection {
-        fov: setup.fov_degrees.to_radians(),
+        fov: fov_degrees.to_radians(),
         near: (size * 1e-3).max(1e-4),
         // Only culling uses the far plane (the projection is infinite reverse-z).
         far: size * 20.0,
         ..default()
     });
-    // No tonemapping, dithering or MSAA: the shader's output is the pixel, as on the CPU.
-    let plain = (
+    (
         Camera3d::default(),
         projection,
         Tonemapping::None,
         DebandDither::Disabled,
         Msaa::Off,
-    );
+    )
+}
+
+/// The placement of the CPU renderer's orbit camera (azimuth, elevation in degrees) for this
+/// volume.
+pub fn orbit_transform(volume: &LoadedVolume, orbit: (f32, f32), fov_degrees: f32) -> Transform {
+    let cam = cpu_orbit_camera(volume, orbit, fov_degrees);
+    Transform::from_translation(Vec3::from(cam.eye))
+        .looking_at(Vec3::from(cam.target), Vec3::from(cam.up))
+}
+
+fn spawn_camera(mut commands: Commands, volume: Res<LoadedVolume>, setup: Res<CameraSetup>) {
+    let plain = plain_camera(&volume, setup.fov_degrees);
     match setup.orbit {
         Some(orbit) => {
-            let cam = cpu_orbit_camera(&volume, orbit, setup.fov_degrees);
-            commands.spawn((
-                plain,
-                Transform::from_translation(Vec3::from(cam.eye))
-                    .looking_at(Vec3::from(cam.target), Vec3::from(cam.up)),
-            ));
+            commands.spawn((plain, orbit_transform(&volume, orbit, setup.fov_degrees)));
         }
         None => {
+            let size = volume.world_extent().length();
             let focus = volume.world_extent() / 2.0;
             commands.spawn((
                 plain,

@@ -20,6 +20,7 @@
 //!   builds behind the preview, and at the full step once it is still;
 //! - [`session::SessionPlugin`] saves sessions and restores one at start (`--session`);
 //! - [`script::ScriptPlugin`] runs `--script` steps by sending the same intents (tests use it);
+//! - [`gpu_bench`] draws the same material without a window, for `hsne-volume gpu-bench`;
 //! - [`capture::CapturePlugin`] takes a screenshot at a given frame, logs the frame time and
 //!   exits (tests use it).
 
@@ -28,6 +29,7 @@ pub mod camera;
 pub mod capture;
 pub mod compare;
 pub mod drill;
+pub mod gpu_bench;
 pub mod intent;
 pub mod level;
 pub mod material;

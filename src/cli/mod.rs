@@ -3,6 +3,7 @@
 pub mod bench;
 pub mod compare;
 mod data;
+pub mod gpu_bench;
 mod info;
 mod phantom;
 pub mod preprocess;
@@ -58,6 +59,10 @@ enum Command {
     /// Measure everything the thesis measured (and the speed–accuracy trade) on the phantom,
     /// and write a Markdown report, CSV tables and PNG charts.
     Bench(bench::BenchArgs),
+    /// Time the GPU renderer offscreen (no window, no display server) on whatever adapter
+    /// exists, in both modes at given levels, sizes and cameras, each frame put beside the CPU
+    /// renderer's (PSNR); prints JSON: adapter, ms per frame, PSNR.
+    GpuBench(gpu_bench::GpuBenchArgs),
     /// Open the viewer (the default when no subcommand is given).
     View(ViewArgs),
 }
@@ -221,6 +226,7 @@ pub fn run() -> Result<()> {
         Some(Command::Render(args)) => render::run(&args),
         Some(Command::Compare(args)) => compare::run(&args),
         Some(Command::Bench(args)) => bench::run(&args),
+        Some(Command::GpuBench(args)) => gpu_bench::run(&args),
         Some(Command::View(args)) => view(args),
         None => view(cli.view),
     }
@@ -425,23 +431,28 @@ fn export_level(
     Ok(())
 }
 
-/// Refuses `view` options that would otherwise be changed silently or break the renderer.
-fn check_view_options(args: &ViewArgs) -> Result<()> {
+/// Refuses a GPU march's `--step`, `--fov` and `--early-termination` that would break the
+/// renderer (`view` and `gpu-bench`).
+fn check_march_options(step: f32, fov: f32, early_termination: f32) -> Result<()> {
     use crate::render::cpu::MIN_STEP;
     anyhow::ensure!(
-        args.step.is_finite() && args.step >= MIN_STEP,
-        "--step must be finite and at least {MIN_STEP} voxels, got {}",
-        args.step
+        step.is_finite() && step >= MIN_STEP,
+        "--step must be finite and at least {MIN_STEP} voxels, got {step}"
     );
     anyhow::ensure!(
-        args.fov > 0.0 && args.fov < 180.0,
+        fov > 0.0 && fov < 180.0,
         "--fov must lie in (0, 180) degrees"
     );
     anyhow::ensure!(
-        args.early_termination > 0.0 && args.early_termination <= 1.0,
-        "--early-termination must lie in (0, 1] (1 never stops a ray early), got {}",
-        args.early_termination
+        early_termination > 0.0 && early_termination <= 1.0,
+        "--early-termination must lie in (0, 1] (1 never stops a ray early), got {early_termination}"
     );
+    Ok(())
+}
+
+/// Refuses `view` options that would otherwise be changed silently or break the renderer.
+fn check_view_options(args: &ViewArgs) -> Result<()> {
+    check_march_options(args.step, args.fov, args.early_termination)?;
     anyhow::ensure!(
         args.background.iter().all(|c| (0.0..=1.0).contains(c)),
         "--background takes R,G,B each in 0..1, got {:?}",

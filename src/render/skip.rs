@@ -13,7 +13,9 @@
 //! that range has a non-zero opacity, every sample of `c` is transparent: `(0, 0, 0, 0)`
 //! premultiplied, which front-to-back compositing adds as exactly nothing. Rounding: the f32
 //! interpolation may leave the exact box by a few ulps, so the boxes are widened by
-//! `64 ε · max|e|` before they are turned into texel ranges.
+//! `64 ε · max|e|` before they are turned into texel ranges, and a sample within the raster
+//! box's own rounding slack of it reads its edge texel ([`crate::tf::Bounds::snap`]), so a
+//! box that near counts as touching it.
 //!
 //! # Cost
 //!
@@ -134,7 +136,9 @@ fn texel_range(lo: [f32; 2], hi: [f32; 2], (w, h, b): (usize, usize, [f32; 4])) 
         let (min, max) = (b[a], b[a + 2]);
         let slack = 64.0 * f32::EPSILON * lo[a].abs().max(hi[a].abs()) + f32::MIN_POSITIVE;
         let (l, u) = (lo[a] - slack, hi[a] + slack);
-        if u < min || l > max {
+        // Samples this close outside the raster's box read its edge texel (Bounds::snap).
+        let edge = 64.0 * f32::EPSILON * min.abs().max(max.abs());
+        if u < min - edge || l > max + edge {
             return NOWHERE;
         }
         let size = max - min;

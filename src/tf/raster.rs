@@ -60,6 +60,24 @@ impl Bounds {
     pub fn contains(&self, p: [f32; 2]) -> bool {
         p[0] >= self.min[0] && p[0] <= self.max[0] && p[1] >= self.min[1] && p[1] <= self.max[1]
     }
+
+    /// How far outside the box, per axis, a point still counts as on its edge:
+    /// `64 ε · max(|min|, |max|)`. The box is the landmarks' own bounding box, so the extreme
+    /// landmarks lie exactly on its edges, and an interpolated position between such voxels
+    /// (a convex combination, exactly inside) can land a few ulps outside in f32. Without this
+    /// slack those samples turned transparent or not by the rounding of the machine that drew
+    /// them (CPU and GPU disagreed at a coarse level's edge landmarks).
+    pub fn rounding_slack(&self) -> [f32; 2] {
+        std::array::from_fn(|a| 64.0 * f32::EPSILON * self.min[a].abs().max(self.max[a].abs()))
+    }
+
+    /// `p` moved onto the box when it lies within [`Self::rounding_slack`] of it, `p` itself
+    /// inside, `None` farther out (and for NaN).
+    pub fn snap(&self, p: [f32; 2]) -> Option<[f32; 2]> {
+        let slack = self.rounding_slack();
+        let near = (0..2).all(|a| p[a] >= self.min[a] - slack[a] && p[a] <= self.max[a] + slack[a]);
+        near.then(|| std::array::from_fn(|a| p[a].clamp(self.min[a], self.max[a])))
+    }
 }
 
 /// How the 2D-position renderer reads the raster.
@@ -192,14 +210,12 @@ impl TfRaster {
     }
 
     /// The texels (index into [`Self::texels`]) and weights that `filter` blends at point
-    /// `p`, or `None` outside the box. Nearest gives one texel of weight 1 (the other three
+    /// `p`, or `None` outside the box (farther than its rounding slack, [`Bounds::snap`]). Nearest gives one texel of weight 1 (the other three
     /// taps have weight 0); bilinear gives the four texels around `p` with clamp-to-edge.
     /// Shared by [`Self::sample`] and the renderer, which blends its own copy of the texels.
     #[inline]
     pub fn taps(&self, p: [f32; 2], filter: RasterFilter) -> Option<[(usize, f32); 4]> {
-        if !self.bounds.contains(p) {
-            return None;
-        }
+        let p = self.bounds.snap(p)?;
         let [bw, bh] = self.bounds.size();
         let u = (p[0] - self.bounds.min[0]) / bw * self.width as f32;
         let v = (p[1] - self.bounds.min[1]) / bh * self.height as f32;
@@ -262,6 +278,40 @@ impl TfRaster {
 mod tests {
     use super::super::{Shape, Widget};
     use super::*;
+
+    #[test]
+    fn a_point_rounded_just_past_the_edge_reads_the_edge_texel() {
+        // The extreme landmarks lie on the box's edges; f32 interpolation between voxels at
+        // such a landmark can land an ulp or two outside.
+        for scale in [1e-30f32, 1e-3, 1.0, 250.0, 1e30] {
+            let pts = [[-scale, -scale], [scale, 0.5 * scale]];
+            let colours = [[1.0, 0.0, 0.0, 1.0], [0.0, 0.0, 1.0, 1.0]];
+            let bounds = Bounds::of_points(&pts).unwrap();
+            let r = TfRaster::from_landmark_colours(&pts, &colours, bounds, 8, 8, 1.0).unwrap();
+            let past = [
+                f32::from_bits(bounds.max[0].to_bits() + 2),
+                bounds.max[1] * (1.0 + 2.0 * f32::EPSILON),
+            ];
+            let edge = r.sample(bounds.max, RasterFilter::Nearest);
+            assert_eq!(edge, [0.0, 0.0, 1.0, 1.0], "scale {scale}");
+            for filter in [RasterFilter::Nearest, RasterFilter::Bilinear] {
+                assert_eq!(
+                    r.sample(past, filter),
+                    r.sample(bounds.max, filter),
+                    "scale {scale}"
+                );
+            }
+            // Farther out, and NaN, stay outside.
+            let size = bounds.size();
+            let far = [bounds.max[0] + 0.01 * size[0], bounds.max[1]];
+            assert_eq!(r.sample(far, RasterFilter::Nearest), TRANSPARENT);
+            assert_eq!(
+                r.sample([f32::NAN, 0.0], RasterFilter::Nearest),
+                TRANSPARENT
+            );
+            assert!(bounds.snap(far).is_none());
+        }
+    }
 
     #[test]
     fn degenerate_bounds_are_widened() {

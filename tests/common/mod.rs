@@ -211,3 +211,38 @@ pub fn padded_phantom() -> hsne_volume::volume::Volume {
     )
     .unwrap()
 }
+
+/// Skips (or, when CI requires GPU tests, fails) with a reason.
+pub fn skip_gpu_test(what: &str, reason: &str) {
+    if std::env::var("HSNE_VOLUME_REQUIRE_GPU").is_ok_and(|v| v == "1") {
+        panic!("GPU test required (HSNE_VOLUME_REQUIRE_GPU=1) but it cannot run: {reason}");
+    }
+    eprintln!("SKIPPED: {what}: {reason}");
+}
+
+/// Folders where Vulkan loaders look for driver manifests (ICDs).
+pub const ICD_DIRS: [&str; 4] = [
+    "/usr/share/vulkan/icd.d",
+    "/etc/vulkan/icd.d",
+    "/usr/local/share/vulkan/icd.d",
+    "/usr/local/etc/vulkan/icd.d",
+];
+
+/// Whether a Vulkan driver is installed: a manifest named by `VK_ICD_FILENAMES` /
+/// `VK_DRIVER_FILES`, or one in the loader's standard folders (lavapipe's
+/// `lvp_icd.*.json`, NVIDIA's `nvidia_icd.json`, …).
+pub fn vulkan_driver() -> Option<String> {
+    for var in ["VK_DRIVER_FILES", "VK_ICD_FILENAMES"] {
+        if let Some(v) = std::env::var_os(var) {
+            if std::env::split_paths(&v).any(|p| p.is_file()) {
+                return Some(format!("{var}={}", v.to_string_lossy()));
+            }
+        }
+    }
+    ICD_DIRS.iter().find_map(|d| {
+        std::fs::read_dir(d).ok()?.flatten().find_map(|e| {
+            let p = e.path();
+            (p.extension().is_some_and(|x| x == "json")).then(|| p.display().to_string())
+        })
+    })
+}
