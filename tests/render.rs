@@ -6,7 +6,7 @@ mod common;
 use hsne_volume::dr::NoProgress;
 use hsne_volume::mapping::{
     every_nth_voxel, CellContext, CellParams, ExactBackend, HnswBackend, HnswParams, LevelMaps,
-    NearestLandmark,
+    NearestLandmark, UsearchBackend,
 };
 use hsne_volume::render::metrics::{
     differing_pixel_share, ground_truth, psnr, sample_agreement, save_png,
@@ -132,7 +132,8 @@ fn sharp_boundary_matches_hand_computed_colours_in_every_mode() {
     let exact = maps.exact();
     let cell = maps.cell(CellParams::default()).unwrap();
     let hnsw = HnswBackend::build(&maps.landmarks, HnswParams::default()).unwrap();
-    let backends: [&dyn NearestLandmark; 3] = [&exact, &cell, &hnsw];
+    let usearch = UsearchBackend::build(&maps.landmarks, HnswParams::default()).unwrap();
+    let backends: [&dyn NearestLandmark; 4] = [&exact, &cell, &hnsw, &usearch];
     for backend in backends {
         let f = full(&volume, &camera, backend, &colours, &s);
         assert_eq!(f.stats.rays_hit, 9);
@@ -530,7 +531,19 @@ fn backends_agree_on_the_phantom() {
     );
     let f = phantom_frame(&volume, &hnsw, &colours, 48);
     let agree = sample_agreement(ref_ids, f.samples.as_ref().unwrap()).unwrap();
-    eprintln!("hnsw: agreement {:.4}", agree.share());
+    eprintln!("hnsw_rs: agreement {:.4}", agree.share());
+    assert!(agree.share() >= 0.9, "{agree:?}");
+    // `--nn hnsw`'s index: a serial build is the same index each time, so the same frame.
+    let usearch = UsearchBackend::build(&maps.landmarks, HnswParams::default()).unwrap();
+    let f = phantom_frame(&volume, &usearch, &colours, 48);
+    let again = UsearchBackend::build(&maps.landmarks, HnswParams::default()).unwrap();
+    let g = phantom_frame(&volume, &again, &colours, 48);
+    assert_eq!(
+        f.samples, g.samples,
+        "a serial USearch build is reproducible"
+    );
+    let agree = sample_agreement(ref_ids, f.samples.as_ref().unwrap()).unwrap();
+    eprintln!("usearch: agreement {:.4}", agree.share());
     assert!(agree.share() >= 0.9, "{agree:?}");
     // Against the ground truth the landmark level is close but not identical.
     let d = volume.dims();
@@ -809,6 +822,25 @@ fn bad_input_is_refused_without_panicking() {
         }
     )
     .is_err());
+    for bad in [
+        HnswParams {
+            m: 1,
+            ..Default::default()
+        },
+        HnswParams {
+            ef: 0,
+            ..Default::default()
+        },
+        HnswParams {
+            ef_construction: 0,
+            ..Default::default()
+        },
+    ] {
+        assert!(
+            UsearchBackend::build(&maps.landmarks, bad).is_err(),
+            "{bad:?}"
+        );
+    }
 }
 
 #[test]

@@ -37,7 +37,8 @@ pub enum ModeArg {
 pub enum NnArg {
     /// Brute force over all landmarks (the accuracy reference).
     Exact,
-    /// hnsw_rs over the landmarks (the thesis's method).
+    /// An HNSW index over the landmarks (the thesis's method; USearch, M 16, ef_construction
+    /// 200, --ef).
     Hnsw,
     /// The 8 corner voxels' nearest landmarks, then a search on the landmark graph.
     Cell,

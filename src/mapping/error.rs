@@ -44,4 +44,7 @@ pub enum MappingError {
         /// What is allowed.
         allowed: &'static str,
     },
+    /// The nearest-neighbour library failed (its own message).
+    #[error("{0}")]
+    Index(String),
 }

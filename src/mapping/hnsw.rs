@@ -31,6 +31,31 @@ impl Default for HnswParams {
     }
 }
 
+/// Refuses an M outside 2..=255 (hnsw_rs's range, also used for usearch) and a zero
+/// ef_construction or ef.
+pub(super) fn check_params(params: HnswParams) -> Result<(), MappingError> {
+    if !(2..=255).contains(&params.m) {
+        return Err(MappingError::BadParameter {
+            name: "M",
+            value: params.m,
+            allowed: "2..=255",
+        });
+    }
+    for (name, value) in [
+        ("ef_construction", params.ef_construction),
+        ("ef", params.ef),
+    ] {
+        if value == 0 {
+            return Err(MappingError::BadParameter {
+                name,
+                value,
+                allowed: "at least 1",
+            });
+        }
+    }
+    Ok(())
+}
+
 /// Approximate nearest landmark from an HNSW index over the landmarks' attributes.
 pub struct HnswBackend<'a> {
     landmarks: &'a LandmarkSet,
@@ -41,25 +66,7 @@ pub struct HnswBackend<'a> {
 impl<'a> HnswBackend<'a> {
     /// Builds the index over `landmarks`.
     pub fn build(landmarks: &'a LandmarkSet, params: HnswParams) -> Result<Self, MappingError> {
-        if !(2..=255).contains(&params.m) {
-            return Err(MappingError::BadParameter {
-                name: "M",
-                value: params.m,
-                allowed: "2..=255",
-            });
-        }
-        for (name, value) in [
-            ("ef_construction", params.ef_construction),
-            ("ef", params.ef),
-        ] {
-            if value == 0 {
-                return Err(MappingError::BadParameter {
-                    name,
-                    value,
-                    allowed: "at least 1",
-                });
-            }
-        }
+        check_params(params)?;
         let l = landmarks.len();
         let d = landmarks.channels();
         // hnsw_rs's usual layer cap; its level draws come from a fixed seed, so a serial build

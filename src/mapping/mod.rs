@@ -24,6 +24,7 @@ mod graph;
 mod hnsw;
 mod maps;
 mod positions;
+mod usearch;
 
 pub use brute::{cell_centre_map, nearest_landmark_map};
 pub use cell::{seeded_search, CellBackend, CellParams, SearchCost, MAX_BEAM};
@@ -39,6 +40,7 @@ pub use maps::{
     GRAPH_FROM_LANDMARKS, MAP_REFINE_BEAM, MAP_SEARCH_BEAM, MAP_SEARCH_K, MAP_VERIFY_SAMPLE,
 };
 pub use positions::{voxel_positions, weighted_positions, PositionRule};
+pub use usearch::UsearchBackend;
 
 use crate::volume::{Foreground, Volume};
 

@@ -6,7 +6,7 @@ use super::PipelineError;
 use crate::dr::Progress;
 use crate::mapping::{
     CellExactBackend, CellExactParams, CellExactSets, CellListBackend, CellLists, CellParams,
-    HnswBackend, HnswParams, LandmarkSet, LevelMaps, NearestLandmark, SampleGrid, MAX_BEAM,
+    HnswParams, LandmarkSet, LevelMaps, NearestLandmark, SampleGrid, UsearchBackend, MAX_BEAM,
 };
 use crate::volume::Volume;
 
@@ -15,7 +15,8 @@ use crate::volume::Volume;
 pub enum Backend {
     /// Brute force over all landmarks (the accuracy reference).
     Exact,
-    /// hnsw_rs over the landmarks (the thesis's method).
+    /// An HNSW index over the landmarks (the thesis's method), USearch's: the fastest
+    /// in-process HNSW measured here (benches/results/2026-12-22-usearch).
     Hnsw(HnswParams),
     /// The 8 corner voxels' nearest landmarks, then a best-first search on the landmark graph.
     Cell(CellParams),
@@ -98,7 +99,7 @@ pub struct PreparedBackend<'a> {
     landmarks: &'a LandmarkSet,
     maps: Option<&'a LevelMaps>,
     volume: &'a Volume,
-    hnsw: Option<HnswBackend<'a>>,
+    hnsw: Option<UsearchBackend<'a>>,
     lists: Option<CellLists>,
     exact_sets: Option<CellExactSets>,
 }
@@ -124,7 +125,7 @@ impl<'a> PreparedBackend<'a> {
         let hnsw = match choice {
             Backend::Hnsw(params) => {
                 progress.stage("HNSW index", 1);
-                let index = HnswBackend::build(landmarks, params)?;
+                let index = UsearchBackend::build(landmarks, params)?;
                 progress.advance(1);
                 progress.finish();
                 Some(index)

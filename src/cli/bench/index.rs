@@ -311,7 +311,7 @@ fn index_table(plan: &Plan) -> Table {
         ],
     );
     index_t.note = format!(
-        "HNSW: hnsw_rs, M = 16, ef_construction = 200, parallel insert on {threads} threads, \
+        "HNSW: USearch, M = 16, ef_construction = 200, parallel insert on {threads} threads, \
          as the thesis's ANN index. Cell backend maps: the nearest landmark of every voxel \
          and cell centre, the max-influence landmark and the landmark search graph: brute \
          force (exact) up to {pairs:.0e} voxel × landmark pairs or below {floor} landmarks, beyond \
