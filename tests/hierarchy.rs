@@ -4,7 +4,7 @@ mod common;
 
 use hsne_volume::dr::cache;
 use hsne_volume::dr::hsne::StopReason;
-use hsne_volume::dr::influence::{influence_map, DEFAULT_THRESHOLD};
+use hsne_volume::dr::influence::{influence_map, visit_chained_rows, DEFAULT_THRESHOLD};
 use hsne_volume::dr::{build_hierarchy, Hierarchy, HierarchyParams, NoProgress};
 use hsne_volume::volume::phantom::{generate, PhantomParams};
 use hsne_volume::volume::{Normalisation, Volume};
@@ -116,6 +116,16 @@ fn levels_shrink_weights_add_up_and_classes_stay_apart() {
         agree as f64 / h.voxels as f64 > 0.8,
         "label agreement {agree}"
     );
+    // The summaries' block-wise visit gives exactly the map's rows, in voxel order.
+    let mut next = 0;
+    visit_chained_rows(&h.levels, 2, DEFAULT_THRESHOLD, |vox, row| {
+        assert_eq!(vox, next);
+        next += 1;
+        let (ls, ws) = map.rows.row(vox);
+        let want: Vec<(u32, f32)> = ls.iter().copied().zip(ws.iter().copied()).collect();
+        assert_eq!(row, want, "voxel {vox}");
+    });
+    assert_eq!(next, h.voxels);
 }
 
 #[test]

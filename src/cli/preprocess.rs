@@ -3,7 +3,7 @@
 use super::progress::Bars;
 use super::DataArgs;
 use crate::dr::embedding::{knn_classifier_accuracy, LevelView};
-use crate::dr::influence::{influence_map, DEFAULT_THRESHOLD};
+use crate::dr::influence::{visit_chained_rows, DEFAULT_THRESHOLD};
 use crate::dr::knn::KnnBackend;
 use crate::dr::tsne::{Repulsion, TsneParams};
 use crate::dr::{Hierarchy, HierarchyParams};
@@ -212,22 +212,24 @@ pub fn load_or_embed(
 }
 
 /// Share of landmarks whose area of influence (over voxels) is more than half one label.
-/// Each landmark keeps only the labels its area touches, so memory follows the influence
-/// map, never the label values (a label may be 2³¹).
+/// Each landmark keeps only the labels its area touches, so memory follows the landmarks,
+/// never the label values (a label may be 2³¹); the chained influence rows are visited a
+/// block of voxels at a time, never kept whole (a coarse level's map outgrows the hierarchy).
 pub fn label_purity(hierarchy: &Hierarchy, level: usize, labels: &[u32]) -> f64 {
-    let map = influence_map(&hierarchy.levels, level, DEFAULT_THRESHOLD);
     let landmarks = hierarchy.points(level);
     let mut mass: Vec<Vec<(u32, f64)>> = vec![Vec::new(); landmarks];
-    for (v, &label) in labels.iter().enumerate() {
-        let (ls, ws) = map.rows.row(v);
-        for (&l, &w) in ls.iter().zip(ws) {
+    visit_chained_rows(&hierarchy.levels, level, DEFAULT_THRESHOLD, |v, row| {
+        let Some(&label) = labels.get(v) else {
+            return;
+        };
+        for (l, w) in row {
             let classes = &mut mass[l as usize];
             match classes.iter_mut().find(|(c, _)| *c == label) {
                 Some((_, m)) => *m += w as f64,
                 None => classes.push((label, w as f64)),
             }
         }
-    }
+    });
     // Summed in label order, as a dense per-label table would sum them.
     mass.iter_mut()
         .for_each(|m| m.sort_unstable_by_key(|&(c, _)| c));

@@ -44,6 +44,38 @@ pub fn max_influence_landmarks(
     chained(levels, level, threshold, |row| strongest(row.into_iter()))
 }
 
+/// Voxels whose chained rows [`visit_chained_rows`] holds at once.
+const VISIT_BLOCK: usize = 8192;
+
+/// Calls `visit(voxel, row)` with every voxel's chained, normalised influence row on `level`
+/// (the rows of [`influence_map`]), in voxel order, holding the rows of only
+/// [`VISIT_BLOCK`] voxels at a time (made in parallel): for summaries of a coarse level,
+/// whose whole map is many times the hierarchy's size (a 751,168-voxel brick's level-3 map
+/// took 14 GB).
+pub fn visit_chained_rows(
+    levels: &[LandmarkLevel],
+    level: usize,
+    threshold: f32,
+    mut visit: impl FnMut(usize, Vec<(u32, f32)>),
+) {
+    assert!(
+        level >= 1 && level <= levels.len(),
+        "level {level} out of range"
+    );
+    let n = levels[0].influence.nrows();
+    for start in (0..n).step_by(VISIT_BLOCK) {
+        let rows: Vec<Vec<(u32, f32)>> = (start..(start + VISIT_BLOCK).min(n))
+            .into_par_iter()
+            .map_init(Vec::new, |acc: &mut Vec<f32>, v| {
+                chain_one(levels, level, threshold, v, acc)
+            })
+            .collect();
+        for (i, row) in rows.into_iter().enumerate() {
+            visit(start + i, row);
+        }
+    }
+}
+
 /// `per_voxel` of every voxel's chained, normalised influence row on `level` (level ≥ 1).
 fn chained<R: Send>(
     levels: &[LandmarkLevel],
