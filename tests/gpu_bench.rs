@@ -2,7 +2,9 @@
 //! adapter exists (lavapipe in CI), each frame against the CPU renderer's.
 //!
 //! Without a Vulkan driver the drawing test is skipped with a printed reason;
-//! `HSNE_VOLUME_REQUIRE_GPU=1` (set by CI) turns that skip into a failure.
+//! `HSNE_VOLUME_REQUIRE_GPU=1` (set by CI) turns that skip into a failure. A build without the
+//! viewer has no GPU renderer (`gpu-bench` says so), so these tests need the feature.
+#![cfg(feature = "viewer")]
 
 mod common;
 

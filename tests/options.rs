@@ -248,3 +248,13 @@ fn the_knn_classifier_does_not_grow_with_label_values() {
     assert!(a > 0.9 && a < 1.0, "{a}");
     assert_eq!(a, b, "accuracy depends only on which points share a label");
 }
+
+/// A build without the viewer has no GPU renderer: `view` and `gpu-bench` say so and fail.
+#[cfg(not(feature = "viewer"))]
+#[test]
+fn a_build_without_the_viewer_says_it_has_no_gpu_renderer() {
+    let out = common::run(&["gpu-bench", "phantom", "--dims", "8,8,8"]);
+    common::assert_clean_failure(&out, "no GPU renderer");
+    let out = common::run(&["view", "phantom", "--dims", "8,8,8"]);
+    common::assert_clean_failure(&out, "no viewer");
+}
