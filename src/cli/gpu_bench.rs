@@ -275,21 +275,12 @@ mod reference {
         )
     }
 
-    fn median(values: &[f64]) -> f64 {
-        let mut v = values.to_vec();
-        v.sort_by(f64::total_cmp);
-        let n = v.len();
-        if n % 2 == 1 {
-            v[n / 2]
-        } else {
-            0.5 * (v[n / 2 - 1] + v[n / 2])
-        }
-    }
-
     /// One view's row of the report.
     pub fn summary(view: &GpuFrame, cpu: &Frame) -> Result<serde_json::Value> {
         let db = psnr(&view.image, &cpu.image)?;
-        let gpu_ms = median(&view.frame_ms);
+        let frames = crate::report::Summary::of(&view.frame_ms)
+            .ok_or_else(|| anyhow::anyhow!("no finite frame time for this view"))?;
+        let gpu_ms = frames.median;
         let cpu_ms = cpu.stats.wall_seconds * 1e3;
         Ok(serde_json::json!({
             "level": view.level,
@@ -298,10 +289,10 @@ mod reference {
             "size": format!("{}x{}", view.size.0, view.size.1),
             "orbit": [view.orbit.0, view.orbit.1],
             "ms_per_frame": {
-                "median": gpu_ms,
-                "min": view.frame_ms.iter().copied().fold(f64::INFINITY, f64::min),
-                "max": view.frame_ms.iter().copied().fold(0.0, f64::max),
-                "frames": view.frame_ms.len(),
+                "median": frames.median,
+                "min": frames.min,
+                "max": frames.max,
+                "frames": frames.runs,
             },
             // JSON has no infinity: identical images are `null` with `identical` true.
             "psnr_vs_cpu_db": db.is_finite().then_some(db),

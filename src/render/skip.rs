@@ -25,7 +25,7 @@
 
 use super::RenderError;
 use crate::mapping::SampleGrid;
-use crate::tf::{RasterFilter, TfRaster};
+use crate::tf::{Bounds, RasterFilter, TfRaster};
 use crate::volume::mask::Foreground;
 use rayon::prelude::*;
 
@@ -137,7 +137,11 @@ fn texel_range(lo: [f32; 2], hi: [f32; 2], (w, h, b): (usize, usize, [f32; 4])) 
         let slack = 64.0 * f32::EPSILON * lo[a].abs().max(hi[a].abs()) + f32::MIN_POSITIVE;
         let (l, u) = (lo[a] - slack, hi[a] + slack);
         // Samples this close outside the raster's box read its edge texel (Bounds::snap).
-        let edge = 64.0 * f32::EPSILON * min.abs().max(max.abs());
+        let edge = Bounds {
+            min: [b[0], b[1]],
+            max: [b[2], b[3]],
+        }
+        .rounding_slack()[a];
         if u < min - edge || l > max + edge {
             return NOWHERE;
         }
