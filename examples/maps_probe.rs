@@ -2,7 +2,7 @@
 //! every `nth` voxel: build seconds of each search setting and how often its maps agree with
 //! brute force over every voxel and cell centre.
 //! `cargo run --release --no-default-features --example maps_probe -- X Y Z [nth] [skip-exact]
-//! [K/FIRST/REFINE/PASSES ...]` (default: the shipped setting only).
+//! [K/FIRST/REFINE/PASSES[/CELL] ...]` (default: the shipped setting only).
 use hsne_volume::dr::NoProgress;
 use hsne_volume::mapping::{every_nth_voxel, LevelMaps, MapSearch, MapSearchParams};
 use hsne_volume::volume::phantom::{generate, PhantomParams};
@@ -11,13 +11,14 @@ use std::time::Instant;
 fn parse_setting(s: &str) -> MapSearchParams {
     let v: Vec<usize> = s
         .split('/')
-        .map(|x| x.parse().expect("K/FIRST/REFINE/PASSES"))
+        .map(|x| x.parse().expect("K/FIRST/REFINE/PASSES[/CELL]"))
         .collect();
     MapSearchParams {
         graph_k: v[0],
         first_beam: v[1],
         refine_beam: v[2],
         refine_passes: v[3],
+        cell_beam: v.get(4).copied().unwrap_or(v[1]),
     }
 }
 

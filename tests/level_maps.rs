@@ -229,3 +229,91 @@ fn map_and_cell_list_builds_report_every_voxel_to_their_progress() {
     .unwrap();
     assert_eq!(lists.mean_len(), quiet.mean_len());
 }
+
+/// The landmark graph gathered from a real level's transition matrix: the searched maps agree
+/// with brute force as well as the NN-descent graph's, in every level, on any thread count.
+#[test]
+fn maps_searched_on_the_transition_graph_agree_with_brute_force_on_any_thread_count() {
+    use hsne_volume::dr::influence::{max_influence_landmarks, DEFAULT_THRESHOLD};
+    use hsne_volume::mapping::{GraphSource, MapSearchParams};
+    let dims = [22, 20, 18];
+    let volume = phantom(dims, 26);
+    let (h, _) = build_hierarchy(
+        volume.attributes_slice(),
+        volume.channel_count(),
+        Some(dims),
+        &Default::default(),
+        &NoProgress,
+    )
+    .unwrap();
+    assert!(h.levels.len() >= 2, "{} levels", h.levels.len());
+    for level in 1..=h.levels.len() {
+        let lv = &h.levels[level - 1];
+        if lv.len() < 2 {
+            continue;
+        }
+        let exact = LevelMaps::build_with(
+            &volume,
+            &lv.original_voxel,
+            None,
+            8,
+            MapSearch::Exact,
+            &NoProgress,
+        )
+        .unwrap();
+        let best = max_influence_landmarks(&h.levels, level, DEFAULT_THRESHOLD);
+        let on = |threads: usize, source: GraphSource| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap()
+                .install(|| {
+                    LevelMaps::build_searched_from(
+                        &volume,
+                        &h.levels,
+                        level,
+                        Some(best.clone()),
+                        8,
+                        MapSearchParams::default(),
+                        source,
+                        &NoProgress,
+                    )
+                    .unwrap()
+                })
+        };
+        let (one, two) = (
+            on(1, GraphSource::Transition),
+            on(2, GraphSource::Transition),
+        );
+        assert_eq!(one.nearest, two.nearest, "level {level}");
+        assert_eq!(one.cell_nearest, two.cell_nearest, "level {level}");
+        assert_eq!(one.graph.as_slice(), two.graph.as_slice(), "level {level}");
+        assert_eq!(
+            one.search_graph.as_slice(),
+            two.search_graph.as_slice(),
+            "level {level}"
+        );
+        let descent = on(2, GraphSource::Descent);
+        let voxels = share_equal(&one.nearest, &exact.nearest);
+        let cells = share_equal(&one.cell_nearest, &exact.cell_nearest);
+        let (dv, dc) = (
+            share_equal(&descent.nearest, &exact.nearest),
+            share_equal(&descent.cell_nearest, &exact.cell_nearest),
+        );
+        let recall = one.verification.unwrap().graph_recall;
+        println!(
+            "level {level} ({} landmarks): transition graph recall {recall:.3}, voxels \
+             {voxels:.4} cells {cells:.4}; descent voxels {dv:.4} cells {dc:.4}",
+            lv.len()
+        );
+        assert!(
+            voxels >= 0.98 && voxels >= dv - 0.01,
+            "level {level}: {voxels} vs {dv}"
+        );
+        assert!(
+            cells >= 0.95 && cells >= dc - 0.02,
+            "level {level}: {cells} vs {dc}"
+        );
+        assert!(recall > 0.8, "level {level}: recall {recall}");
+    }
+}

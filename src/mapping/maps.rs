@@ -10,7 +10,8 @@ use super::cell::seeded_search;
 use super::graph::LandmarkGraph;
 use super::positions::{check_embedding, voxel_positions, weighted_positions, PositionRule};
 use super::{
-    interpolate, CellBackend, CellParams, ExactBackend, LandmarkSet, MappingError, SampleGrid,
+    interpolate, sq_dist, CellBackend, CellParams, ExactBackend, LandmarkSet, MappingError,
+    SampleGrid,
 };
 use crate::dr::hsne::LandmarkLevel;
 use crate::dr::influence::{influence_map, max_influence_landmarks, InfluenceMap};
@@ -90,6 +91,144 @@ fn approximate_graphs(
     );
     let wide = LandmarkGraph::nearest_of(&knn.neighbours, knn.k, map_k.min(knn.k));
     (graph, search_graph, wide, report.recall)
+}
+
+/// Where [`MapSearch::Graph`] takes its landmark candidate lists from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum GraphSource {
+    /// An NN-descent over the landmarks' attributes ([`crate::dr::knn`]): needs nothing but
+    /// the landmarks, and at the thesis size costs more than the searches.
+    Descent,
+    /// The level's own transition matrix Tˢ: a landmark's candidates are the landmarks its
+    /// row reaches (then those their rows reach, strongest first), ranked by attribute
+    /// distance. The hierarchy has already paid for Tˢ, and its rows join landmarks whose
+    /// areas of influence overlap, which are near in attribute space.
+    Transition,
+}
+
+/// Candidates gathered per landmark from Tˢ before ranking: enough two-step neighbours to
+/// rank [`DEFAULT_SEARCH_CANDIDATES`] from.
+const TRANSITION_GATHER: usize = 16 * DEFAULT_SEARCH_CANDIDATES;
+
+/// Landmarks sampled to measure a candidate graph's recall against brute force.
+const GRAPH_RECALL_SAMPLE: usize = 200;
+
+/// Per landmark of `level`, `c` candidates (its nearest among the landmarks Tˢ reaches in
+/// one step, then two, nearest first, ties by index; a short row repeats its last), and their
+/// recall of the exact `c` nearest on a sample.
+fn transition_candidates(
+    landmarks: &LandmarkSet,
+    level: &LandmarkLevel,
+    c: usize,
+) -> (Vec<u32>, f64) {
+    let n = landmarks.len();
+    let t = &level.transition;
+    let lists: Vec<u32> = (0..n)
+        .into_par_iter()
+        .flat_map_iter(|l| {
+            let (first, weights) = t.row(l);
+            let mut order: Vec<usize> = (0..first.len()).collect();
+            // Strongest transitions first, so that the two-step gathering follows them.
+            order.sort_by(|&a, &b| {
+                weights[b]
+                    .total_cmp(&weights[a])
+                    .then(first[a].cmp(&first[b]))
+            });
+            let mut gathered: Vec<u32> = first.to_vec();
+            for &i in &order {
+                if gathered.len() >= TRANSITION_GATHER {
+                    break;
+                }
+                gathered.extend_from_slice(t.row(first[i] as usize).0);
+            }
+            nearest_gathered(landmarks, l, gathered, c, ((l + 1) % n.max(1)) as u32)
+        })
+        .collect();
+    let mut lists = lists;
+    for _ in 0..JOIN_ROUNDS {
+        lists = neighbours_of_neighbours(landmarks, &lists, c);
+    }
+    let sample = every_nth_voxel(n, n.div_ceil(GRAPH_RECALL_SAMPLE));
+    let found: usize = sample
+        .par_iter()
+        .map(|&l| {
+            let l = l as usize;
+            let exact = landmarks.k_nearest(landmarks.row(l), c, Some(l as u32));
+            let mine = &lists[l * c..(l + 1) * c];
+            exact.iter().filter(|e| mine.contains(e)).count()
+        })
+        .sum();
+    let recall = found as f64 / (sample.len() * c).max(1) as f64;
+    (lists, recall)
+}
+
+/// The `c` landmarks of `gathered` nearest to landmark `l` (not `l` itself), nearest first,
+/// ties by index; a short list repeats its last entry (`fallback` when it has none).
+fn nearest_gathered(
+    landmarks: &LandmarkSet,
+    l: usize,
+    mut gathered: Vec<u32>,
+    c: usize,
+    fallback: u32,
+) -> Vec<u32> {
+    gathered.retain(|&m| m as usize != l);
+    gathered.sort_unstable();
+    gathered.dedup();
+    let row = landmarks.row(l);
+    let mut ranked: Vec<(f32, u32)> = gathered
+        .into_iter()
+        .map(|m| (sq_dist(row, landmarks.row(m as usize)), m))
+        .collect();
+    ranked.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+    ranked.truncate(c);
+    let mut out: Vec<u32> = ranked.into_iter().map(|e| e.1).collect();
+    let last = out.last().copied().unwrap_or(fallback);
+    out.resize(c, last);
+    out
+}
+
+/// Members of a list whose own lists are joined into it by [`neighbours_of_neighbours`].
+const JOIN_MEMBERS: usize = 16;
+/// Entries of each joined member's list.
+const JOIN_DEPTH: usize = 32;
+/// Rounds of [`neighbours_of_neighbours`] after the gathering.
+const JOIN_ROUNDS: usize = 1;
+
+/// One local join of candidate lists (rows of `c`, nearest first): each list gains the first
+/// [`JOIN_DEPTH`] entries of its first [`JOIN_MEMBERS`] members' lists and keeps its `c`
+/// nearest (ties by index). A neighbour's neighbour is often a neighbour; this is one round
+/// of NN-descent from a good start.
+fn neighbours_of_neighbours(landmarks: &LandmarkSet, lists: &[u32], c: usize) -> Vec<u32> {
+    (0..landmarks.len())
+        .into_par_iter()
+        .flat_map_iter(|l| {
+            let own = &lists[l * c..(l + 1) * c];
+            let mut gathered: Vec<u32> = own.to_vec();
+            for &m in own.iter().take(JOIN_MEMBERS) {
+                let m = m as usize;
+                gathered.extend_from_slice(&lists[m * c..m * c + JOIN_DEPTH.min(c)]);
+            }
+            nearest_gathered(landmarks, l, gathered, c, own[0])
+        })
+        .collect()
+}
+
+/// The landmark graphs from the level's transition matrix ([`GraphSource::Transition`]).
+fn transition_graphs(
+    landmarks: &LandmarkSet,
+    level: &LandmarkLevel,
+    graph_k: usize,
+    map_k: usize,
+) -> (LandmarkGraph, LandmarkGraph, LandmarkGraph, f64) {
+    let c = DEFAULT_SEARCH_CANDIDATES
+        .max(graph_k)
+        .min(landmarks.len().saturating_sub(1))
+        .max(1);
+    let (lists, recall) = transition_candidates(landmarks, level, c);
+    let (graph, search_graph) =
+        LandmarkGraph::from_candidates(landmarks, &lists, c, graph_k, DEFAULT_SEARCH_K);
+    let wide = LandmarkGraph::nearest_of(&lists, c, map_k.min(c));
+    (graph, search_graph, wide, recall)
 }
 
 /// Nearest landmark of every voxel by graph search. Each x-row of the grid is one sequential
@@ -223,8 +362,15 @@ fn searched_cell_centre_map(
                 let Some(ctx) = cell_centre_context(&grid, v) else {
                     continue;
                 };
-                interpolate(attrs, d, &ctx, q);
                 let corners = ctx.corners.map(|c| voxel_nearest[c as usize]);
+                // Voronoi cells are convex: when every corner's nearest landmark is one and
+                // the same, so is the centre's (a convex combination of the corners).
+                if corners.iter().all(|&c| c == corners[0]) {
+                    *a = corners[0];
+                    previous = Some(corners[0]);
+                    continue;
+                }
+                interpolate(attrs, d, &ctx, q);
                 let seeds = corners.into_iter().chain(previous);
                 let id = seeded_search(landmarks, graph, q, seeds, beam).unwrap_or(0);
                 *a = id;
@@ -299,9 +445,11 @@ pub enum MapSearch {
     /// Brute force: exact, but voxels × landmarks distances twice (per voxel and per cell
     /// centre) plus landmarks² for the graphs.
     Exact,
-    /// An NN-descent graph over the landmarks, then a best-first search per voxel and per cell
-    /// centre seeded by its own landmark, its max-influence landmark and its row neighbour's
-    /// answer; checked against brute force on a sample ([`MapVerification`]).
+    /// A landmark graph (an NN-descent over the landmarks, or for side-by-side measurement
+    /// the level's transition matrix: [`GraphSource`]), then a best-first search per
+    /// voxel and per cell centre seeded by its own landmark, its max-influence landmark and
+    /// its row neighbour's answer; checked against brute force on a sample
+    /// ([`MapVerification`]).
     Graph,
 }
 
@@ -335,6 +483,8 @@ pub struct MapSearchParams {
     pub refine_beam: usize,
     /// Most refinement passes.
     pub refine_passes: usize,
+    /// Search list of a cell centre's search, seeded by its corners' answers.
+    pub cell_beam: usize,
 }
 
 impl Default for MapSearchParams {
@@ -344,6 +494,7 @@ impl Default for MapSearchParams {
             first_beam: MAP_SEARCH_BEAM,
             refine_beam: MAP_REFINE_BEAM,
             refine_passes: MAP_REFINE_PASSES,
+            cell_beam: MAP_SEARCH_BEAM,
         }
     }
 }
@@ -474,7 +625,7 @@ impl LevelMaps {
             Some(best),
             influence,
             graph_k,
-            (search, MapSearchParams::default()),
+            (search, MapSearchParams::default(), None),
             progress,
         )?;
         maps.seconds.influence += seconds;
@@ -517,7 +668,7 @@ impl LevelMaps {
             best,
             influence,
             graph_k,
-            (search, MapSearchParams::default()),
+            (search, MapSearchParams::default(), None),
             progress,
         )
     }
@@ -536,7 +687,38 @@ impl LevelMaps {
             None,
             None,
             graph_k,
-            (MapSearch::Graph, params),
+            (MapSearch::Graph, params, None),
+            progress,
+        )
+    }
+
+    /// Graph-searched maps of level `level` of `levels` with `params`, the seeds `best` and
+    /// the landmark graphs from `source` (for measuring the designs side by side).
+    #[allow(clippy::too_many_arguments)]
+    pub fn build_searched_from(
+        volume: &Volume,
+        levels: &[LandmarkLevel],
+        level: usize,
+        best: Option<Vec<Option<u32>>>,
+        graph_k: usize,
+        params: MapSearchParams,
+        source: GraphSource,
+        progress: &dyn Progress,
+    ) -> Result<Self, MappingError> {
+        let Some(lv) = level.checked_sub(1).and_then(|i| levels.get(i)) else {
+            return Err(MappingError::NoSuchLevel {
+                level,
+                levels: levels.len(),
+            });
+        };
+        let graphs_from = (source == GraphSource::Transition).then_some(lv);
+        Self::build_from(
+            volume,
+            &lv.original_voxel,
+            best,
+            None,
+            graph_k,
+            (MapSearch::Graph, params, graphs_from),
             progress,
         )
     }
@@ -550,7 +732,7 @@ impl LevelMaps {
         best_influence: Option<Vec<Option<u32>>>,
         influence: Option<InfluenceMap>,
         graph_k: usize,
-        (search, sp): (MapSearch, MapSearchParams),
+        (search, sp, graphs_from): (MapSearch, MapSearchParams, Option<&LandmarkLevel>),
         progress: &dyn Progress,
     ) -> Result<Self, MappingError> {
         let mut seconds = MapSeconds::default();
@@ -584,9 +766,18 @@ impl LevelMaps {
                 (nearest, cell_nearest, graph, search_graph, None)
             }
             MapSearch::Graph => {
-                // The graph's own descent reports its stages ("kNN graph: …").
-                let (graph, search_graph, wide, recall) =
-                    approximate_graphs(volume, &landmarks, graph_k, sp.graph_k, progress);
+                // A level without a transition row per landmark (none is stored for some)
+                // has nothing to gather from.
+                let graphs_from = graphs_from
+                    .filter(|l| l.transition.nrows() == landmarks.len() && l.transition.nnz() > 0);
+                let (graph, search_graph, wide, recall) = match graphs_from {
+                    Some(level) => {
+                        progress.stage("landmark graphs from the level's transition matrix", 0);
+                        transition_graphs(&landmarks, level, graph_k, sp.graph_k)
+                    }
+                    // The graph's own descent reports its stages ("kNN graph: …").
+                    None => approximate_graphs(volume, &landmarks, graph_k, sp.graph_k, progress),
+                };
                 seconds.graph = clock.elapsed().as_secs_f64();
                 let clock = Instant::now();
                 let n = volume.voxel_count() as u64;
@@ -620,7 +811,7 @@ impl LevelMaps {
                     &landmarks,
                     &wide,
                     &nearest,
-                    sp.first_beam,
+                    sp.cell_beam,
                     progress,
                 );
                 progress.stage("checking the maps against brute force", 0);
