@@ -131,3 +131,175 @@ fn more_effort_changes_the_sets_not_the_answers() {
         );
     }
 }
+
+/// Full-data empty-space skipping: with a TF that shows two of the phantom's classes, rays
+/// skip the cells whose candidate set holds no visible landmark, and the image is the exact
+/// backend's, byte for byte; without skipping every sample is searched.
+#[test]
+fn skipping_cells_whose_sets_show_nothing_changes_no_pixel() {
+    use hsne_volume::dr::NoProgress;
+    use hsne_volume::mapping::{every_nth_voxel, CellExactBackend, CellExactSets, LevelMaps};
+    use hsne_volume::mapping::{MapSearch, SampleGrid};
+    use hsne_volume::render::{render, Camera, Mode, RenderSettings};
+    use hsne_volume::volume::phantom::{generate, PhantomParams};
+    let volume = generate(&PhantomParams {
+        dims: [20, 18, 16],
+        channels: 5,
+        seed: 3,
+    })
+    .unwrap();
+    let landmarks = every_nth_voxel(volume.voxel_count(), 5);
+    let maps =
+        LevelMaps::build_with(&volume, &landmarks, None, 8, MapSearch::Exact, &NoProgress).unwrap();
+    let labels = volume.labels().expect("the phantom is labelled");
+    // Opaque colours for the landmarks of two classes; every other landmark transparent.
+    let shown: Vec<u32> = {
+        let mut l: Vec<u32> = labels.to_vec();
+        l.sort_unstable();
+        l.dedup();
+        l.into_iter().rev().take(2).collect()
+    };
+    let colours: Vec<[f32; 4]> = landmarks
+        .iter()
+        .map(|&v| {
+            let class = labels[v as usize];
+            match shown.iter().position(|&c| c == class) {
+                Some(0) => [0.9, 0.2, 0.1, 0.4],
+                Some(_) => [0.1, 0.3, 0.9, 0.7],
+                None => [0.0; 4],
+            }
+        })
+        .collect();
+    let camera = Camera::orbit([20.0, 18.0, 16.0], 35.0, 25.0, 40.0, 0.9);
+    let settings = RenderSettings {
+        width: 40,
+        height: 30,
+        early_termination: 1.0,
+        ..Default::default()
+    };
+    let exact = maps.exact();
+    let want = render(
+        &volume,
+        &camera,
+        &Mode::Full {
+            backend: &exact,
+            colours: &colours,
+        },
+        &settings,
+    )
+    .unwrap();
+    let sets = CellExactSets::new(volume.grid_voxel_count());
+    let cell_exact = |skip: bool| {
+        CellExactBackend::new(
+            &maps.landmarks,
+            volume.attributes_slice(),
+            SampleGrid::of(&volume),
+            &maps.nearest,
+            &maps.cell_nearest,
+            &sets,
+        )
+        .unwrap()
+        .with_skipping(skip)
+    };
+    let frame = |skip: bool| {
+        let backend = cell_exact(skip);
+        render(
+            &volume,
+            &camera,
+            &Mode::Full {
+                backend: &backend,
+                colours: &colours,
+            },
+            &settings,
+        )
+        .unwrap()
+    };
+    let (skipping, searching) = (frame(true), frame(false));
+    assert_eq!(skipping.image, want.image, "skipping changed a pixel");
+    assert_eq!(searching.image, want.image);
+    let (s, n) = (skipping.stats, searching.stats);
+    eprintln!(
+        "samples {} / {}; interpolated with skipping {}, without {}",
+        s.samples, n.samples, s.interpolated, n.interpolated
+    );
+    assert_eq!(s.samples, n.samples);
+    assert!(s.interpolated < n.samples / 2, "{s:?}");
+    assert_eq!(n.interpolated, n.samples);
+    // A TF that shows nothing skips every sample; one that shows everything none.
+    let none = vec![[0.0f32; 4]; landmarks.len()];
+    let backend = cell_exact(true);
+    let blank = render(
+        &volume,
+        &camera,
+        &Mode::Full {
+            backend: &backend,
+            colours: &none,
+        },
+        &settings,
+    )
+    .unwrap();
+    assert_eq!(blank.stats.interpolated, 0);
+    let all = vec![[0.5f32, 0.5, 0.5, 0.02]; landmarks.len()];
+    let full = render(
+        &volume,
+        &camera,
+        &Mode::Full {
+            backend: &backend,
+            colours: &all,
+        },
+        &settings,
+    )
+    .unwrap();
+    assert_eq!(full.stats.interpolated, full.stats.samples);
+}
+
+/// `render --skip-empty` in full-data mode with cell-exact: the same PNG bytes either way,
+/// fewer samples searched with it.
+#[test]
+fn render_skips_empty_cells_in_full_mode_without_changing_the_image() {
+    let dir = common::tempdir();
+    let cache = dir.path().join("cache").to_string_lossy().to_string();
+    let frame = |skip: &str| {
+        let out = dir.path().join(format!("f-{skip}.png"));
+        let out_s = out.to_string_lossy().to_string();
+        let r = json(&common::run(&[
+            "render",
+            "phantom",
+            "--dims",
+            "16,16,16",
+            "--levels",
+            "2",
+            "--level",
+            "1",
+            "--mode",
+            "full",
+            "--nn",
+            "cell-exact",
+            "--tf",
+            "labels",
+            "--size",
+            "48x36",
+            "--tsne-iterations",
+            "100",
+            "--exaggeration-iterations",
+            "50",
+            "--cache",
+            &cache,
+            "--skip-empty",
+            skip,
+            "--out",
+            &out_s,
+            "--json",
+        ]));
+        (r, std::fs::read(&out).unwrap())
+    };
+    let ((on, on_png), (off, off_png)) = (frame("true"), frame("false"));
+    assert_eq!(on_png, off_png, "skipping changed the image");
+    assert_eq!(on["samples"], off["samples"]);
+    assert_eq!(off["interpolated_samples"], off["samples"], "{off}");
+    let (searched, all) = (
+        on["interpolated_samples"].as_u64().unwrap(),
+        on["samples"].as_u64().unwrap(),
+    );
+    assert!(searched < all, "nothing skipped: {on}");
+}

@@ -178,9 +178,13 @@ pub struct RenderArgs {
     /// (`pick` in the JSON summary).
     #[arg(long, value_name = "PX,PY", value_parser = parse_pixel)]
     pick: Option<[u32; 2]>,
-    /// Empty-space skipping in position mode: rays pass the cells whose samples no painted
-    /// texel can colour (and jump over bricks of 8³ such cells) without interpolating. It
-    /// changes no pixel; `empty_space` in the JSON summary says what it skipped and cost.
+    /// Empty-space skipping. Position mode: rays pass the cells whose samples no painted
+    /// texel can colour (and jump over bricks of 8³ such cells) without interpolating;
+    /// `empty_space` in the JSON summary says what it skipped and cost. Full-data mode with
+    /// `--nn cell-exact`: samples in cells whose candidate set holds no visible landmark are
+    /// neither interpolated nor searched (`interpolated_samples` in the summary counts the
+    /// rest; off with --reference, which records every sample's landmark). It changes no
+    /// pixel.
     #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
     skip_empty: bool,
 }
@@ -392,6 +396,10 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         )?),
         _ => None,
     };
+    let prepared = prepared.map(|mut p| {
+        p.set_skip_empty(args.skip_empty);
+        p
+    });
     let exact = maps.as_ref().map(|m| m.exact());
     let maps_seconds = clock.elapsed().as_secs_f64();
 

@@ -146,6 +146,8 @@ pub struct CellExactBackend<'a> {
     voxel_nearest: &'a [u32],
     cell_nearest: &'a [u32],
     sets: &'a CellExactSets,
+    /// Whether the renderer may skip cells by their sets ([`NearestLandmark::cell_candidates`]).
+    skip_empty: bool,
 }
 
 impl<'a> CellExactBackend<'a> {
@@ -195,7 +197,17 @@ impl<'a> CellExactBackend<'a> {
             voxel_nearest,
             cell_nearest,
             sets,
+            skip_empty: true,
         })
+    }
+
+    /// The backend with full-data empty-space skipping on (the default) or off: a cell whose
+    /// candidate set holds no landmark visible under the TF is transparent for every sample,
+    /// because the set holds each sample's exact nearest landmark. Off, every sample is
+    /// searched (for timing the skipping against it).
+    pub fn with_skipping(mut self, on: bool) -> Self {
+        self.skip_empty = on;
+        self
     }
 
     /// The candidate set of `cell` (built now if no ray reached it before).
@@ -635,6 +647,14 @@ impl NearestLandmark for CellExactBackend<'_> {
 
     fn needs_sample(&self, ctx: &CellContext) -> bool {
         self.set(ctx.cell).len() != 1
+    }
+
+    fn cell_candidates(&self, cell: u32) -> Option<&[u32]> {
+        self.skip_empty.then(|| self.set(cell))
+    }
+
+    fn has_cell_candidates(&self) -> bool {
+        self.skip_empty
     }
 
     fn nearest(&self, sample: &[f32], ctx: &CellContext) -> u32 {

@@ -538,6 +538,20 @@ pub trait NearestLandmark: Send + Sync {
         None
     }
 
+    /// A set of landmarks that holds the nearest landmark of every sample the renderer can
+    /// take in `cell` (its lowest corner's grid voxel), when the backend knows one: the
+    /// renderer then skips the cell's samples when no landmark of the set shows under the
+    /// transfer function (full-data empty-space skipping). `None`: no such set, no skipping.
+    fn cell_candidates(&self, cell: u32) -> Option<&[u32]> {
+        let _ = cell;
+        None
+    }
+
+    /// Whether [`Self::cell_candidates`] can answer at all.
+    fn has_cell_candidates(&self) -> bool {
+        false
+    }
+
     /// Whether [`Self::nearest`] reads `sample` for this cell.
     fn needs_sample(&self, ctx: &CellContext) -> bool {
         let _ = ctx;

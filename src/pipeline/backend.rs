@@ -102,6 +102,8 @@ pub struct PreparedBackend<'a> {
     hnsw: Option<UsearchBackend<'a>>,
     lists: Option<CellLists>,
     exact_sets: Option<CellExactSets>,
+    /// Whether a backend with per-cell candidate sets lets rays skip cells that show nothing.
+    skip_empty: bool,
 }
 
 impl<'a> PreparedBackend<'a> {
@@ -164,6 +166,7 @@ impl<'a> PreparedBackend<'a> {
             hnsw,
             lists,
             exact_sets,
+            skip_empty: true,
         })
     }
 
@@ -182,15 +185,24 @@ impl<'a> PreparedBackend<'a> {
                 CellListBackend::new(self.landmarks, self.lists.as_ref().expect("built in new"))?
                     .with_descent(&maps().search_graph, beam)?,
             ),
-            Backend::CellExact(_) => Box::new(CellExactBackend::new(
-                self.landmarks,
-                self.volume.attributes_slice(),
-                SampleGrid::of(self.volume),
-                &maps().nearest,
-                &maps().cell_nearest,
-                self.exact_sets.as_ref().expect("built in new"),
-            )?),
+            Backend::CellExact(_) => Box::new(
+                CellExactBackend::new(
+                    self.landmarks,
+                    self.volume.attributes_slice(),
+                    SampleGrid::of(self.volume),
+                    &maps().nearest,
+                    &maps().cell_nearest,
+                    self.exact_sets.as_ref().expect("built in new"),
+                )?
+                .with_skipping(self.skip_empty),
+            ),
         })
+    }
+
+    /// Turns full-data empty-space skipping on (the default) or off for the backends with
+    /// per-cell candidate sets (cell-exact); it changes no pixel, only the time.
+    pub fn set_skip_empty(&mut self, on: bool) {
+        self.skip_empty = on;
     }
 
     /// Sets the HNSW search beam (at least 1) without rebuilding the index, so one index

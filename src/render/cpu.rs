@@ -255,6 +255,8 @@ enum Prepared<'a> {
     Full {
         data: FullData<'a>,
         table: Vec<[f32; 4]>,
+        /// Per landmark: whether its colour adds anything (not all four components 0).
+        visible: Vec<bool>,
     },
     Position {
         positions: &'a [[f32; 2]],
@@ -325,6 +327,10 @@ impl<'a> Prepared<'a> {
                         channels: volume.channel_count(),
                         stride: padded_len(volume.channel_count()),
                     },
+                    visible: colours
+                        .iter()
+                        .map(|&c| corrected(c, step) != [0.0; 4])
+                        .collect(),
                     table: fix(colours),
                 }
             }
@@ -556,6 +562,13 @@ impl Marcher<'_> {
         acc
     }
 
+    /// Whether full-data rays skip the cells whose candidate sets show nothing: when the
+    /// backend has such sets and the frame does not record every sample's landmark (a
+    /// skipped sample has none, and the reference comparison counts them all).
+    fn skips_full(&self, data: &FullData<'_>) -> bool {
+        !self.record && data.backend.has_cell_candidates()
+    }
+
     /// Interpolation and classification of the first `m` points of `s`: fills `s.colours`
     /// (premultiplied, corrected) and `s.ids`.
     #[inline]
@@ -568,10 +581,15 @@ impl Marcher<'_> {
         lap: &mut Lap,
     ) {
         match &self.prepared {
-            Prepared::Full { data, table } if self.grid.cells.is_masked() => {
-                self.classify_masked_full(data, table, m, s, previous, stats, lap);
+            Prepared::Full {
+                data,
+                table,
+                visible,
+            } if self.grid.cells.is_masked() || self.skips_full(data) => {
+                let skip = self.skips_full(data).then_some(visible.as_slice());
+                self.classify_sparse_full(data, (table, skip), m, s, previous, stats, lap);
             }
-            Prepared::Full { data, table } => {
+            Prepared::Full { data, table, .. } => {
                 for (ctx, p) in s.ctxs[..m].iter_mut().zip(&s.points[..m]) {
                     *ctx = self.grid.cells.cells.context(*p);
                 }
@@ -708,14 +726,17 @@ impl Marcher<'_> {
         n
     }
 
-    /// Full mode in a masked volume: the samples in the foreground are interpolated and
-    /// searched as one batch (so a backend sees consecutive samples of the ray), those in
-    /// empty space are transparent with id [`EMPTY_SAMPLE`].
+    /// Full mode in a masked volume, or with empty-space skipping (`visible`: per landmark,
+    /// whether it shows): the samples in the foreground, and in cells whose candidate set
+    /// holds a visible landmark, are interpolated and searched as one batch (so a backend
+    /// sees consecutive samples of the ray); the others are transparent with id
+    /// [`EMPTY_SAMPLE`]. Skipping changes no pixel: the set holds each sample's exact nearest
+    /// landmark, so a cell whose set shows nothing has only transparent samples.
     #[allow(clippy::too_many_arguments)]
-    fn classify_masked_full(
+    fn classify_sparse_full(
         &self,
         data: &FullData<'_>,
-        table: &[[f32; 4]],
+        (table, visible): (&[[f32; 4]], Option<&[bool]>),
         m: usize,
         s: &mut Scratch,
         previous: &mut Option<u32>,
@@ -724,12 +745,31 @@ impl Marcher<'_> {
     ) {
         let mut slots = [0usize; MAX_CHUNK];
         let mut inside = 0;
+        // Consecutive samples mostly share a cell: its verdict is kept.
+        let mut last: Option<(u32, bool)> = None;
         for (i, p) in s.points[..m].iter().enumerate() {
-            if let Some(ctx) = self.grid.cells.context(*p) {
-                s.ctxs[inside] = ctx;
-                slots[inside] = i;
-                inside += 1;
+            let Some(ctx) = self.grid.cells.context(*p) else {
+                continue;
+            };
+            if let Some(visible) = visible {
+                let shows = match last {
+                    Some((cell, shows)) if cell == ctx.cell => shows,
+                    _ => {
+                        let shows = data
+                            .backend
+                            .cell_candidates(ctx.cell)
+                            .is_none_or(|set| set.iter().any(|&l| visible[l as usize]));
+                        last = Some((ctx.cell, shows));
+                        shows
+                    }
+                };
+                if !shows {
+                    continue;
+                }
             }
+            s.ctxs[inside] = ctx;
+            slots[inside] = i;
+            inside += 1;
         }
         let samples = &mut s.samples[..inside * data.stride];
         stats.interpolated += data.interpolate_chunk(&s.ctxs[..inside], samples);
