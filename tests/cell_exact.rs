@@ -223,8 +223,8 @@ fn skipping_cells_whose_sets_show_nothing_changes_no_pixel() {
         s.samples, n.samples, s.interpolated, n.interpolated
     );
     assert_eq!(s.samples, n.samples);
-    assert!(s.interpolated < n.samples / 2, "{s:?}");
-    assert_eq!(n.interpolated, n.samples);
+    // Cells with one candidate skip interpolation either way; skipping passes over more.
+    assert!(s.interpolated < n.interpolated / 2, "{s:?} vs {n:?}");
     // A TF that shows nothing skips every sample; one that shows everything none.
     let none = vec![[0.0f32; 4]; landmarks.len()];
     let backend = cell_exact(true);
@@ -250,7 +250,7 @@ fn skipping_cells_whose_sets_show_nothing_changes_no_pixel() {
         &settings,
     )
     .unwrap();
-    assert_eq!(full.stats.interpolated, full.stats.samples);
+    assert_eq!(full.stats.interpolated, n.interpolated);
 }
 
 /// `render --skip-empty` in full-data mode with cell-exact: the same PNG bytes either way,
@@ -296,10 +296,9 @@ fn render_skips_empty_cells_in_full_mode_without_changing_the_image() {
     let ((on, on_png), (off, off_png)) = (frame("true"), frame("false"));
     assert_eq!(on_png, off_png, "skipping changed the image");
     assert_eq!(on["samples"], off["samples"]);
-    assert_eq!(off["interpolated_samples"], off["samples"], "{off}");
-    let (searched, all) = (
+    let (searched, without) = (
         on["interpolated_samples"].as_u64().unwrap(),
-        on["samples"].as_u64().unwrap(),
+        off["interpolated_samples"].as_u64().unwrap(),
     );
-    assert!(searched < all, "nothing skipped: {on}");
+    assert!(searched < without, "nothing skipped: {on} vs {off}");
 }

@@ -182,9 +182,9 @@ pub struct RenderArgs {
     /// texel can colour (and jump over bricks of 8³ such cells) without interpolating;
     /// `empty_space` in the JSON summary says what it skipped and cost. Full-data mode with
     /// `--nn cell-exact`: samples in cells whose candidate set holds no visible landmark are
-    /// neither interpolated nor searched (`interpolated_samples` in the summary counts the
-    /// rest; off with --reference, which records every sample's landmark). It changes no
-    /// pixel.
+    /// neither interpolated nor searched (`interpolated_samples` in the summary counts those
+    /// that were; off with --reference, which records every sample's landmark). It changes
+    /// no pixel.
     #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
     skip_empty: bool,
 }

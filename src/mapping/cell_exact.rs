@@ -359,7 +359,19 @@ impl<'a> CellExactBackend<'a> {
                 break;
             }
         }
+        // A sample's f32 distance to a landmark is at most its farthest corner's (the norm is
+        // convex), plus rounding. When every survivor has a corner this far, every distance a
+        // sample measures may overflow, and then the scan answers landmark 0 as the exact
+        // backend does: 0 joins the set, so that it answers so from the set and the
+        // renderer's empty-space test sees it. Otherwise the set's own best is finite.
+        let overflow_from = (f32::MAX as f64 / 2.0).sqrt();
+        let may_overflow = kept
+            .iter()
+            .all(|(_, _, di)| di[..corners.len()].iter().any(|&x| x >= overflow_from));
         let mut set: Vec<u32> = kept.into_iter().map(|(_, l, _)| l).collect();
+        if may_overflow && !set.contains(&0) && total > 0 {
+            set.push(0);
+        }
         set.sort_unstable();
         set.into_boxed_slice()
     }
@@ -755,9 +767,10 @@ mod tests {
         let dims = [6, 5, 4];
         let n = dims.iter().product::<usize>();
         let d = 5;
-        // Huge and tiny magnitudes, a large offset (interpolation rounding dominates), and
-        // every voxel a landmark.
-        for (scale, offset) in [(1e18f32, 0.0), (1e-18, 0.0), (1.0, 3e4)] {
+        // Huge and tiny magnitudes (at 1e20 most f32 distances overflow, and a sample whose
+        // every distance does gets landmark 0, which its set must then hold), a large offset
+        // (interpolation rounding dominates), and every voxel a landmark.
+        for (scale, offset) in [(1e18f32, 0.0), (1e20, 0.0), (1e-18, 0.0), (1.0, 3e4)] {
             let attrs = noisy(n, d, 3, 11, scale, offset);
             let ids: Vec<u32> = (0..n as u32).collect();
             check_exact(dims, &attrs, d, &ids, 2000);

@@ -608,6 +608,14 @@ impl<T: NearestLandmark + ?Sized> NearestLandmark for &T {
         (**self).needs_sample(ctx)
     }
 
+    fn cell_candidates(&self, cell: u32) -> Option<&[u32]> {
+        (**self).cell_candidates(cell)
+    }
+
+    fn has_cell_candidates(&self) -> bool {
+        (**self).has_cell_candidates()
+    }
+
     fn nearest(&self, sample: &[f32], ctx: &CellContext) -> u32 {
         (**self).nearest(sample, ctx)
     }

@@ -257,6 +257,8 @@ enum Prepared<'a> {
         table: Vec<[f32; 4]>,
         /// Per landmark: whether its colour adds anything (not all four components 0).
         visible: Vec<bool>,
+        /// Whether any landmark is visible.
+        shows_any: bool,
     },
     Position {
         positions: &'a [[f32; 2]],
@@ -331,6 +333,7 @@ impl<'a> Prepared<'a> {
                         .iter()
                         .map(|&c| corrected(c, step) != [0.0; 4])
                         .collect(),
+                    shows_any: colours.iter().any(|&c| corrected(c, step) != [0.0; 4]),
                     table: fix(colours),
                 }
             }
@@ -585,8 +588,12 @@ impl Marcher<'_> {
                 data,
                 table,
                 visible,
+                shows_any,
             } if self.grid.cells.is_masked() || self.skips_full(data) => {
-                let skip = self.skips_full(data).then_some(visible.as_slice());
+                let skip = self.skips_full(data).then_some(Visibility {
+                    visible,
+                    shows_any: *shows_any,
+                });
                 self.classify_sparse_full(data, (table, skip), m, s, previous, stats, lap);
             }
             Prepared::Full { data, table, .. } => {
@@ -736,7 +743,7 @@ impl Marcher<'_> {
     fn classify_sparse_full(
         &self,
         data: &FullData<'_>,
-        (table, visible): (&[[f32; 4]], Option<&[bool]>),
+        (table, visible): (&[[f32; 4]], Option<Visibility<'_>>),
         m: usize,
         s: &mut Scratch,
         previous: &mut Option<u32>,
@@ -745,24 +752,26 @@ impl Marcher<'_> {
     ) {
         let mut slots = [0usize; MAX_CHUNK];
         let mut inside = 0;
-        // Consecutive samples mostly share a cell: its verdict is kept.
+        // Consecutive samples mostly share a cell: its verdict is kept. Under a TF that shows
+        // no landmark no set needs building.
         let mut last: Option<(u32, bool)> = None;
         for (i, p) in s.points[..m].iter().enumerate() {
             let Some(ctx) = self.grid.cells.context(*p) else {
                 continue;
             };
-            if let Some(visible) = visible {
-                let shows = match last {
-                    Some((cell, shows)) if cell == ctx.cell => shows,
-                    _ => {
-                        let shows = data
-                            .backend
-                            .cell_candidates(ctx.cell)
-                            .is_none_or(|set| set.iter().any(|&l| visible[l as usize]));
-                        last = Some((ctx.cell, shows));
-                        shows
-                    }
-                };
+            if let Some(Visibility { visible, shows_any }) = visible {
+                let shows = shows_any
+                    && match last {
+                        Some((cell, shows)) if cell == ctx.cell => shows,
+                        _ => {
+                            let shows = data
+                                .backend
+                                .cell_candidates(ctx.cell)
+                                .is_none_or(|set| set.iter().any(|&l| visible[l as usize]));
+                            last = Some((ctx.cell, shows));
+                            shows
+                        }
+                    };
                 if !shows {
                     continue;
                 }
@@ -788,6 +797,15 @@ impl Marcher<'_> {
         }
         lap.lap(&mut stats.classify_ns);
     }
+}
+
+/// Which landmarks show under the frame's TF, for full-data empty-space skipping.
+#[derive(Clone, Copy)]
+struct Visibility<'a> {
+    /// Per landmark: whether its colour adds anything.
+    visible: &'a [bool],
+    /// Whether any landmark does.
+    shows_any: bool,
 }
 
 struct TileOut {
