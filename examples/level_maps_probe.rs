@@ -1,6 +1,9 @@
 //! Level maps of a real, cached hierarchy, stage by stage and design by design: where the
 //! first build of a level's maps spends its time, and which landmark graph gives the same
-//! answers for less. Agreement is over every voxel and cell centre against brute force.
+//! answers for less (the voxels' own kNN lists, then an NN-descent over the landmarks).
+//! Agreement is over every voxel and cell centre against brute force. With
+//! `PROBE_WHOLE_ROWS=1` it also times the chain that keeps whole rows and checks that both
+//! give the same strongest landmarks.
 //! `cargo run --release --no-default-features --example level_maps_probe -- HIERARCHY.hsne
 //! X Y Z LEVELS [exact|noexact] [K/FIRST/REFINE/PASSES/CELL ...]` (the phantom of X×Y×Z × 26, seed 1, min–max normalised, as
 //! `preprocess phantom --dims X,Y,Z` built it; LEVELS like `1,2,3`).
@@ -102,6 +105,29 @@ fn main() {
             "  chaining the influence (max-influence landmark per voxel): {:.1} s",
             clock.elapsed().as_secs_f64()
         );
+        if std::env::var("PROBE_WHOLE_ROWS").is_ok() {
+            let clock = Instant::now();
+            let mut old = Vec::with_capacity(best.len());
+            hsne_volume::dr::influence::visit_chained_rows(
+                &hierarchy.levels,
+                level,
+                DEFAULT_THRESHOLD,
+                |_, row| {
+                    old.push(
+                        row.into_iter()
+                            .min_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)))
+                            .map(|e| e.0),
+                    )
+                },
+            );
+            let same = old.iter().zip(&best).filter(|(a, b)| a == b).count();
+            println!(
+                "  whole chained rows (visit_chained_rows): {:.1} s; same strongest landmark on \
+                 {:.5} of voxels",
+                clock.elapsed().as_secs_f64(),
+                same as f64 / best.len() as f64
+            );
+        }
         let exact = with_exact.then(|| exact_maps(&volume, &lv.original_voxel, &path, level));
         if let Some((nearest, _)) = &exact {
             let best_agrees = best
@@ -114,7 +140,7 @@ fn main() {
         }
         let runs = settings
             .iter()
-            .map(|&s| (GraphSource::Transition, s))
+            .map(|&s| (GraphSource::VoxelLists, s))
             .chain(std::iter::once((
                 GraphSource::Descent,
                 MapSearchParams::default(),
@@ -124,6 +150,7 @@ fn main() {
             let maps = LevelMaps::build_searched_from(
                 &volume,
                 &hierarchy.levels,
+                Some(&hierarchy.knn),
                 level,
                 Some(best.clone()),
                 16,

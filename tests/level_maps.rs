@@ -271,6 +271,7 @@ fn maps_searched_on_the_transition_graph_agree_with_brute_force_on_any_thread_co
                     LevelMaps::build_searched_from(
                         &volume,
                         &h.levels,
+                        None,
                         level,
                         Some(best.clone()),
                         8,
@@ -315,5 +316,99 @@ fn maps_searched_on_the_transition_graph_agree_with_brute_force_on_any_thread_co
             "level {level}: {cells} vs {dc}"
         );
         assert!(recall > 0.8, "level {level}: recall {recall}");
+    }
+}
+
+/// Maps of a real hierarchy's level 1 from the voxels' own kNN lists (the graph the
+/// hierarchy was built on): they agree with brute force at least as well as the NN-descent
+/// graph's, are the same on 1 and 2 threads, on a plain and on a masked volume; a level whose
+/// lists hold too few landmarks gets exactly the NN-descent maps.
+#[test]
+fn maps_from_the_voxels_knn_lists_agree_with_brute_force_on_any_thread_count() {
+    use hsne_volume::dr::influence::{max_influence_landmarks, DEFAULT_THRESHOLD};
+    use hsne_volume::mapping::{lists_pay, GraphSource, MapSearchParams};
+    let plain = phantom([22, 20, 18], 26);
+    // Half the grid outside: the lists are over the foreground's rows.
+    let inside: Vec<bool> = (0..plain.grid_voxel_count()).map(|v| v % 22 < 14).collect();
+    let masked = plain.clone().with_mask(&inside).unwrap();
+    for volume in [plain, masked] {
+        let (h, _) = build_hierarchy(
+            volume.attributes_slice(),
+            volume.channel_count(),
+            Some(volume.dims()),
+            &Default::default(),
+            &NoProgress,
+        )
+        .unwrap();
+        let rows = volume.voxel_count();
+        assert!(lists_pay(&h.knn, rows, h.levels[0].len()), "level 1");
+        let coarse = h.levels.len();
+        assert!(
+            !lists_pay(&h.knn, rows, h.levels[coarse - 1].len()),
+            "level {coarse}: {} landmarks",
+            h.levels[coarse - 1].len()
+        );
+        for level in [1, coarse] {
+            let lv = &h.levels[level - 1];
+            let exact = LevelMaps::build_with(
+                &volume,
+                &lv.original_voxel,
+                None,
+                8,
+                MapSearch::Exact,
+                &NoProgress,
+            )
+            .unwrap();
+            let best = max_influence_landmarks(&h.levels, level, DEFAULT_THRESHOLD);
+            let on = |threads: usize, source: GraphSource| {
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(threads)
+                    .build()
+                    .unwrap()
+                    .install(|| {
+                        LevelMaps::build_searched_from(
+                            &volume,
+                            &h.levels,
+                            Some(&h.knn),
+                            level,
+                            Some(best.clone()),
+                            8,
+                            MapSearchParams::default(),
+                            source,
+                            &NoProgress,
+                        )
+                        .unwrap()
+                    })
+            };
+            let (one, two) = (
+                on(1, GraphSource::VoxelLists),
+                on(2, GraphSource::VoxelLists),
+            );
+            let descent = on(2, GraphSource::Descent);
+            let same = |a: &LevelMaps, b: &LevelMaps| {
+                assert_eq!(a.nearest, b.nearest, "level {level}");
+                assert_eq!(a.cell_nearest, b.cell_nearest, "level {level}");
+                assert_eq!(a.graph.as_slice(), b.graph.as_slice(), "level {level}");
+                assert_eq!(a.search_graph.as_slice(), b.search_graph.as_slice());
+            };
+            same(&one, &two);
+            if level == coarse {
+                // Too few listed landmarks: the lists are not used.
+                same(&one, &descent);
+            }
+            let voxels = share_equal(&one.nearest, &exact.nearest);
+            let cells = share_equal(&one.cell_nearest, &exact.cell_nearest);
+            let (dv, dc) = (
+                share_equal(&descent.nearest, &exact.nearest),
+                share_equal(&descent.cell_nearest, &exact.cell_nearest),
+            );
+            println!(
+                "{rows} rows, level {level} ({} landmarks): lists voxels {voxels:.4} cells \
+                 {cells:.4}; descent voxels {dv:.4} cells {dc:.4}",
+                lv.len()
+            );
+            assert!(voxels >= 0.99 && voxels >= dv - 0.002, "{voxels} vs {dv}");
+            assert!(cells >= 0.95 && cells >= dc - 0.02, "{cells} vs {dc}");
+        }
     }
 }

@@ -897,7 +897,7 @@ fn maps_of_a_real_hierarchy_level() {
     for level in 1..=top {
         let kept = LevelMaps::for_level(&volume, &h.levels, level, 0.05, 8).unwrap();
         let light =
-            LevelMaps::for_level_with(&volume, &h.levels, level, 0.05, 8, false, &NoProgress)
+            LevelMaps::for_level_with(&volume, &h.levels, None, level, 0.05, 8, false, &NoProgress)
                 .unwrap();
         assert!(kept.influence.is_some() && light.influence.is_none());
         assert_eq!(light.max_influence, kept.max_influence, "level {level}");

@@ -325,6 +325,7 @@ fn level_maps(
     Ok(Some(LevelMaps::for_level_with(
         volume,
         levels,
+        Some(&loaded.hierarchy.knn),
         args.level,
         DEFAULT_THRESHOLD,
         DEFAULT_GRAPH_K,

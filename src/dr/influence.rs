@@ -20,7 +20,9 @@ pub struct InfluenceMap {
 
 /// Chains the areas of influence of `levels[0..level]` (level ≥ 1) for every voxel.
 pub fn influence_map(levels: &[LandmarkLevel], level: usize, threshold: f32) -> InfluenceMap {
-    let rows: Vec<Vec<(u32, f32)>> = chained(levels, level, threshold, |row| row);
+    let rows: Vec<Vec<(u32, f32)>> = chained(levels, level, |s, v| {
+        chain_one(levels, level, threshold, v, s)
+    });
     let fallback_voxels = rows
         .iter()
         .enumerate()
@@ -41,7 +43,10 @@ pub fn max_influence_landmarks(
     level: usize,
     threshold: f32,
 ) -> Vec<Option<u32>> {
-    chained(levels, level, threshold, |row| strongest(row.into_iter()))
+    chained(levels, level, |s, v| {
+        chain_into(levels, level, threshold, v, s);
+        strongest(s.row.iter().copied())
+    })
 }
 
 /// Voxels whose chained rows [`visit_chained_rows`] holds at once.
@@ -66,8 +71,8 @@ pub fn visit_chained_rows(
     for start in (0..n).step_by(VISIT_BLOCK) {
         let rows: Vec<Vec<(u32, f32)>> = (start..(start + VISIT_BLOCK).min(n))
             .into_par_iter()
-            .map_init(Vec::new, |acc: &mut Vec<f32>, v| {
-                chain_one(levels, level, threshold, v, acc)
+            .map_init(ChainScratch::default, |scratch, v| {
+                chain_one(levels, level, threshold, v, scratch)
             })
             .collect();
         for (i, row) in rows.into_iter().enumerate() {
@@ -76,12 +81,12 @@ pub fn visit_chained_rows(
     }
 }
 
-/// `per_voxel` of every voxel's chained, normalised influence row on `level` (level ≥ 1).
+/// `per_voxel(scratch, voxel)` of every voxel, in parallel, for a chain to `level` (checked
+/// to be ≥ 1 and in range), each thread with its own [`ChainScratch`].
 fn chained<R: Send>(
     levels: &[LandmarkLevel],
     level: usize,
-    threshold: f32,
-    per_voxel: impl Fn(Vec<(u32, f32)>) -> R + Sync,
+    per_voxel: impl Fn(&mut ChainScratch, usize) -> R + Sync,
 ) -> Vec<R> {
     assert!(
         level >= 1 && level <= levels.len(),
@@ -89,9 +94,7 @@ fn chained<R: Send>(
     );
     (0..levels[0].influence.nrows())
         .into_par_iter()
-        .map_init(Vec::new, |acc: &mut Vec<f32>, v| {
-            per_voxel(chain_one(levels, level, threshold, v, acc))
-        })
+        .map_init(ChainScratch::default, |scratch, v| per_voxel(scratch, v))
         .collect()
 }
 
@@ -101,58 +104,90 @@ fn strongest(row: impl Iterator<Item = (u32, f32)>) -> Option<u32> {
         .map(|e| e.0)
 }
 
-fn normalised(mut row: Vec<(u32, f32)>) -> Vec<(u32, f32)> {
-    let sum: f64 = row.iter().map(|e| e.1 as f64).sum();
-    if sum > 0.0 {
-        row.iter_mut().for_each(|e| e.1 = (e.1 as f64 / sum) as f32);
-        row
-    } else {
-        Vec::new()
+/// Buffers [`chain_into`] reuses from voxel to voxel.
+#[derive(Default)]
+struct ChainScratch {
+    /// Dense accumulator over the next level's landmarks, zero between uses.
+    acc: Vec<f32>,
+    /// Landmarks of the next level the current step reached, in the order first reached.
+    touched: Vec<u32>,
+    /// The current level's normalised row.
+    row: Vec<(u32, f32)>,
+}
+
+/// Chains `voxel`'s influence row up to `level` into `s.row` (normalised; empty when no walk
+/// reached the level), with the threshold and fallbacks ManiVault uses: at each step the
+/// landmarks whose share passes `threshold` pass on their own areas of influence, and a step
+/// that reaches nothing retries with a tenth of the threshold, three times. A row's entries
+/// stay in the order they were first reached, which fixes the order of every sum (so the
+/// result does not depend on threads) without sorting each step: sorting and allocating per
+/// step were a third of the chain's time on the 64³ phantom.
+fn chain_into(
+    levels: &[LandmarkLevel],
+    level: usize,
+    threshold: f32,
+    voxel: usize,
+    s: &mut ChainScratch,
+) {
+    let (c, w) = levels[0].influence.row(voxel);
+    s.row.clear();
+    s.row.extend(c.iter().copied().zip(w.iter().copied()));
+    normalise(&mut s.row);
+    for next in &levels[1..level] {
+        if s.row.is_empty() {
+            return;
+        }
+        if s.acc.len() < next.len() {
+            s.acc.resize(next.len(), 0.0);
+        }
+        let mut theta = threshold;
+        for _attempt in 0..4 {
+            s.touched.clear();
+            for &(l, wl) in s.row.iter().filter(|e| e.1 >= theta) {
+                let (ks, iks) = next.influence.row(l as usize);
+                for (&k, &ik) in ks.iter().zip(iks) {
+                    if s.acc[k as usize] == 0.0 {
+                        s.touched.push(k);
+                    }
+                    s.acc[k as usize] += wl * ik;
+                }
+            }
+            if !s.touched.is_empty() {
+                break;
+            }
+            theta *= 0.1;
+        }
+        // Taken as read, so that a landmark listed twice (first reached by a zero product)
+        // counts once.
+        s.row.clear();
+        for &k in &s.touched {
+            s.row.push((k, std::mem::take(&mut s.acc[k as usize])));
+        }
+        normalise(&mut s.row);
     }
 }
 
+/// Scales `row` to sum 1, or empties it when its sum is not positive.
+fn normalise(row: &mut Vec<(u32, f32)>) {
+    let sum: f64 = row.iter().map(|e| e.1 as f64).sum();
+    if sum > 0.0 {
+        row.iter_mut().for_each(|e| e.1 = (e.1 as f64 / sum) as f32);
+    } else {
+        row.clear();
+    }
+}
+
+/// `voxel`'s chained, normalised row on `level`, sorted by landmark.
 fn chain_one(
     levels: &[LandmarkLevel],
     level: usize,
     threshold: f32,
     voxel: usize,
-    acc: &mut Vec<f32>,
+    s: &mut ChainScratch,
 ) -> Vec<(u32, f32)> {
-    let (c, w) = levels[0].influence.row(voxel);
-    let mut row = normalised(c.iter().copied().zip(w.iter().copied()).collect());
-    for next in &levels[1..level] {
-        if row.is_empty() {
-            return row;
-        }
-        // Entries are reset as they are read, so the buffer only ever needs growing.
-        if acc.len() < next.len() {
-            acc.resize(next.len(), 0.0);
-        }
-        let mut theta = threshold;
-        let mut out = Vec::new();
-        for _attempt in 0..4 {
-            let mut touched: Vec<u32> = Vec::new();
-            for &(l, wl) in row.iter().filter(|e| e.1 >= theta) {
-                let (ks, iks) = next.influence.row(l as usize);
-                for (&k, &ik) in ks.iter().zip(iks) {
-                    if acc[k as usize] == 0.0 {
-                        touched.push(k);
-                    }
-                    acc[k as usize] += wl * ik;
-                }
-            }
-            touched.sort_unstable();
-            out = touched
-                .iter()
-                .map(|&k| (k, std::mem::take(&mut acc[k as usize])))
-                .collect();
-            if !out.is_empty() {
-                break;
-            }
-            theta *= 0.1;
-        }
-        row = normalised(out);
-    }
+    chain_into(levels, level, threshold, voxel, s);
+    let mut row = s.row.clone();
+    row.sort_unstable_by_key(|e| e.0);
     row
 }
 

@@ -159,3 +159,28 @@ fn diversify(landmarks: &LandmarkSet, l: usize, near: &[u32], k: usize) -> Vec<u
     kept.extend(dropped.into_iter().take(fill));
     kept
 }
+
+/// The `c` landmarks of `gathered` nearest to landmark `l` (not `l` itself), nearest first,
+/// ties by index; a short list repeats its last entry (`fallback` when it has none).
+pub(super) fn nearest_gathered(
+    landmarks: &LandmarkSet,
+    l: usize,
+    mut gathered: Vec<u32>,
+    c: usize,
+    fallback: u32,
+) -> Vec<u32> {
+    gathered.retain(|&m| m as usize != l);
+    gathered.sort_unstable();
+    gathered.dedup();
+    let row = landmarks.row(l);
+    let mut ranked: Vec<(f32, u32)> = gathered
+        .into_iter()
+        .map(|m| (sq_dist(row, landmarks.row(m as usize)), m))
+        .collect();
+    ranked.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+    ranked.truncate(c);
+    let mut out: Vec<u32> = ranked.into_iter().map(|e| e.1).collect();
+    let last = out.last().copied().unwrap_or(fallback);
+    out.resize(c, last);
+    out
+}

@@ -7,15 +7,15 @@ use super::brute::{
     cell_centre_context, cell_centre_map_with, nearest_landmark_map_with, MAP_CHUNK,
 };
 use super::cell::seeded_search;
-use super::graph::LandmarkGraph;
+use super::graph::{nearest_gathered, LandmarkGraph};
+use super::listed;
 use super::positions::{check_embedding, voxel_positions, weighted_positions, PositionRule};
 use super::{
-    interpolate, sq_dist, CellBackend, CellParams, ExactBackend, LandmarkSet, MappingError,
-    SampleGrid,
+    interpolate, CellBackend, CellParams, ExactBackend, LandmarkSet, MappingError, SampleGrid,
 };
 use crate::dr::hsne::LandmarkLevel;
 use crate::dr::influence::{influence_map, max_influence_landmarks, InfluenceMap};
-use crate::dr::knn::{self, KnnParams};
+use crate::dr::knn::{self, KnnGraph, KnnParams};
 use crate::dr::progress::{NoProgress, Progress};
 use crate::volume::Volume;
 use rayon::prelude::*;
@@ -104,6 +104,10 @@ pub enum GraphSource {
     /// distance. The hierarchy has already paid for Tˢ, and its rows join landmarks whose
     /// areas of influence overlap, which are near in attribute space.
     Transition,
+    /// The voxels' own kNN lists, which the hierarchy was built on ([`listed`]): they give
+    /// the voxels' nearest landmarks as well as the graphs, where they hold enough
+    /// landmarks ([`listed::lists_pay`]; else as [`Self::Descent`]).
+    VoxelLists,
 }
 
 /// Candidates gathered per landmark from Tˢ before ranking: enough two-step neighbours to
@@ -144,10 +148,17 @@ fn transition_candidates(
             nearest_gathered(landmarks, l, gathered, c, ((l + 1) % n.max(1)) as u32)
         })
         .collect();
-    let mut lists = lists;
-    for _ in 0..JOIN_ROUNDS {
-        lists = neighbours_of_neighbours(landmarks, &lists, c);
-    }
+    let lists = (0..JOIN_ROUNDS).fold(lists, |lists, _| {
+        neighbours_of_neighbours(landmarks, &lists, c)
+    });
+    let recall = candidate_recall(landmarks, &lists, c);
+    (lists, recall)
+}
+
+/// Recall of candidate lists `lists` (rows of `c`) of the exact `c` nearest landmarks, on
+/// [`GRAPH_RECALL_SAMPLE`] evenly spaced landmarks.
+fn candidate_recall(landmarks: &LandmarkSet, lists: &[u32], c: usize) -> f64 {
+    let n = landmarks.len();
     let sample = every_nth_voxel(n, n.div_ceil(GRAPH_RECALL_SAMPLE));
     let found: usize = sample
         .par_iter()
@@ -158,33 +169,7 @@ fn transition_candidates(
             exact.iter().filter(|e| mine.contains(e)).count()
         })
         .sum();
-    let recall = found as f64 / (sample.len() * c).max(1) as f64;
-    (lists, recall)
-}
-
-/// The `c` landmarks of `gathered` nearest to landmark `l` (not `l` itself), nearest first,
-/// ties by index; a short list repeats its last entry (`fallback` when it has none).
-fn nearest_gathered(
-    landmarks: &LandmarkSet,
-    l: usize,
-    mut gathered: Vec<u32>,
-    c: usize,
-    fallback: u32,
-) -> Vec<u32> {
-    gathered.retain(|&m| m as usize != l);
-    gathered.sort_unstable();
-    gathered.dedup();
-    let row = landmarks.row(l);
-    let mut ranked: Vec<(f32, u32)> = gathered
-        .into_iter()
-        .map(|m| (sq_dist(row, landmarks.row(m as usize)), m))
-        .collect();
-    ranked.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-    ranked.truncate(c);
-    let mut out: Vec<u32> = ranked.into_iter().map(|e| e.1).collect();
-    let last = out.last().copied().unwrap_or(fallback);
-    out.resize(c, last);
-    out
+    found as f64 / (sample.len() * c).max(1) as f64
 }
 
 /// Members of a list whose own lists are joined into it by [`neighbours_of_neighbours`].
@@ -198,7 +183,11 @@ const JOIN_ROUNDS: usize = 1;
 /// [`JOIN_DEPTH`] entries of its first [`JOIN_MEMBERS`] members' lists and keeps its `c`
 /// nearest (ties by index). A neighbour's neighbour is often a neighbour; this is one round
 /// of NN-descent from a good start.
-fn neighbours_of_neighbours(landmarks: &LandmarkSet, lists: &[u32], c: usize) -> Vec<u32> {
+pub(super) fn neighbours_of_neighbours(
+    landmarks: &LandmarkSet,
+    lists: &[u32],
+    c: usize,
+) -> Vec<u32> {
     (0..landmarks.len())
         .into_par_iter()
         .flat_map_iter(|l| {
@@ -220,15 +209,48 @@ fn transition_graphs(
     graph_k: usize,
     map_k: usize,
 ) -> (LandmarkGraph, LandmarkGraph, LandmarkGraph, f64) {
-    let c = DEFAULT_SEARCH_CANDIDATES
+    let c = candidates_per_landmark(landmarks, graph_k);
+    let (lists, recall) = transition_candidates(landmarks, level, c);
+    graphs_of_candidates(landmarks, &lists, c, graph_k, map_k, recall)
+}
+
+/// Candidates per landmark that gathered graphs rank: [`DEFAULT_SEARCH_CANDIDATES`] (or
+/// `graph_k`), at most every other landmark.
+fn candidates_per_landmark(landmarks: &LandmarkSet, graph_k: usize) -> usize {
+    DEFAULT_SEARCH_CANDIDATES
         .max(graph_k)
         .min(landmarks.len().saturating_sub(1))
-        .max(1);
-    let (lists, recall) = transition_candidates(landmarks, level, c);
+        .max(1)
+}
+
+/// The landmark graph, search graph and the searches' `map_k` graph of candidate lists
+/// `lists` (rows of `c`), with their measured `recall`.
+fn graphs_of_candidates(
+    landmarks: &LandmarkSet,
+    lists: &[u32],
+    c: usize,
+    graph_k: usize,
+    map_k: usize,
+    recall: f64,
+) -> (LandmarkGraph, LandmarkGraph, LandmarkGraph, f64) {
     let (graph, search_graph) =
-        LandmarkGraph::from_candidates(landmarks, &lists, c, graph_k, DEFAULT_SEARCH_K);
-    let wide = LandmarkGraph::nearest_of(&lists, c, map_k.min(c));
+        LandmarkGraph::from_candidates(landmarks, lists, c, graph_k, DEFAULT_SEARCH_K);
+    let wide = LandmarkGraph::nearest_of(lists, c, map_k.min(c));
     (graph, search_graph, wide, recall)
+}
+
+/// The landmark graphs from the voxels' kNN lists ([`listed::listed_candidates`]).
+fn listed_graphs(
+    landmarks: &LandmarkSet,
+    knn: &KnnGraph,
+    at: &[u32],
+    graph_k: usize,
+    map_k: usize,
+) -> (LandmarkGraph, LandmarkGraph, LandmarkGraph, f64) {
+    let c = candidates_per_landmark(landmarks, graph_k);
+    let lists = listed::listed_candidates(landmarks, knn, at, c);
+    let recall = candidate_recall(landmarks, &lists, c);
+    graphs_of_candidates(landmarks, &lists, c, graph_k, map_k, recall)
 }
 
 /// Nearest landmark of every voxel by graph search. Each x-row of the grid is one sequential
@@ -293,15 +315,7 @@ fn refine_voxel_map(
     beam: usize,
     progress: &dyn Progress,
 ) -> (Vec<u32>, usize) {
-    let [x, y, z] = volume.dims();
     let (attrs, d) = (volume.attributes_slice(), volume.channel_count());
-    let rows = volume.row_table();
-    let row_of = |v: usize| match rows {
-        None => Some(v),
-        Some(t) => {
-            Some(t[v] as usize).filter(|&r| r != crate::volume::Foreground::OUTSIDE as usize)
-        }
-    };
     let mut out = vec![0u32; previous.len()];
     let changed = out
         .par_chunks_mut(MAP_CHUNK)
@@ -312,20 +326,10 @@ fn refine_voxel_map(
                 let mut changed = 0;
                 for (r, a) in answers.iter_mut().enumerate() {
                     let v = chunk * MAP_CHUNK + r;
-                    let voxel = volume.voxel_of_row(v);
-                    let (i, j, k) = (voxel % x, (voxel / x) % y, voxel / (x * y));
                     landmarks.pad_into(&attrs[v * d..(v + 1) * d], q);
                     seeds.clear();
                     seeds.push(previous[v]);
-                    for kk in k.saturating_sub(1)..(k + 2).min(z) {
-                        for jj in j.saturating_sub(1)..(j + 2).min(y) {
-                            for ii in i.saturating_sub(1)..(i + 2).min(x) {
-                                if let Some(n) = row_of(ii + x * (jj + y * kk)) {
-                                    seeds.push(previous[n]);
-                                }
-                            }
-                        }
-                    }
+                    listed::for_each_grid_neighbour(volume, v, |n| seeds.push(previous[n]));
                     let id = seeded_search(landmarks, graph, q, seeds.iter().copied(), beam)
                         .unwrap_or(previous[v]);
                     changed += (id != previous[v]) as usize;
@@ -380,6 +384,180 @@ fn searched_cell_centre_map(
         },
     );
     out
+}
+
+/// What the hierarchy already knows that a searched build may start from.
+#[derive(Debug, Clone, Copy, Default)]
+struct Known<'a> {
+    /// The level itself, to gather the landmark graphs from its transition matrix.
+    transition: Option<&'a LandmarkLevel>,
+    /// The voxels' kNN lists the hierarchy was built on ([`listed`]).
+    lists: Option<&'a KnnGraph>,
+}
+
+/// The maps a searched build gives.
+struct SearchedMaps {
+    nearest: Vec<u32>,
+    cell_nearest: Vec<u32>,
+    graph: LandmarkGraph,
+    search_graph: LandmarkGraph,
+    verification: MapVerification,
+}
+
+/// The nearest-landmark maps and landmark graphs of [`MapSearch::Graph`]: from the voxels'
+/// kNN lists where they pay ([`listed::lists_pay`]), else from a landmark graph (an
+/// NN-descent, or the level's transition matrix) and seeded searches; then the cell centres
+/// by search, and a check against brute force on a sample.
+fn searched_maps(
+    volume: &Volume,
+    landmarks: &LandmarkSet,
+    best_influence: Option<&[Option<u32>]>,
+    graph_k: usize,
+    (sp, known): (MapSearchParams, Known<'_>),
+    seconds: &mut MapSeconds,
+    progress: &dyn Progress,
+) -> SearchedMaps {
+    let clock = Instant::now();
+    let rows = volume.voxel_count();
+    let n = rows as u64;
+    let lists = known
+        .lists
+        .filter(|k| listed::lists_pay(k, rows, landmarks.len()));
+    // A level without a transition row per landmark (none is stored for some) has nothing
+    // to gather from.
+    let transition = known
+        .transition
+        .filter(|l| l.transition.nrows() == landmarks.len() && l.transition.nnz() > 0);
+    let at = lists.map(|_| listed::landmark_at_rows(rows, landmarks));
+    let (graph, search_graph, wide, recall) = match (lists, &at, transition) {
+        (Some(knn), Some(at), _) => {
+            progress.stage("landmark graphs from the voxels' kNN lists", 0);
+            listed_graphs(landmarks, knn, at, graph_k, sp.graph_k)
+        }
+        (_, _, Some(level)) => {
+            progress.stage("landmark graphs from the level's transition matrix", 0);
+            transition_graphs(landmarks, level, graph_k, sp.graph_k)
+        }
+        // The graph's own descent reports its stages ("kNN graph: …").
+        _ => approximate_graphs(volume, landmarks, graph_k, sp.graph_k, progress),
+    };
+    seconds.graph = clock.elapsed().as_secs_f64();
+    let clock = Instant::now();
+    let mut nearest = match (lists, &at) {
+        (Some(knn), Some(at)) => {
+            progress.stage("nearest landmark per voxel from the kNN lists", n);
+            let (mut nearest, missing) =
+                listed::listed_voxel_map(volume, landmarks, knn, at, progress);
+            if missing > 0 {
+                progress.stage(
+                    &format!("graph search: {missing} voxels whose lists hold no landmark"),
+                    missing as u64,
+                );
+                search_unlisted(
+                    volume,
+                    landmarks,
+                    &wide,
+                    best_influence,
+                    &mut nearest,
+                    sp.first_beam,
+                    progress,
+                );
+            }
+            for pass in 1..=sp.refine_passes {
+                progress.stage(&format!("grid neighbours' answers, pass {pass}"), n);
+                let (next, changed) =
+                    listed::polish_with_grid_neighbours(volume, landmarks, &nearest, progress);
+                nearest = next;
+                if changed == 0 {
+                    break;
+                }
+            }
+            nearest
+        }
+        _ => {
+            progress.stage("graph search: nearest landmark per voxel", n);
+            let mut nearest = searched_voxel_map(
+                volume,
+                landmarks,
+                &wide,
+                best_influence,
+                sp.first_beam,
+                progress,
+            );
+            for pass in 1..=sp.refine_passes {
+                progress.stage(&format!("graph search: refining, pass {pass}"), n);
+                let (next, changed) =
+                    refine_voxel_map(volume, landmarks, &wide, &nearest, sp.refine_beam, progress);
+                nearest = next;
+                if changed == 0 {
+                    break;
+                }
+            }
+            nearest
+        }
+    };
+    // Only a row no list, neighbour or search reached (none in practice) is still unanswered.
+    nearest
+        .iter_mut()
+        .filter(|a| **a == listed::NONE)
+        .for_each(|a| *a = 0);
+    // The corners' lists do not serve the cell centres: on the 64³ phantom's level 1 the
+    // nearest of the corners' answers and listed landmarks was the centre's nearest for only
+    // 20 % of centres (averaging eight noisy voxels lands far from each of them).
+    progress.stage("graph search: nearest landmark per cell", n);
+    let cell_nearest =
+        searched_cell_centre_map(volume, landmarks, &wide, &nearest, sp.cell_beam, progress);
+    progress.stage("checking the maps against brute force", 0);
+    let verification = verify(volume, landmarks, &nearest, &cell_nearest, recall);
+    seconds.nearest = clock.elapsed().as_secs_f64();
+    SearchedMaps {
+        nearest,
+        cell_nearest,
+        graph,
+        search_graph,
+        verification,
+    }
+}
+
+/// A graph search for each row of `nearest` still [`listed::NONE`], seeded by its
+/// max-influence landmark and its row neighbours' answers.
+fn search_unlisted(
+    volume: &Volume,
+    landmarks: &LandmarkSet,
+    graph: &LandmarkGraph,
+    best_influence: Option<&[Option<u32>]>,
+    nearest: &mut [u32],
+    beam: usize,
+    progress: &dyn Progress,
+) {
+    let (attrs, d) = (volume.attributes_slice(), volume.channel_count());
+    let unlisted: Vec<usize> = (0..nearest.len())
+        .filter(|&v| nearest[v] == listed::NONE)
+        .collect();
+    let found: Vec<u32> = {
+        let nearest = &*nearest;
+        unlisted
+            .par_iter()
+            .map_init(
+                || vec![0.0f32; landmarks.stride()],
+                |q, &v| {
+                    landmarks.pad_into(&attrs[v * d..(v + 1) * d], q);
+                    let seeds = [
+                        best_influence.and_then(|m| m[v]),
+                        v.checked_sub(1).map(|u| nearest[u]),
+                        nearest.get(v + 1).copied(),
+                        Some((v % landmarks.len()) as u32),
+                    ];
+                    progress.advance(1);
+                    seeded_search(landmarks, graph, q, seeds.into_iter().flatten(), beam)
+                        .unwrap_or(0)
+                },
+            )
+            .collect()
+    };
+    for (v, id) in unlisted.into_iter().zip(found) {
+        nearest[v] = id;
+    }
 }
 
 /// Brute force on [`MAP_VERIFY_SAMPLE`] evenly spaced voxels and cell centres.
@@ -577,7 +755,16 @@ impl LevelMaps {
         threshold: f32,
         graph_k: usize,
     ) -> Result<Self, MappingError> {
-        Self::for_level_with(volume, levels, level, threshold, graph_k, true, &NoProgress)
+        Self::for_level_with(
+            volume,
+            levels,
+            None,
+            level,
+            threshold,
+            graph_k,
+            true,
+            &NoProgress,
+        )
     }
 
     /// [`Self::for_level`], keeping the chained influence map only when `keep_influence` (it
@@ -585,10 +772,14 @@ impl LevelMaps {
     /// max-influence landmark per voxel is kept: the chained rows of a coarse level grow with
     /// every scale, and at the thesis size level 2's do not fit in 24 GiB beside the
     /// hierarchy (measured: killed for memory). Each step is a `progress` stage (at the
-    /// thesis size the maps of level 1 take a quarter of an hour).
+    /// thesis size the maps of level 1 took a quarter of an hour by graph search alone).
+    /// Where the voxels' kNN lists `lists` (the hierarchy's own graph) are given and hold
+    /// enough of the level's landmarks, the maps start from them ([`GraphSource::VoxelLists`]).
+    #[allow(clippy::too_many_arguments)]
     pub fn for_level_with(
         volume: &Volume,
         levels: &[LandmarkLevel],
+        lists: Option<&KnnGraph>,
         level: usize,
         threshold: f32,
         graph_k: usize,
@@ -625,7 +816,14 @@ impl LevelMaps {
             Some(best),
             influence,
             graph_k,
-            (search, MapSearchParams::default(), None),
+            (
+                search,
+                MapSearchParams::default(),
+                Known {
+                    transition: None,
+                    lists,
+                },
+            ),
             progress,
         )?;
         maps.seconds.influence += seconds;
@@ -668,7 +866,7 @@ impl LevelMaps {
             best,
             influence,
             graph_k,
-            (search, MapSearchParams::default(), None),
+            (search, MapSearchParams::default(), Known::default()),
             progress,
         )
     }
@@ -687,7 +885,7 @@ impl LevelMaps {
             None,
             None,
             graph_k,
-            (MapSearch::Graph, params, None),
+            (MapSearch::Graph, params, Known::default()),
             progress,
         )
     }
@@ -698,6 +896,7 @@ impl LevelMaps {
     pub fn build_searched_from(
         volume: &Volume,
         levels: &[LandmarkLevel],
+        knn: Option<&KnnGraph>,
         level: usize,
         best: Option<Vec<Option<u32>>>,
         graph_k: usize,
@@ -711,14 +910,17 @@ impl LevelMaps {
                 levels: levels.len(),
             });
         };
-        let graphs_from = (source == GraphSource::Transition).then_some(lv);
+        let known = Known {
+            transition: (source == GraphSource::Transition).then_some(lv),
+            lists: (source == GraphSource::VoxelLists).then_some(knn).flatten(),
+        };
         Self::build_from(
             volume,
             &lv.original_voxel,
             best,
             None,
             graph_k,
-            (MapSearch::Graph, params, graphs_from),
+            (MapSearch::Graph, params, known),
             progress,
         )
     }
@@ -732,7 +934,7 @@ impl LevelMaps {
         best_influence: Option<Vec<Option<u32>>>,
         influence: Option<InfluenceMap>,
         graph_k: usize,
-        (search, sp, graphs_from): (MapSearch, MapSearchParams, Option<&LandmarkLevel>),
+        (search, sp, known): (MapSearch, MapSearchParams, Known<'_>),
         progress: &dyn Progress,
     ) -> Result<Self, MappingError> {
         let mut seconds = MapSeconds::default();
@@ -766,63 +968,21 @@ impl LevelMaps {
                 (nearest, cell_nearest, graph, search_graph, None)
             }
             MapSearch::Graph => {
-                // A level without a transition row per landmark (none is stored for some)
-                // has nothing to gather from.
-                let graphs_from = graphs_from
-                    .filter(|l| l.transition.nrows() == landmarks.len() && l.transition.nnz() > 0);
-                let (graph, search_graph, wide, recall) = match graphs_from {
-                    Some(level) => {
-                        progress.stage("landmark graphs from the level's transition matrix", 0);
-                        transition_graphs(&landmarks, level, graph_k, sp.graph_k)
-                    }
-                    // The graph's own descent reports its stages ("kNN graph: …").
-                    None => approximate_graphs(volume, &landmarks, graph_k, sp.graph_k, progress),
-                };
-                seconds.graph = clock.elapsed().as_secs_f64();
-                let clock = Instant::now();
-                let n = volume.voxel_count() as u64;
-                progress.stage("graph search: nearest landmark per voxel", n);
-                let mut nearest = searched_voxel_map(
+                let found = searched_maps(
                     volume,
                     &landmarks,
-                    &wide,
                     best_influence.as_deref(),
-                    sp.first_beam,
+                    graph_k,
+                    (sp, known),
+                    &mut seconds,
                     progress,
                 );
-                for pass in 1..=sp.refine_passes {
-                    progress.stage(&format!("graph search: refining, pass {pass}"), n);
-                    let (next, changed) = refine_voxel_map(
-                        volume,
-                        &landmarks,
-                        &wide,
-                        &nearest,
-                        sp.refine_beam,
-                        progress,
-                    );
-                    nearest = next;
-                    if changed == 0 {
-                        break;
-                    }
-                }
-                progress.stage("graph search: nearest landmark per cell", n);
-                let cell_nearest = searched_cell_centre_map(
-                    volume,
-                    &landmarks,
-                    &wide,
-                    &nearest,
-                    sp.cell_beam,
-                    progress,
-                );
-                progress.stage("checking the maps against brute force", 0);
-                let verification = verify(volume, &landmarks, &nearest, &cell_nearest, recall);
-                seconds.nearest = clock.elapsed().as_secs_f64();
                 (
-                    nearest,
-                    cell_nearest,
-                    graph,
-                    search_graph,
-                    Some(verification),
+                    found.nearest,
+                    found.cell_nearest,
+                    found.graph,
+                    found.search_graph,
+                    Some(found.verification),
                 )
             }
         };

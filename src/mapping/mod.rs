@@ -22,6 +22,8 @@ mod error;
 mod exact;
 mod graph;
 mod hnsw;
+mod listed;
+pub use listed::{lists_pay, LISTED_FROM};
 mod maps;
 mod positions;
 mod usearch;

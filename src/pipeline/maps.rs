@@ -39,6 +39,7 @@ pub fn load_or_build_maps(
     let maps = LevelMaps::for_level_with(
         volume,
         levels,
+        Some(&loaded.hierarchy.knn),
         level,
         params.threshold,
         params.graph_k,

@@ -122,6 +122,7 @@ pub(super) fn level_maps(
             Ok(LevelMaps::for_level_with(
                 scene.volume,
                 &hierarchy.levels,
+                Some(&hierarchy.knn),
                 level.scale,
                 DEFAULT_THRESHOLD,
                 DEFAULT_GRAPH_K,

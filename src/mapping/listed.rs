@@ -1,0 +1,230 @@
+//! Level maps from the voxels' own kNN lists: the scale-0 graph the hierarchy was built on
+//! (and keeps in its cache file) already names, for every voxel, its k nearest voxels in
+//! attribute space, and a fine level's landmarks are among them.
+//!
+//! Why a list answers exactly: if voxel v's list (its k nearest voxels, exact) holds a
+//! landmark at all, the nearest landmark in the list is v's nearest landmark, because any
+//! landmark nearer than it is nearer than the list's last entry and so is in the list too.
+//! The lists are approximate (the hierarchy measures their recall), so a listed answer can
+//! miss; a pass over the answers of the voxel's grid neighbours and a graph search where a
+//! list holds no landmark mend most of it (the maps are checked against brute force on a
+//! sample, as the searched maps are).
+//!
+//! With L landmarks among n voxels a list holds k·L/n of them on average: about 14 on the
+//! thesis-size phantom's level 1 (k = 90), 2.4 on its level 2. The lists pay only where
+//! nearly every voxel's list holds one ([`lists_pay`]).
+
+use super::brute::MAP_CHUNK;
+use super::graph::nearest_gathered;
+use super::{sq_dist, LandmarkSet};
+use crate::dr::knn::KnnGraph;
+use crate::dr::progress::Progress;
+use crate::volume::{Foreground, Volume};
+use rayon::prelude::*;
+
+/// A row that holds no landmark, or whose list holds none.
+pub(super) const NONE: u32 = u32::MAX;
+
+/// Listed landmarks whose own lists join a landmark's candidates ([`listed_candidates`]).
+/// On the 64³ phantom's level 1 (42,281 landmarks; a landmark's list holds 62 of them) 4 / 8 /
+/// 16 members gathered 228 / 366 / 594 distinct candidates, for a graph recall of 0.73 / 0.83
+/// / 0.92 in 1.5 / 1.9 / 6.9 s; the voxels agreed with brute force on 0.9983 / 0.9986 /
+/// 0.9988 of voxels and the cell centres on 0.9785 / 0.9801 / 0.9808 (one more local join
+/// after 8: recall 0.89, cells 0.9803, 2.4 s more).
+const LIST_JOIN_MEMBERS: usize = 8;
+
+/// Landmarks a voxel's list holds on average from which the lists are used: the chance that
+/// a list of a uniformly spread level holds none is then about e⁻⁸ (0.03 %).
+pub const LISTED_FROM: f64 = 8.0;
+
+/// Whether the voxels' lists `knn` are worth using for a level of `landmarks` landmarks over
+/// `rows` attribute rows (the lists must be over those rows).
+pub fn lists_pay(knn: &KnnGraph, rows: usize, landmarks: usize) -> bool {
+    knn.n == rows
+        && knn.k > 0
+        && knn.k as f64 * landmarks as f64 / rows.max(1) as f64 >= LISTED_FROM
+}
+
+/// The landmark at each attribute row (the lowest index where several share one), or
+/// [`NONE`].
+pub(super) fn landmark_at_rows(rows: usize, landmarks: &LandmarkSet) -> Vec<u32> {
+    let mut at = vec![NONE; rows];
+    for (l, &v) in landmarks.original_voxel().iter().enumerate() {
+        if at[v as usize] == NONE {
+            at[v as usize] = l as u32;
+        }
+    }
+    at
+}
+
+/// The landmark of `candidates` nearest to padded `q` by (distance, index), or [`NONE`].
+fn nearest_of(landmarks: &LandmarkSet, q: &[f32], candidates: impl Iterator<Item = u32>) -> u32 {
+    let mut best = (f32::INFINITY, NONE);
+    for l in candidates.filter(|&l| l != NONE) {
+        let d = sq_dist(q, landmarks.row(l as usize));
+        if d < best.0 || (d == best.0 && l < best.1) {
+            best = (d, l);
+        }
+    }
+    best.1
+}
+
+/// Per attribute row, the nearest of the landmark at that row and the landmarks its list
+/// holds ([`NONE`] where there is none), and how many rows got none.
+pub(super) fn listed_voxel_map(
+    volume: &Volume,
+    landmarks: &LandmarkSet,
+    knn: &KnnGraph,
+    at: &[u32],
+    progress: &dyn Progress,
+) -> (Vec<u32>, usize) {
+    let (attrs, d) = (volume.attributes_slice(), volume.channel_count());
+    let mut out = vec![NONE; volume.voxel_count()];
+    let missing = out
+        .par_chunks_mut(MAP_CHUNK)
+        .enumerate()
+        .map_init(
+            || vec![0.0f32; landmarks.stride()],
+            |q, (chunk, answers)| {
+                let mut missing = 0;
+                for (i, a) in answers.iter_mut().enumerate() {
+                    let v = chunk * MAP_CHUNK + i;
+                    landmarks.pad_into(&attrs[v * d..(v + 1) * d], q);
+                    let list = &knn.neighbours[v * knn.k..(v + 1) * knn.k];
+                    let listed = list.iter().map(|&u| at[u as usize]);
+                    *a = nearest_of(landmarks, q, std::iter::once(at[v]).chain(listed));
+                    missing += (*a == NONE) as usize;
+                }
+                progress.advance(answers.len() as u64);
+                missing
+            },
+        )
+        .sum();
+    (out, missing)
+}
+
+/// One pass over every row: its answer becomes the nearest of its own and its (up to 26)
+/// grid neighbours' answers in `previous` (read only, so the pass does not depend on
+/// threads); rows answered [`NONE`] stay so only if every neighbour is too. Returns the new
+/// map and how many answers changed. A voxel whose list missed its nearest landmark usually
+/// has a grid neighbour whose list did not.
+pub(super) fn polish_with_grid_neighbours(
+    volume: &Volume,
+    landmarks: &LandmarkSet,
+    previous: &[u32],
+    progress: &dyn Progress,
+) -> (Vec<u32>, usize) {
+    let (attrs, d) = (volume.attributes_slice(), volume.channel_count());
+    let mut out = vec![NONE; previous.len()];
+    let changed = out
+        .par_chunks_mut(MAP_CHUNK)
+        .enumerate()
+        .map_init(
+            || (vec![0.0f32; landmarks.stride()], Vec::with_capacity(27)),
+            |(q, seen), (chunk, answers)| {
+                let mut changed = 0;
+                for (r, a) in answers.iter_mut().enumerate() {
+                    let v = chunk * MAP_CHUNK + r;
+                    seen.clear();
+                    seen.push(previous[v]);
+                    for_each_grid_neighbour(volume, v, |n| {
+                        let l = previous[n];
+                        if !seen.contains(&l) {
+                            seen.push(l);
+                        }
+                    });
+                    *a = if seen.len() == 1 {
+                        previous[v]
+                    } else {
+                        landmarks.pad_into(&attrs[v * d..(v + 1) * d], q);
+                        nearest_of(landmarks, q, seen.iter().copied())
+                    };
+                    changed += (*a != previous[v]) as usize;
+                }
+                progress.advance(answers.len() as u64);
+                changed
+            },
+        )
+        .sum();
+    (out, changed)
+}
+
+/// Calls `f` with the attribute row of every voxel of the 3 × 3 × 3 block around row `v`'s
+/// voxel (itself included) that lies in the grid and, in a masked volume, inside.
+pub(super) fn for_each_grid_neighbour(volume: &Volume, v: usize, mut f: impl FnMut(usize)) {
+    let [x, y, z] = volume.dims();
+    let rows = volume.row_table();
+    let voxel = volume.voxel_of_row(v);
+    let (i, j, k) = (voxel % x, (voxel / x) % y, voxel / (x * y));
+    for kk in k.saturating_sub(1)..(k + 2).min(z) {
+        for jj in j.saturating_sub(1)..(j + 2).min(y) {
+            for ii in i.saturating_sub(1)..(i + 2).min(x) {
+                let g = ii + x * (jj + y * kk);
+                match rows {
+                    None => f(g),
+                    Some(t) if t[g] != Foreground::OUTSIDE => f(t[g] as usize),
+                    Some(_) => {}
+                }
+            }
+        }
+    }
+}
+
+/// Per landmark, `c` candidate neighbours (nearest first, ties by index, a short list
+/// repeating its last): the landmarks its voxel's list holds and those their voxels' lists
+/// hold (of its first [`LIST_JOIN_MEMBERS`] listed landmarks), ranked by distance.
+pub(super) fn listed_candidates(
+    landmarks: &LandmarkSet,
+    knn: &KnnGraph,
+    at: &[u32],
+    c: usize,
+) -> Vec<u32> {
+    let n = landmarks.len();
+    let ov = landmarks.original_voxel();
+    let list = |v: u32| &knn.neighbours[v as usize * knn.k..(v as usize + 1) * knn.k];
+    let lists: Vec<u32> = (0..n)
+        .into_par_iter()
+        .flat_map_iter(|l| {
+            let first: Vec<u32> = list(ov[l])
+                .iter()
+                .map(|&u| at[u as usize])
+                .filter(|&m| m != NONE)
+                .collect();
+            let mut gathered = first.clone();
+            for &m in first.iter().take(LIST_JOIN_MEMBERS) {
+                gathered.extend(
+                    list(ov[m as usize])
+                        .iter()
+                        .map(|&w| at[w as usize])
+                        .filter(|&m| m != NONE),
+                );
+            }
+            nearest_gathered(landmarks, l, gathered, c, ((l + 1) % n.max(1)) as u32)
+        })
+        .collect();
+    lists
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn lists(n: usize, k: usize) -> KnnGraph {
+        KnnGraph {
+            n,
+            k,
+            neighbours: vec![0; n * k],
+            sq_distances: vec![0.0; n * k],
+        }
+    }
+
+    #[test]
+    fn lists_pay_only_over_the_same_rows_with_enough_landmarks() {
+        // 90 neighbours, a tenth of the rows landmarks: 9 listed on average.
+        assert!(lists_pay(&lists(1000, 90), 1000, 100));
+        assert!(!lists_pay(&lists(1000, 90), 1000, 50), "4.5 listed");
+        assert!(!lists_pay(&lists(1000, 90), 999, 100), "other rows");
+        assert!(!lists_pay(&lists(1000, 0), 1000, 1000), "no neighbours");
+        assert!(!lists_pay(&lists(0, 0), 0, 0));
+    }
+}
