@@ -1,7 +1,9 @@
 //! Level maps of a real, cached hierarchy, stage by stage and design by design: where the
 //! first build of a level's maps spends its time, and which landmark graph gives the same
 //! answers for less (the voxels' own kNN lists, then an NN-descent over the landmarks).
-//! Agreement is over every voxel and cell centre against brute force. With
+//! Agreement is over every voxel and cell centre against brute force. `PROBE_PRODUCT=1`
+//! instead builds each level's maps as the product does, then saves and loads them through
+//! the maps cache, timed. With
 //! `PROBE_WHOLE_ROWS=1` it also times the chain that keeps whole rows and checks that both
 //! give the same strongest landmarks.
 //! `cargo run --release --no-default-features --example level_maps_probe -- HIERARCHY.hsne
@@ -85,6 +87,12 @@ fn main() {
     let share = |a: &[u32], b: &[u32]| {
         a.iter().zip(b).filter(|(x, y)| x == y).count() as f64 / a.len() as f64
     };
+    if std::env::var("PROBE_PRODUCT").is_ok() {
+        for level in levels {
+            product_maps(&volume, &hierarchy, key, &path, level);
+        }
+        return;
+    }
     for level in levels {
         let lv = &hierarchy.levels[level - 1];
         let nnz: Vec<usize> = (0..lv.transition.nrows())
@@ -214,4 +222,69 @@ fn exact_maps(
         .collect();
     std::fs::write(&file, bytes).expect("writing the brute-force maps");
     (e.nearest, e.cell_nearest)
+}
+
+/// The maps as `render`, `compare`, `bench` and the viewer build them
+/// ([`LevelMaps::for_level_with`] with the hierarchy's kNN lists, without a kept influence
+/// map), stage by stage; then saved and loaded again through the maps cache, timed.
+fn product_maps(
+    volume: &hsne_volume::volume::Volume,
+    hierarchy: &hsne_volume::dr::Hierarchy,
+    key: u64,
+    path: &std::path::Path,
+    level: usize,
+) {
+    use hsne_volume::mapping::cache::{load_maps, maps_key, maps_path_for, save_maps, MapParams};
+    let params = MapParams {
+        level,
+        threshold: DEFAULT_THRESHOLD,
+        graph_k: hsne_volume::mapping::DEFAULT_GRAPH_K,
+    };
+    println!(
+        "level {level}: {} landmarks",
+        hierarchy.levels[level - 1].len()
+    );
+    let clock = Instant::now();
+    let maps = LevelMaps::for_level_with(
+        volume,
+        &hierarchy.levels,
+        Some(&hierarchy.knn),
+        level,
+        params.threshold,
+        params.graph_k,
+        false,
+        &StageClock(Mutex::new(None)),
+    )
+    .unwrap();
+    println!(
+        "  first build: {:.1} s (influence {:.1} s, graph {:.1} s, nearest {:.1} s), search \
+         {:?}, sampled check {:?}",
+        clock.elapsed().as_secs_f64(),
+        maps.seconds.influence,
+        maps.seconds.graph,
+        maps.seconds.nearest,
+        maps.search,
+        maps.verification
+    );
+    let mkey = maps_key(key, &params);
+    let file = maps_path_for(path.parent().unwrap(), level, mkey);
+    let clock = Instant::now();
+    save_maps(&maps, &params, mkey, &file).unwrap();
+    println!("  saved in {:.1} s", clock.elapsed().as_secs_f64());
+    let clock = Instant::now();
+    let loaded = load_maps(
+        volume,
+        &hierarchy.levels[level - 1].original_voxel,
+        &params,
+        mkey,
+        &file,
+    )
+    .unwrap();
+    println!(
+        "  cached load: {:.2} s, same maps: {}",
+        clock.elapsed().as_secs_f64(),
+        loaded.nearest == maps.nearest
+            && loaded.cell_nearest == maps.cell_nearest
+            && loaded.max_influence == maps.max_influence
+    );
 }
