@@ -322,7 +322,8 @@ fn maps_searched_on_the_transition_graph_agree_with_brute_force_on_any_thread_co
 /// Maps of a real hierarchy's level 1 from the voxels' own kNN lists (the graph the
 /// hierarchy was built on): they agree with brute force at least as well as the NN-descent
 /// graph's, are the same on 1 and 2 threads, on a plain and on a masked volume; a level whose
-/// lists hold too few landmarks gets exactly the NN-descent maps.
+/// lists hold too few landmarks, and lists that fail the sampled check, give exactly the
+/// NN-descent maps.
 #[test]
 fn maps_from_the_voxels_knn_lists_agree_with_brute_force_on_any_thread_count() {
     use hsne_volume::dr::influence::{max_influence_landmarks, DEFAULT_THRESHOLD};
@@ -395,6 +396,32 @@ fn maps_from_the_voxels_knn_lists_agree_with_brute_force_on_any_thread_count() {
             if level == coarse {
                 // Too few listed landmarks: the lists are not used.
                 same(&one, &descent);
+            } else {
+                // Lists that are not the voxels' neighbours (each row's next rows) fail the
+                // sampled check against brute force and are not used either.
+                let mut wrong = h.knn.clone();
+                for (i, u) in wrong.neighbours.iter_mut().enumerate() {
+                    *u = ((i / wrong.k + 1 + i % wrong.k) % wrong.n) as u32;
+                }
+                let unused = rayon::ThreadPoolBuilder::new()
+                    .num_threads(2)
+                    .build()
+                    .unwrap()
+                    .install(|| {
+                        LevelMaps::build_searched_from(
+                            &volume,
+                            &h.levels,
+                            Some(&wrong),
+                            level,
+                            Some(best.clone()),
+                            8,
+                            MapSearchParams::default(),
+                            GraphSource::VoxelLists,
+                            &NoProgress,
+                        )
+                        .unwrap()
+                    });
+                same(&unused, &descent);
             }
             let voxels = share_equal(&one.nearest, &exact.nearest);
             let cells = share_equal(&one.cell_nearest, &exact.cell_nearest);

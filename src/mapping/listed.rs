@@ -37,6 +37,51 @@ const LIST_JOIN_MEMBERS: usize = 8;
 /// a list of a uniformly spread level holds none is then about e⁻⁸ (0.03 %).
 pub const LISTED_FROM: f64 = 8.0;
 
+/// Share of sampled voxels whose listed answer must equal brute force's for the lists to be
+/// used: about the lowest the NN-descent search gave on the phantoms (0.9925 of sampled voxels
+/// at 96³ level 1; 0.9973 at 64³, 0.9961 on MNI152 at half resolution), so that the lists
+/// are used only where they do about as well. Measured with them: 0.99856 (64³), 0.9975
+/// (96³), 0.9955 (thesis size), but 0.9891 on MNI152 (3 smooth channels).
+pub const LISTS_MIN_AGREEMENT: f64 = 0.993;
+
+/// Recall (of the 128 nearest landmarks, sampled) below which the landmark graph from the
+/// lists is replaced by an NN-descent graph, which the searches (voxels whose lists hold no
+/// landmark, cell centres) then run on. Measured recalls: 0.834 (64³ phantom, level 1),
+/// 0.814 (96³), 0.765 (thesis size), but 0.397 on MNI152 at half resolution (3 smooth
+/// channels: a list spans so small a neighbourhood that its landmarks' lists do not reach
+/// the landmark's other neighbours), where the searches on it gave 0.9891 of voxels and 0.9189
+/// of cell centres against 0.9961 and 0.9787 on the NN-descent graph.
+pub const LISTS_MIN_RECALL: f64 = 0.6;
+
+/// Voxels sampled by [`sampled_agreement`].
+const LISTS_CHECK_SAMPLE: usize = 1000;
+
+/// The share of [`LISTS_CHECK_SAMPLE`] evenly spaced rows whose answer in `answers` is their
+/// brute-force nearest landmark, among the sampled rows that have an answer (the others are
+/// searched); 0 when none has.
+pub(super) fn sampled_agreement(volume: &Volume, landmarks: &LandmarkSet, answers: &[u32]) -> f64 {
+    let (attrs, d) = (volume.attributes_slice(), volume.channel_count());
+    let n = answers.len();
+    let sample: Vec<usize> = (0..n)
+        .step_by(n.div_ceil(LISTS_CHECK_SAMPLE).max(1))
+        .filter(|&v| answers[v] != NONE)
+        .collect();
+    let same: usize = sample
+        .par_iter()
+        .map_init(
+            || vec![0.0f32; landmarks.stride()],
+            |q, &v| {
+                landmarks.pad_into(&attrs[v * d..(v + 1) * d], q);
+                (landmarks.nearest(q).0 == answers[v]) as usize
+            },
+        )
+        .sum();
+    if sample.is_empty() {
+        return 0.0;
+    }
+    same as f64 / sample.len() as f64
+}
+
 /// Whether the voxels' lists `knn` are worth using for a level of `landmarks` landmarks over
 /// `rows` attribute rows (the lists must be over those rows).
 pub fn lists_pay(knn: &KnnGraph, rows: usize, landmarks: usize) -> bool {

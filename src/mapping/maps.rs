@@ -429,10 +429,46 @@ fn searched_maps(
         .transition
         .filter(|l| l.transition.nrows() == landmarks.len() && l.transition.nnz() > 0);
     let at = lists.map(|_| listed::landmark_at_rows(rows, landmarks));
+    // The lists' answers, kept only where they agree with brute force on a sample as well as
+    // the search would: on smooth low-dimensional data a voxel's list spans so small a
+    // neighbourhood that it misses nearer landmarks (MNI152, 3 channels: 0.9891 of voxels).
+    let listed_answers = match (lists, &at) {
+        (Some(knn), Some(at)) => {
+            progress.stage("nearest landmark per voxel from the kNN lists", n);
+            let (answers, missing) = listed::listed_voxel_map(volume, landmarks, knn, at, progress);
+            progress.stage("checking the lists' answers against brute force", 0);
+            let agreement = listed::sampled_agreement(volume, landmarks, &answers);
+            if agreement >= listed::LISTS_MIN_AGREEMENT {
+                Some((answers, missing))
+            } else {
+                progress.note(&format!(
+                    "the voxels' kNN lists agree with brute force on {agreement:.4} of sampled \
+                     voxels (below {}): searching instead",
+                    listed::LISTS_MIN_AGREEMENT
+                ));
+                None
+            }
+        }
+        _ => None,
+    };
+    let lists = lists.filter(|_| listed_answers.is_some());
+    seconds.nearest = clock.elapsed().as_secs_f64();
+    let clock = Instant::now();
     let (graph, search_graph, wide, recall) = match (lists, &at, transition) {
         (Some(knn), Some(at), _) => {
             progress.stage("landmark graphs from the voxels' kNN lists", 0);
-            listed_graphs(landmarks, knn, at, graph_k, sp.graph_k)
+            let graphs = listed_graphs(landmarks, knn, at, graph_k, sp.graph_k);
+            if graphs.3 >= listed::LISTS_MIN_RECALL {
+                graphs
+            } else {
+                progress.note(&format!(
+                    "the landmark graph from the voxels' kNN lists recalls {:.3} of the \
+                     nearest landmarks (below {}): NN-descent instead",
+                    graphs.3,
+                    listed::LISTS_MIN_RECALL
+                ));
+                approximate_graphs(volume, landmarks, graph_k, sp.graph_k, progress)
+            }
         }
         (_, _, Some(level)) => {
             progress.stage("landmark graphs from the level's transition matrix", 0);
@@ -443,11 +479,8 @@ fn searched_maps(
     };
     seconds.graph = clock.elapsed().as_secs_f64();
     let clock = Instant::now();
-    let mut nearest = match (lists, &at) {
-        (Some(knn), Some(at)) => {
-            progress.stage("nearest landmark per voxel from the kNN lists", n);
-            let (mut nearest, missing) =
-                listed::listed_voxel_map(volume, landmarks, knn, at, progress);
+    let mut nearest = match listed_answers {
+        Some((mut nearest, missing)) => {
             if missing > 0 {
                 progress.stage(
                     &format!("graph search: {missing} voxels whose lists hold no landmark"),
@@ -509,7 +542,7 @@ fn searched_maps(
         searched_cell_centre_map(volume, landmarks, &wide, &nearest, sp.cell_beam, progress);
     progress.stage("checking the maps against brute force", 0);
     let verification = verify(volume, landmarks, &nearest, &cell_nearest, recall);
-    seconds.nearest = clock.elapsed().as_secs_f64();
+    seconds.nearest += clock.elapsed().as_secs_f64();
     SearchedMaps {
         nearest,
         cell_nearest,
