@@ -40,8 +40,9 @@ pub const LISTED_FROM: f64 = 8.0;
 /// Share of sampled voxels whose listed answer must equal brute force's for the lists to be
 /// used: about the lowest the NN-descent search gave on the phantoms (0.9925 of sampled voxels
 /// at 96³ level 1; 0.9973 at 64³, 0.9961 on MNI152 at half resolution), so that the lists
-/// are used only where they do about as well. Measured with them: 0.99856 (64³), 0.9975
-/// (96³), 0.9955 (thesis size), but 0.9891 on MNI152 (3 smooth channels).
+/// are used only where they do about as well. The answered voxels agreed on all 1,000
+/// samples of MNI152 (its loss came from the graph: [`LISTS_MIN_RECALL`]); the check refuses
+/// lists that are not the voxels' nearest neighbours (tested with each row's next rows).
 pub const LISTS_MIN_AGREEMENT: f64 = 0.993;
 
 /// Recall (of the 128 nearest landmarks, sampled) below which the landmark graph from the
