@@ -18,7 +18,8 @@
 // CI's software Vulkan) stops an invocation's loops after 65,535 iterations counted over all
 // loops together (gallivm's LP_MAX_TGSI_LOOP_ITERATIONS), which cut full-data rays short
 // while the inner loops ran on run-time bounds; unrolled loops are not counted.
-// All data lives in f32/u32 storage buffers and is interpolated by hand, not by texture
+// All data lives in f32/u32 storage buffers or, for full mode's attribute rows, in an RGBA32F
+// texture read texel by texel (textureLoad), and is interpolated by hand, not by texture
 // filtering: hardware filtering weights have 8 bits of sub-texel precision on lavapipe (and
 // Rgba16Float holds 11-bit mantissas), which would move samples across Voronoi boundaries and
 // break the cell search's exactness at voxel centres.
@@ -78,6 +79,10 @@ struct VolumeParams {
 @group(#{MATERIAL_BIND_GROUP}) @binding(4) var<storage, read> landmark_rows: array<f32>;
 // L × k neighbour lists of the search graph.
 @group(#{MATERIAL_BIND_GROUP}) @binding(5) var<storage, read> landmark_graph: array<u32>;
+// Attribute row r's channels 4g..4g+3 in texel r·G + g, G = ⌈D/4⌉, laid out row by row and
+// layer by layer (src/app/material/row_texels.rs): a texture is limited per side only, where a
+// storage binding of N × D f32 would outgrow the device's binding limit.
+@group(#{MATERIAL_BIND_GROUP}) @binding(8) var attribute_texels: texture_3d<f32>;
 #endif
 
 #ifdef MASKED
@@ -89,7 +94,8 @@ const NO_ID: u32 = 0xffffffffu;
 
 // The eight voxels around a sample and their trilinear weights (VoxelGrid::context):
 // corner c has bit 0 = +x, bit 1 = +y, bit 2 = +z. `corners` index the attribute rows
-// (voxel_data), `voxels` the grid (voxel_ids); they differ only in a masked volume.
+// (voxel_data, attribute_texels), `voxels` the grid (voxel_ids); they differ only in a masked
+// volume.
 struct Cell {
     corners: array<u32, 8>,
     voxels: array<u32, 8>,
@@ -182,11 +188,23 @@ var<private> pool_len: u32;
 // The current sample's cell, shared by the search functions.
 var<private> cur: Cell;
 
+const TEXELS_PER_ROW: u32 = (#{CHANNELS}u + 3u) / 4u;
+
+// Adds w times the corner's attribute row, channel by channel in the CPU's order.
 fn add_corner(w: f32, corner: u32) {
     if w != 0.0 {
-        let at = corner * #{CHANNELS}u;
-        for (var ch = 0u; ch < #{CHANNELS}u; ch++) {
-            sample_attrs[ch] += w * voxel_data[at + ch];
+        let size = textureDimensions(attribute_texels);
+        let first = corner * TEXELS_PER_ROW;
+        for (var g = 0u; g < TEXELS_PER_ROW; g++) {
+            let t = first + g;
+            let at = vec3<u32>(t % size.x, (t / size.x) % size.y, t / (size.x * size.y));
+            let texel = textureLoad(attribute_texels, at, 0);
+            for (var lane = 0u; lane < 4u; lane++) {
+                let ch = g * 4u + lane;
+                if ch < #{CHANNELS}u {
+                    sample_attrs[ch] += w * texel[lane];
+                }
+            }
         }
     }
 }

@@ -2,12 +2,14 @@
 //! GPU twin of the CPU reference renderer, in full-data or 2D-position mode (or a one-channel
 //! preview), switched by shader defs.
 //!
-//! All data sits in storage buffers of f32/u32 and the shader interpolates by hand, because
-//! hardware texture filtering is not exact enough to reproduce the CPU's samples (see the
-//! shader's header). A binding holds at most the device's `max_storage_buffer_binding_size`
-//! (wgpu's default 128 MiB; lavapipe reports more): the N × D attribute block of full mode is
-//! the largest, 27 MiB for 64³ × 26. Larger volumes need a bricked or texture path (not yet
-//! written); the viewer refuses them with a message instead of failing on the GPU.
+//! The shader interpolates by hand, because hardware texture filtering is not exact enough to
+//! reproduce the CPU's samples (see the shader's header). The N × D attribute block of full
+//! mode is a 3D RGBA32F texture read texel by texel ([`row_texels`]): as a storage buffer it
+//! would outgrow a binding (wgpu's default `max_storage_buffer_binding_size` is 128 MiB; the
+//! thesis-size volume's block is 618 MB), while a texture is limited only per side. Everything
+//! else sits in storage buffers of f32/u32; the largest of them is full mode's L × D landmark
+//! rows (93 MB at the thesis size's level 1), and a level whose buffers do not fit the device
+//! is refused with a message instead of failing on the GPU.
 //!
 //! [`rebuild_volume_material`] uploads only what the active [`RendererMode`] reads: the
 //! attributes, per-voxel landmark ids, landmark rows, search graph and landmark colours in full
@@ -15,6 +17,8 @@
 //! preview. The bindings a mode does not read get a 16-byte placeholder. A masked volume's
 //! buffers hold its foreground rows only, plus its row table (4 bytes per grid voxel) and,
 //! in full mode, the per-grid-voxel landmark ids.
+
+mod row_texels;
 
 use super::intent::ViewerSet;
 use super::level::{LevelState, Levels, RenderMode, RendererMode};
@@ -27,6 +31,7 @@ use crate::render::cpu::{corrected, ClipBox};
 use crate::tf::{Rgba, TfRaster};
 use crate::volume::Volume;
 use bevy::asset::{uuid_handle, RenderAssetUsages};
+use bevy::image::Image;
 use bevy::mesh::MeshVertexBufferLayoutRef;
 use bevy::pbr::{MaterialPipeline, MaterialPipelineKey};
 use bevy::prelude::*;
@@ -117,7 +122,8 @@ pub struct VolumeMaterial {
     /// Geometry, step, compositing and search settings.
     #[uniform(0)]
     pub params: VolumeParams,
-    /// Full: N × D attributes; position: N 2D positions; preview: one channel.
+    /// Position: N 2D positions; preview: one channel; full: a placeholder (its attributes
+    /// are `attribute_texels`).
     #[storage(1, read_only, visibility(fragment))]
     pub voxel_data: Handle<ShaderBuffer>,
     /// Full: per voxel (nearest landmark, cell-centre landmark).
@@ -140,6 +146,16 @@ pub struct VolumeMaterial {
     /// uploaded raster (empty-space skipping, `render::skip`); a placeholder otherwise.
     #[storage(7, read_only, visibility(fragment))]
     pub occupancy: Handle<ShaderBuffer>,
+    /// Full: the N × D attribute rows as RGBA32F texels ([`row_texels`]); one zero texel in
+    /// the other modes.
+    #[texture(
+        8,
+        dimension = "3d",
+        sample_type = "float",
+        filterable = false,
+        visibility(fragment)
+    )]
+    pub attribute_texels: Handle<Image>,
     /// Whether the volume is masked (a shader def).
     pub masked: bool,
     /// The renderer (a shader def, hence part of the pipeline key).
@@ -289,6 +305,7 @@ fn placeholder() -> ShaderBuffer {
 /// The GPU data of one mode, before it becomes assets.
 struct Upload {
     voxel_data: ShaderBuffer,
+    attribute_texels: Image,
     voxel_ids: ShaderBuffer,
     colour_table: ShaderBuffer,
     landmark_rows: ShaderBuffer,
@@ -305,6 +322,7 @@ impl Upload {
     fn empty() -> Self {
         Self {
             voxel_data: placeholder(),
+            attribute_texels: row_texels::placeholder(),
             voxel_ids: placeholder(),
             colour_table: placeholder(),
             landmark_rows: placeholder(),
@@ -324,14 +342,15 @@ impl Upload {
         }
     }
 
+    /// Full mode's data; `max_side` is the device's largest 3D texture side.
     fn full(
-        volume: &Volume,
-        level: &PreparedLevel,
+        (volume, level): (&Volume, &PreparedLevel),
         tf: Option<&TfColours>,
         step: f32,
         cell: CellParams,
         brush: Option<&Brushed>,
-    ) -> Self {
+        max_side: u32,
+    ) -> Result<Self, row_texels::RowTexelsError> {
         let maps = &level.maps;
         let set = &maps.landmarks;
         // Landmark rows without the CPU's padding: zero padding adds nothing to a distance.
@@ -347,8 +366,10 @@ impl Upload {
             .map(|(&n, &c)| [n, c])
             .collect();
         let flags = u32::from(cell.uniform_shortcut) | (u32::from(cell.ray_candidate) << 1) | 4;
-        Self {
-            voxel_data: buffer(volume.attributes_slice()),
+        let attribute_texels =
+            row_texels::row_texels(volume.attributes_slice(), volume.channel_count(), max_side)?;
+        Ok(Self {
+            attribute_texels,
             voxel_ids: buffer(&ids),
             colour_table: buffer(&Self::colour_texels(
                 RenderMode::Full,
@@ -366,7 +387,7 @@ impl Upload {
                 MAX_EXPANSIONS,
             ),
             ..Self::empty()
-        }
+        })
     }
 
     /// What colours `level`: the TF's per-landmark RGBA and raster when `tf` (computed for
@@ -487,6 +508,18 @@ impl Upload {
         }
     }
 
+    /// `self`, or why its largest storage buffer does not fit a binding of `max_binding` bytes.
+    fn fitting(self, max_binding: Option<u64>) -> anyhow::Result<Self> {
+        match max_binding {
+            Some(max) if self.largest_binding() > max => Err(anyhow::anyhow!(
+                "the data needs a {} MiB storage binding; this device allows {} MiB",
+                self.largest_binding() >> 20,
+                max >> 20
+            )),
+            _ => Ok(self),
+        }
+    }
+
     fn largest_binding(&self) -> u64 {
         [
             &self.voxel_data,
@@ -508,6 +541,7 @@ fn spawn_volume_box(
     volume: Res<LoadedVolume>,
     mut meshes: ResMut<Assets<Mesh>>,
     mut buffers: ResMut<Assets<ShaderBuffer>>,
+    mut images: ResMut<Assets<Image>>,
     mut materials: ResMut<Assets<VolumeMaterial>>,
 ) {
     // The box spans world 0..dims·spacing, the CPU renderer's world, so that one camera
@@ -535,6 +569,7 @@ fn spawn_volume_box(
         landmark_rows: buffers.add(empty.landmark_rows),
         landmark_graph: buffers.add(empty.landmark_graph),
         occupancy: buffers.add(empty.occupancy),
+        attribute_texels: images.add(empty.attribute_texels),
         // The row table is the volume's: uploaded once, read by every mode.
         voxel_rows: buffers.add(match volume.0.row_table() {
             Some(rows) => buffer(rows),
@@ -584,7 +619,7 @@ pub fn rebuild_volume_material(
     volume: Res<LoadedVolume>,
     device: Option<Res<RenderDevice>>,
     boxes: Query<&MeshMaterial3d<VolumeMaterial>>,
-    mut buffers: ResMut<Assets<ShaderBuffer>>,
+    (mut buffers, mut images): (ResMut<Assets<ShaderBuffer>>, ResMut<Assets<Image>>),
     mut materials: ResMut<Assets<VolumeMaterial>>,
     mut shown: Local<Option<(RendererMode, usize, MarchSettings, NnSettings)>>,
     mut tf_pending: Local<bool>,
@@ -638,13 +673,20 @@ pub fn rebuild_volume_material(
         error!("cannot use the NN search settings: {e}");
         return;
     }
+    let limits = device.map(|d| d.limits());
+    let max_side = limits
+        .as_ref()
+        .map_or(row_texels::MAX_SIDE, |l| l.max_texture_dimension_3d);
     let built = match renderer.mode {
         RenderMode::Channel => Ok(Upload::channel(vol, channel.0)),
         mode => match levels.request(renderer.level) {
-            Some(level) => Ok(match mode {
-                RenderMode::Full => Upload::full(vol, &level, tf_here, march.step, cell, brush),
-                _ => Upload::position(vol, &level, tf_here, march.step, brush),
-            }),
+            Some(level) => match mode {
+                RenderMode::Full => {
+                    Upload::full((vol, &level), tf_here, march.step, cell, brush, max_side)
+                        .map_err(anyhow::Error::from)
+                }
+                _ => Ok(Upload::position(vol, &level, tf_here, march.step, brush)),
+            },
             None => match levels.state(renderer.level) {
                 LevelState::Failed(e) => Err(anyhow::anyhow!(e)),
                 // Still building: keep showing what is shown.
@@ -652,17 +694,8 @@ pub fn rebuild_volume_material(
             },
         },
     };
-    let limit = device.map(|d| d.limits().max_storage_buffer_binding_size);
-    let built = built.and_then(|u| match limit {
-        Some(max) if u.largest_binding() > max => Err(anyhow::anyhow!(
-            "the {:?} data needs a {} MiB storage binding; this device allows {} MiB",
-            renderer.mode,
-            u.largest_binding() >> 20,
-            max >> 20
-        )),
-        _ => Ok(u),
-    });
-    let upload = match built {
+    let built = built.and_then(|u| u.fitting(limits.map(|l| l.max_storage_buffer_binding_size)));
+    let mut upload = match built {
         Ok(u) => u,
         Err(e) => {
             error!(
@@ -680,6 +713,11 @@ pub fn rebuild_volume_material(
     *shown = Some(now);
     let dims = vol.dims();
     let s = vol.spacing();
+    // Added once, not cloned per box: full mode's texels are the largest upload.
+    let attribute_texels = images.add(std::mem::replace(
+        &mut upload.attribute_texels,
+        row_texels::placeholder(),
+    ));
     for handle in &boxes {
         let Some(mut m) = materials.get_mut(&handle.0) else {
             continue;
@@ -716,6 +754,7 @@ pub fn rebuild_volume_material(
         m.landmark_rows = buffers.add(upload.landmark_rows.clone());
         m.landmark_graph = buffers.add(upload.landmark_graph.clone());
         m.occupancy = buffers.add(upload.occupancy.clone());
+        m.attribute_texels = attribute_texels.clone();
     }
     log_upload(&renderer, channel.0, upload.skip);
 }
