@@ -98,14 +98,52 @@ pub fn build(
     params: &DescentParams,
     progress: &dyn Progress,
 ) -> (Vec<u32>, Vec<f32>, usize) {
+    build_seeded(data, d, k, grid, None, params, progress)
+}
+
+/// A start graph known beforehand: n rows of k (neighbour, squared distance) entries in the
+/// input's own indices, sorted by (distance, index), such as the union of graphs built brick
+/// by brick (`examples/brick_merge_probe`).
+#[derive(Debug, Clone, Copy)]
+pub struct Seeds<'a> {
+    /// n × k neighbour indices.
+    pub neighbours: &'a [u32],
+    /// n × k squared distances, as [`sq_dist`] gives them.
+    pub sq_distances: &'a [f32],
+}
+
+/// [`build`] with `seeds` merged into the start graph (each row keeps its k nearest distinct
+/// entries of both); the same as [`build`] when `seeds` is `None`. Seeds whose shape is not
+/// n × k are ignored.
+pub fn build_seeded(
+    data: &[f32],
+    d: usize,
+    k: usize,
+    grid: Option<[usize; 3]>,
+    seeds: Option<Seeds<'_>>,
+    params: &DescentParams,
+    progress: &dyn Progress,
+) -> (Vec<u32>, Vec<f32>, usize) {
     let n = data.len() / d;
     let grid = grid.filter(|g| g[0] * g[1] * g[2] == n);
+    let seeds = seeds.filter(|s| s.neighbours.len() == n * k && s.sq_distances.len() == n * k);
     let leaf_size = params.leaf_size.max(2 * (k + 1));
     if params.trees == 0 || n < params.tree_from || n < 2 * leaf_size {
-        let (nbr, dist) = grid_start(data, d, k, grid, params, progress);
+        let (mut nbr, mut dist) = grid_start(data, d, k, grid, params, progress);
+        if let Some(s) = seeds {
+            merge_rows(k, &mut nbr, &mut dist, |p, cand| {
+                let r = p * k..(p + 1) * k;
+                cand.extend(
+                    s.sq_distances[r.clone()]
+                        .iter()
+                        .copied()
+                        .zip(s.neighbours[r].iter().copied()),
+                );
+            });
+        }
         return rounds(data, d, k, nbr, dist, None, params, progress);
     }
-    tree_build(data, d, k, grid, leaf_size, params, progress)
+    tree_build(data, d, k, (grid, seeds), leaf_size, params, progress)
 }
 
 /// The start graph of small inputs: grid neighbours and random points.
@@ -184,7 +222,7 @@ fn tree_build(
     data: &[f32],
     d: usize,
     k: usize,
-    grid: Option<[usize; 3]>,
+    (grid, seeds): (Option<[usize; 3]>, Option<Seeds<'_>>),
     leaf_size: usize,
     params: &DescentParams,
     progress: &dyn Progress,
@@ -240,6 +278,21 @@ fn tree_build(
     }
     progress.finish();
 
+    if let Some(s) = seeds {
+        progress.stage("kNN graph: seeds", 1);
+        merge_rows(k, &mut nbr, &mut dist, |p, cand| {
+            let o = perm[p] as usize;
+            let r = o * k..(o + 1) * k;
+            cand.extend(
+                s.sq_distances[r.clone()]
+                    .iter()
+                    .zip(&s.neighbours[r])
+                    .map(|(&dd, &q)| (dd, inv[q as usize])),
+            );
+            cand.sort_unstable_by(cmp);
+        });
+        progress.finish();
+    }
     if let Some([gx, gy, gz]) = grid {
         progress.stage("kNN graph: grid neighbours", 1);
         let point = |i: usize| &pdata[i * d..(i + 1) * d];
@@ -524,6 +577,7 @@ fn rounds(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::dr::progress::NoProgress;
 
     /// The summation order of the original loop: graphs and caches built before the
     /// chunked rewrite keep their bits.
@@ -542,6 +596,75 @@ mod tests {
             tail += x * x;
         }
         ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7])) + tail
+    }
+
+    /// Exact rows of every point: (neighbours, squared distances), sorted by (distance, index).
+    fn exact(data: &[f32], d: usize, k: usize) -> (Vec<u32>, Vec<f32>) {
+        let n = data.len() / d;
+        let (mut nbr, mut dist) = (Vec::new(), Vec::new());
+        for p in 0..n {
+            let mut row: Vec<(f32, u32)> = (0..n)
+                .filter(|&q| q != p)
+                .map(|q| {
+                    (
+                        sq_dist(&data[p * d..(p + 1) * d], &data[q * d..(q + 1) * d]),
+                        q as u32,
+                    )
+                })
+                .collect();
+            row.sort_unstable_by(cmp);
+            for &(dd, q) in &row[..k] {
+                nbr.push(q);
+                dist.push(dd);
+            }
+        }
+        (nbr, dist)
+    }
+
+    #[test]
+    fn seeds_enter_the_start_graph_on_both_paths() {
+        let (n, d, k) = (3000, 5, 10);
+        let mut rng = WalkRng::new(5, 1, 0, 0, 0);
+        let data: Vec<f32> = (0..n * d).map(|_| rng.next_f64() as f32).collect();
+        let (truth_nbr, truth_dist) = exact(&data, d, k);
+        let seeds = Seeds {
+            neighbours: &truth_nbr,
+            sq_distances: &truth_dist,
+        };
+        // No rounds: the result is the start graph, exact only if the seeds went in.
+        let plain = DescentParams {
+            max_rounds: 0,
+            trees: 0,
+            ..DescentParams::default()
+        };
+        let trees = DescentParams {
+            trees: 2,
+            tree_from: 0,
+            leaf_size: 2 * (k + 1),
+            ..plain
+        };
+        for params in [plain, trees] {
+            let unseeded = build(&data, d, k, None, &params, &NoProgress);
+            assert_ne!(unseeded.0, truth_nbr, "the start alone is not exact here");
+            let seeded = build_seeded(&data, d, k, None, Some(seeds), &params, &NoProgress);
+            assert_eq!(
+                (seeded.0, seeded.1),
+                (truth_nbr.clone(), truth_dist.clone())
+            );
+            assert_eq!(
+                build_seeded(&data, d, k, None, None, &params, &NoProgress),
+                unseeded
+            );
+            // Seeds of another shape are ignored.
+            let short = Seeds {
+                neighbours: &truth_nbr[k..],
+                sq_distances: &truth_dist[k..],
+            };
+            assert_eq!(
+                build_seeded(&data, d, k, None, Some(short), &params, &NoProgress),
+                unseeded
+            );
+        }
     }
 
     #[test]

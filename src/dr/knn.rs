@@ -302,8 +302,9 @@ fn hnsw_rows(
     rows
 }
 
-/// Recall of `graph` against brute force on `sample` evenly spaced points.
-fn measure_recall(
+/// Recall of `graph` against brute force on `sample` evenly spaced points, and the points
+/// sampled.
+pub fn measure_recall(
     data: &[f32],
     d: usize,
     graph: &KnnGraph,
