@@ -259,46 +259,67 @@ fn next_transition(influence: &Csr, by_landmark: &Csr, weights: &[f32], prune: f
         .map_init(
             || (vec![0f64; landmarks], Vec::<u32>::new()),
             |(acc, touched), l| {
-                let (points, i_l) = by_landmark.row(l);
-                for (&d, &idl) in points.iter().zip(i_l) {
-                    let (ks, iks) = influence.row(d as usize);
-                    let f = idl as f64 * weights[d as usize] as f64;
-                    for (&k, &idk) in ks.iter().zip(iks) {
-                        if k as usize == l {
-                            continue;
-                        }
-                        if acc[k as usize] == 0.0 {
-                            touched.push(k);
-                        }
-                        acc[k as usize] += f * idk as f64;
-                    }
-                }
-                // `touched` is in first-touch order, fixed by the loops above, so the sums
-                // below do not depend on threads; only the few survivors of the pruning are
-                // sorted (by from_rows).
-                let total: f64 = touched.iter().map(|&k| acc[k as usize]).sum();
-                let mut row: Vec<(u32, f32)> = Vec::new();
-                if total > 0.0 {
-                    for &k in touched.iter() {
-                        let v = acc[k as usize] / total;
-                        if v > prune as f64 {
-                            row.push((k, v as f32));
-                        }
-                    }
-                }
-                for &k in touched.iter() {
-                    acc[k as usize] = 0.0;
-                }
-                touched.clear();
-                let kept: f64 = row.iter().map(|e| e.1 as f64).sum();
-                for e in &mut row {
-                    e.1 = (e.1 as f64 / kept) as f32;
-                }
-                row
+                accumulate_product_row(l, (influence, by_landmark), weights, acc, touched);
+                finish_product_row(acc, touched, prune)
             },
         )
         .collect();
     Csr::from_rows(rows, landmarks)
+}
+
+/// Adds row `l` of Iᵀ·diag(w)·I without its diagonal, over the points that `by_landmark`
+/// (`influence` transposed) lists for `l`, to `acc` (one f64 per landmark, zero where
+/// untouched), and appends each landmark it touches first to `touched`. The first half of
+/// [`next_transition`]'s row; public so that a product split by bricks of points can be
+/// measured against it (`examples/brick_transition_probe`).
+pub fn accumulate_product_row(
+    l: usize,
+    (influence, by_landmark): (&Csr, &Csr),
+    weights: &[f32],
+    acc: &mut [f64],
+    touched: &mut Vec<u32>,
+) {
+    let (points, i_l) = by_landmark.row(l);
+    for (&d, &idl) in points.iter().zip(i_l) {
+        let (ks, iks) = influence.row(d as usize);
+        let f = idl as f64 * weights[d as usize] as f64;
+        for (&k, &idk) in ks.iter().zip(iks) {
+            if k as usize == l {
+                continue;
+            }
+            if acc[k as usize] == 0.0 {
+                touched.push(k);
+            }
+            acc[k as usize] += f * idk as f64;
+        }
+    }
+}
+
+/// The row that [`accumulate_product_row`] summed into `acc`, normalised, pruned at `prune`
+/// (entries of at most that share dropped) and normalised again; clears `acc` and `touched`.
+pub fn finish_product_row(acc: &mut [f64], touched: &mut Vec<u32>, prune: f32) -> Vec<(u32, f32)> {
+    // `touched` is in first-touch order, fixed by the loops that filled it, so the sums
+    // below do not depend on threads; only the few survivors of the pruning are sorted (by
+    // from_rows).
+    let total: f64 = touched.iter().map(|&k| acc[k as usize]).sum();
+    let mut row: Vec<(u32, f32)> = Vec::new();
+    if total > 0.0 {
+        for &k in touched.iter() {
+            let v = acc[k as usize] / total;
+            if v > prune as f64 {
+                row.push((k, v as f32));
+            }
+        }
+    }
+    for &k in touched.iter() {
+        acc[k as usize] = 0.0;
+    }
+    touched.clear();
+    let kept: f64 = row.iter().map(|e| e.1 as f64).sum();
+    for e in &mut row {
+        e.1 = (e.1 as f64 / kept) as f32;
+    }
+    row
 }
 
 /// Builds landmark levels 1.. on top of scale 0 (`t0`, every voxel of weight 1).
