@@ -151,6 +151,90 @@ fn main() {
     let merged = Csr::from_rows(merged, landmarks);
     let merge_s = clock.elapsed().as_secs_f64();
 
+    println!(
+        "single product {single_s:.2} s; merge {merge_s:.2} s; partial entries {partial_entries} ({:.1} MB at 12 B each) for {} entries of T¹",
+        partial_entries as f64 * 12.0 / 1e6,
+        single.nnz()
+    );
+    let (two_phase, sent, fixups, two_phase_s) = two_phase_reduce(&partials, prune);
+    println!(
+        "two-phase reduce: row totals ({landmarks} per brick), then {sent} entries above prune·total/8 ({:.1} MB) and {fixups} fix-up values for keys another brick sent; {two_phase_s:.2} s",
+        sent as f64 * 12.0 / 1e6
+    );
+    compare("merged T¹", &merged, &single);
+    compare("two-phase T¹", &two_phase, &single);
+}
+
+/// The partial rows reduced in two phases: each row's total first (one number per landmark
+/// and brick), then per brick only the entries above prune·total / B. A key that no brick
+/// sends has V ≤ B · prune·total / B and would be pruned anyway, so what is kept is exact once
+/// the other bricks' values of every sent key are fetched (the fix-ups). Returns T¹, the
+/// entries sent, the fix-ups and the seconds.
+fn two_phase_reduce(partials: &[Vec<Vec<(u32, f64)>>], prune: f32) -> (Csr, usize, usize, f64) {
+    let clock = Instant::now();
+    let landmarks = partials[0].len();
+    let bricks = partials.len() as f64;
+    let rows: Vec<(Vec<(u32, f32)>, usize, usize)> = (0..landmarks)
+        .into_par_iter()
+        .map_init(
+            || (vec![0f64; landmarks], vec![false; landmarks], Vec::new()),
+            |(acc, sent_key, keys), l| {
+                let total: f64 = partials
+                    .iter()
+                    .map(|p| p[l].iter().map(|e| e.1).sum::<f64>())
+                    .sum();
+                let bar = prune as f64 * total / bricks;
+                let mut sent = 0;
+                for part in partials {
+                    for &(k, v) in &part[l] {
+                        if v > bar {
+                            sent += 1;
+                            if !sent_key[k as usize] {
+                                sent_key[k as usize] = true;
+                                keys.push(k);
+                            }
+                        }
+                    }
+                }
+                let mut fixups = 0;
+                for part in partials {
+                    for &(k, v) in &part[l] {
+                        if sent_key[k as usize] {
+                            acc[k as usize] += v;
+                            fixups += usize::from(v <= bar);
+                        }
+                    }
+                }
+                let mut row = Vec::new();
+                if total > 0.0 {
+                    for &k in keys.iter() {
+                        let v = acc[k as usize] / total;
+                        if v > prune as f64 {
+                            row.push((k, v as f32));
+                        }
+                    }
+                }
+                for &k in keys.iter() {
+                    acc[k as usize] = 0.0;
+                    sent_key[k as usize] = false;
+                }
+                keys.clear();
+                let kept: f64 = row.iter().map(|e| e.1 as f64).sum();
+                for e in &mut row {
+                    e.1 = (e.1 as f64 / kept) as f32;
+                }
+                (row, sent, fixups)
+            },
+        )
+        .collect();
+    let sent = rows.iter().map(|r| r.1).sum();
+    let fixups = rows.iter().map(|r| r.2).sum();
+    let csr = Csr::from_rows(rows.into_iter().map(|r| r.0).collect(), landmarks);
+    (csr, sent, fixups, clock.elapsed().as_secs_f64())
+}
+
+/// Prints how far `merged` is from `single`.
+fn compare(what: &str, merged: &Csr, single: &Csr) {
     let same_pattern = merged.row_ptr == single.row_ptr && merged.cols == single.cols;
     let (mut identical, mut max_abs, mut max_rel) = (0usize, 0f64, 0f64);
     if same_pattern {
@@ -161,18 +245,8 @@ fn main() {
             max_rel = max_rel.max(diff / (b as f64).abs().max(f64::MIN_POSITIVE));
         }
     }
-    let single_entries: usize = (0..landmarks)
-        .map(|l| {
-            let (cols, _) = level.transition.row(l);
-            cols.len()
-        })
-        .sum();
     println!(
-        "single product {single_s:.2} s; merge {merge_s:.2} s; partial entries {partial_entries} ({:.1} MB at 12 B each) for {single_entries} entries of T¹",
-        partial_entries as f64 * 12.0 / 1e6
-    );
-    println!(
-        "merged T¹: same entries {same_pattern}, identical values {identical} of {} ({:.4}), max abs diff {max_abs:.3e}, max rel diff {max_rel:.3e}",
+        "{what}: same entries {same_pattern}, identical values {identical} of {} ({:.4}), max abs diff {max_abs:.3e}, max rel diff {max_rel:.3e}",
         single.nnz(),
         identical as f64 / single.nnz().max(1) as f64
     );
