@@ -165,6 +165,9 @@ fn main() {
     compare("two-phase T¹", &two_phase, &single);
 }
 
+/// One row of the two-phase reduce: its entries, the entries sent and the fix-ups fetched.
+type ReducedRow = (Vec<(u32, f32)>, usize, usize);
+
 /// The partial rows reduced in two phases: each row's total first (one number per landmark
 /// and brick), then per brick only the entries above prune·total / B. A key that no brick
 /// sends has V ≤ B · prune·total / B and would be pruned anyway, so what is kept is exact once
@@ -174,7 +177,7 @@ fn two_phase_reduce(partials: &[Vec<Vec<(u32, f64)>>], prune: f32) -> (Csr, usiz
     let clock = Instant::now();
     let landmarks = partials[0].len();
     let bricks = partials.len() as f64;
-    let rows: Vec<(Vec<(u32, f32)>, usize, usize)> = (0..landmarks)
+    let rows: Vec<ReducedRow> = (0..landmarks)
         .into_par_iter()
         .map_init(
             || (vec![0f64; landmarks], vec![false; landmarks], Vec::new()),
