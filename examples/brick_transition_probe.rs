@@ -8,7 +8,7 @@
 //!
 //! `cargo run --release --no-default-features --example brick_transition_probe -- X Y Z`
 
-use hsne_volume::dr::hsne::{accumulate_product_row, finish_product_row};
+use hsne_volume::dr::hsne::{accumulate_product_row, finish_product_row, finish_product_row_of};
 use hsne_volume::dr::sparse::Csr;
 use hsne_volume::dr::{build_hierarchy, HierarchyParams, NoProgress};
 use hsne_volume::volume::phantom::{generate, PhantomParams};
@@ -208,24 +208,10 @@ fn two_phase_reduce(partials: &[Vec<Vec<(u32, f64)>>], prune: f32) -> (Csr, usiz
                         }
                     }
                 }
-                let mut row = Vec::new();
-                if total > 0.0 {
-                    for &k in keys.iter() {
-                        let v = acc[k as usize] / total;
-                        if v > prune as f64 {
-                            row.push((k, v as f32));
-                        }
-                    }
-                }
                 for &k in keys.iter() {
-                    acc[k as usize] = 0.0;
                     sent_key[k as usize] = false;
                 }
-                keys.clear();
-                let kept: f64 = row.iter().map(|e| e.1 as f64).sum();
-                for e in &mut row {
-                    e.1 = (e.1 as f64 / kept) as f32;
-                }
+                let row = finish_product_row_of(acc, keys, total, prune);
                 (row, sent, fixups)
             },
         )

@@ -302,6 +302,18 @@ pub fn finish_product_row(acc: &mut [f64], touched: &mut Vec<u32>, prune: f32) -
     // below do not depend on threads; only the few survivors of the pruning are sorted (by
     // from_rows).
     let total: f64 = touched.iter().map(|&k| acc[k as usize]).sum();
+    finish_product_row_of(acc, touched, total, prune)
+}
+
+/// [`finish_product_row`] with the row's total given instead of summed over `touched`: a row
+/// gathered only in part (`examples/brick_transition_probe`'s two-phase reduce) is still
+/// normalised by its whole total.
+pub fn finish_product_row_of(
+    acc: &mut [f64],
+    touched: &mut Vec<u32>,
+    total: f64,
+    prune: f32,
+) -> Vec<(u32, f32)> {
     let mut row: Vec<(u32, f32)> = Vec::new();
     if total > 0.0 {
         for &k in touched.iter() {
