@@ -19,6 +19,19 @@ fn phantom(dims: [usize; 3], channels: usize) -> Volume {
     .unwrap()
 }
 
+/// The hierarchy of `volume` with the default parameters.
+fn hierarchy_of(volume: &Volume) -> hsne_volume::dr::Hierarchy {
+    build_hierarchy(
+        volume.attributes_slice(),
+        volume.channel_count(),
+        Some(volume.dims()),
+        &Default::default(),
+        &NoProgress,
+    )
+    .unwrap()
+    .0
+}
+
 fn share_equal(a: &[u32], b: &[u32]) -> f64 {
     a.iter().zip(b).filter(|(x, y)| x == y).count() as f64 / a.len() as f64
 }
@@ -89,14 +102,7 @@ fn graph_searched_maps_do_not_depend_on_threads() {
 fn graph_search_of_a_hierarchy_level_uses_influence_and_handles_extremes() {
     let dims = [12, 12, 10];
     let volume = phantom(dims, 6);
-    let (h, _) = build_hierarchy(
-        volume.attributes_slice(),
-        6,
-        Some(dims),
-        &Default::default(),
-        &NoProgress,
-    )
-    .unwrap();
+    let h = hierarchy_of(&volume);
     let level = &h.levels[0];
     let influence = hsne_volume::dr::influence::influence_map(&h.levels, 1, 0.05);
     let exact = LevelMaps::build_with(
@@ -238,14 +244,7 @@ fn maps_searched_on_the_transition_graph_agree_with_brute_force_on_any_thread_co
     use hsne_volume::mapping::{GraphSource, MapSearchParams};
     let dims = [22, 20, 18];
     let volume = phantom(dims, 26);
-    let (h, _) = build_hierarchy(
-        volume.attributes_slice(),
-        volume.channel_count(),
-        Some(dims),
-        &Default::default(),
-        &NoProgress,
-    )
-    .unwrap();
+    let h = hierarchy_of(&volume);
     assert!(h.levels.len() >= 2, "{} levels", h.levels.len());
     for level in 1..=h.levels.len() {
         let lv = &h.levels[level - 1];
@@ -333,14 +332,7 @@ fn maps_from_the_voxels_knn_lists_agree_with_brute_force_on_any_thread_count() {
     let inside: Vec<bool> = (0..plain.grid_voxel_count()).map(|v| v % 22 < 14).collect();
     let masked = plain.clone().with_mask(&inside).unwrap();
     for volume in [plain, masked] {
-        let (h, _) = build_hierarchy(
-            volume.attributes_slice(),
-            volume.channel_count(),
-            Some(volume.dims()),
-            &Default::default(),
-            &NoProgress,
-        )
-        .unwrap();
+        let h = hierarchy_of(&volume);
         let rows = volume.voxel_count();
         assert!(lists_pay(&h.knn, rows, h.levels[0].len()), "level 1");
         let coarse = h.levels.len();
@@ -436,6 +428,142 @@ fn maps_from_the_voxels_knn_lists_agree_with_brute_force_on_any_thread_count() {
             );
             assert!(voxels >= 0.99 && voxels >= dv - 0.002, "{voxels} vs {dv}");
             assert!(cells >= 0.95 && cells >= dc - 0.02, "{cells} vs {dc}");
+        }
+    }
+}
+
+/// Keeps the notes a build leaves for the person.
+#[derive(Default)]
+struct Notes(Mutex<Vec<String>>);
+
+impl Progress for Notes {
+    fn stage(&self, _name: &str, _total: u64) {}
+    fn note(&self, text: &str) {
+        self.0.lock().unwrap().push(text.to_string());
+    }
+}
+
+#[test]
+fn a_lists_graph_that_recalls_too_little_is_replaced_by_nn_descent() {
+    use hsne_volume::dr::influence::{max_influence_landmarks, DEFAULT_THRESHOLD};
+    use hsne_volume::mapping::{lists_pay, GraphSource, MapSearchParams};
+    // Smooth, nearly one-dimensional attributes (the grid position, squeezed across x, as in
+    // a smooth scan): a voxel's list spans so small a neighbourhood that the lists' answers
+    // are right while their landmark graph misses the landmarks' other neighbours (MNI152,
+    // 3 channels: 0.397).
+    let dims = [24, 22, 20];
+    const JITTER: f32 = 0.04;
+    let values: Vec<f32> = (0..dims.iter().product::<usize>())
+        .flat_map(|v| {
+            let (x, y, z) = (v % 24, v / 24 % 22, v / (24 * 22));
+            // A fixed jitter of about a voxel's spacing, as a scan's noise.
+            let j = |c: usize| ((v * 7919 + c * 104_729) % 1009) as f32 / 1009.0 * JITTER;
+            [
+                x as f32 / 24.0 + j(0),
+                0.1 * y as f32 / 22.0 + j(1),
+                0.1 * z as f32 / 20.0 + j(2),
+            ]
+        })
+        .collect();
+    let volume = Volume::new(
+        dims,
+        [1.0; 3],
+        hsne_volume::volume::SpacingUnit::Unitless,
+        vec!["x".into(), "y".into(), "z".into()],
+        ndarray::Array2::from_shape_vec((values.len() / 3, 3), values).unwrap(),
+        None,
+    )
+    .unwrap();
+    let h = hierarchy_of(&volume);
+    let (n, l) = (volume.voxel_count(), h.levels[0].len());
+    assert!(
+        lists_pay(&h.knn, n, l),
+        "{n} voxels, {l} landmarks, k {}",
+        h.knn.k
+    );
+    let best = max_influence_landmarks(&h.levels, 1, DEFAULT_THRESHOLD);
+    let build = |source: GraphSource, notes: &Notes| {
+        LevelMaps::build_searched_from(
+            &volume,
+            &h.levels,
+            Some(&h.knn),
+            1,
+            Some(best.clone()),
+            8,
+            MapSearchParams::default(),
+            source,
+            notes,
+        )
+        .unwrap()
+    };
+    let notes = Notes::default();
+    let lists = build(GraphSource::VoxelLists, &notes);
+    let descent = build(GraphSource::Descent, &Notes::default());
+    let notes = notes.0.into_inner().unwrap();
+    let replaced: Vec<&String> = notes
+        .iter()
+        .filter(|n| n.contains("NN-descent instead"))
+        .collect();
+    assert_eq!(replaced.len(), 1, "notes: {notes:?}");
+    println!("{}", replaced[0]);
+    // The graphs are NN-descent's, bit for bit; the voxels' answers still come from the lists.
+    assert_eq!(lists.graph.as_slice(), descent.graph.as_slice());
+    assert_eq!(
+        lists.search_graph.as_slice(),
+        descent.search_graph.as_slice()
+    );
+    assert!(
+        !notes.iter().any(|n| n.contains("searching instead")),
+        "the lists' answers passed their check: {notes:?}"
+    );
+    let exact = LevelMaps::build_with(
+        &volume,
+        &h.levels[0].original_voxel,
+        None,
+        8,
+        MapSearch::Exact,
+        &NoProgress,
+    )
+    .unwrap();
+    let voxels = share_equal(&lists.nearest, &exact.nearest);
+    let cells = share_equal(&lists.cell_nearest, &exact.cell_nearest);
+    println!("voxels {voxels:.4}, cell centres {cells:.4}");
+    assert!(voxels >= 0.99 && cells >= 0.95, "{voxels} {cells}");
+}
+
+#[test]
+fn every_level_chained_in_one_pass_brick_by_brick_is_each_level_chained_alone() {
+    use hsne_volume::dr::influence::{max_influence_landmarks, DEFAULT_THRESHOLD};
+    use hsne_volume::mapping::chain_levels;
+    let plain = phantom([19, 17, 15], 8);
+    let inside: Vec<bool> = (0..plain.grid_voxel_count()).map(|v| v % 7 != 3).collect();
+    let masked = plain.clone().with_mask(&inside).unwrap();
+    for volume in [plain, masked] {
+        let h = hierarchy_of(&volume);
+        let top = h.levels.len();
+        assert!(top >= 3, "{top} levels");
+        let alone: Vec<Vec<Option<u32>>> = (1..=top)
+            .map(|s| max_influence_landmarks(&h.levels, s, DEFAULT_THRESHOLD))
+            .collect();
+        // A high threshold passes fewer landmarks on and retries more often: one pass gives
+        // each level's own chain there too.
+        for threshold in [DEFAULT_THRESHOLD, 0.5] {
+            for threads in [1, 2] {
+                let all = rayon::ThreadPoolBuilder::new()
+                    .num_threads(threads)
+                    .build()
+                    .unwrap()
+                    .install(|| chain_levels(&volume, &h.levels, top, threshold, &NoProgress));
+                assert_eq!(all.len(), top);
+                for (s, chained) in all.iter().enumerate() {
+                    let expected = if threshold == DEFAULT_THRESHOLD {
+                        alone[s].clone()
+                    } else {
+                        max_influence_landmarks(&h.levels, s + 1, threshold)
+                    };
+                    assert_eq!(chained, &expected, "level {}, {threads} threads", s + 1);
+                }
+            }
         }
     }
 }

@@ -31,8 +31,12 @@ impl Progress for Recorder {
 }
 
 fn hierarchy(volume: &Volume, store: &Store) -> Loaded {
+    hierarchy_of(volume, store, 2)
+}
+
+fn hierarchy_of(volume: &Volume, store: &Store, scales: usize) -> Loaded {
     let mut p = HierarchyParams::default();
-    p.hsne.scales = 2;
+    p.hsne.scales = scales;
     load_or_build(volume, &p, store, &NoProgress).unwrap()
 }
 
@@ -164,4 +168,100 @@ fn damaged_and_stale_map_files_are_rebuilt() {
         maps_key(loaded.key, &params),
         maps_key(loaded.key, &MapParams { level: 2, ..params })
     );
+}
+
+#[test]
+fn a_coarse_level_leaves_the_chains_of_the_finer_levels_and_they_are_checked() {
+    use hsne_volume::dr::influence::{max_influence_landmarks, DEFAULT_THRESHOLD};
+    use hsne_volume::mapping::cache::{chain_key, chain_path_for, load_chain, save_chain};
+    let dir = common::tempdir();
+    let store = Store::new(Some(dir.path().to_path_buf()), false);
+    let volume = phantom();
+    let loaded = hierarchy_of(&volume, &store, 3);
+    let levels = &loaded.hierarchy.levels;
+    assert_eq!(levels.len(), 2);
+    let t = DEFAULT_THRESHOLD;
+    let path = |s: usize| chain_path_for(dir.path(), s, chain_key(loaded.key, s, t));
+    // Level 2's maps chain every voxel through level 1 and keep both levels' chains.
+    let coarse = load_or_build_maps(&volume, &loaded, 2, &NoProgress).unwrap();
+    for s in [1, 2] {
+        let stored = load_chain(
+            &volume,
+            levels[s - 1].len(),
+            (s, t),
+            chain_key(loaded.key, s, t),
+            &path(s),
+        )
+        .unwrap();
+        assert_eq!(stored, max_influence_landmarks(levels, s, t), "level {s}");
+    }
+    // Level 1's maps then chain nothing, and are the maps level 1 builds from scratch.
+    let r = Recorder::default();
+    let fine = load_or_build_maps(&volume, &loaded, 1, &r).unwrap();
+    let stages = r.stages.lock().unwrap().join("\n");
+    assert!(!stages.contains("chaining"), "{stages}");
+    let fresh_dir = common::tempdir();
+    let fresh = Loaded {
+        store: Store::new(Some(fresh_dir.path().to_path_buf()), false),
+        ..hierarchy_of(&volume, &store, 3)
+    };
+    assert_same(
+        &fine,
+        &load_or_build_maps(&volume, &fresh, 1, &NoProgress).unwrap(),
+    );
+    assert_ne!(coarse.max_influence.len(), 0);
+
+    // A damaged chain file: refused, noted, chained again and rewritten.
+    let maps1 = maps_path_for(
+        dir.path(),
+        1,
+        maps_key(
+            loaded.key,
+            &MapParams {
+                level: 1,
+                threshold: t,
+                graph_k: hsne_volume::mapping::DEFAULT_GRAPH_K,
+            },
+        ),
+    );
+    std::fs::remove_file(&maps1).unwrap();
+    let mut bytes = std::fs::read(path(1)).unwrap();
+    let at = bytes.len() - 12;
+    bytes[at] ^= 0x01;
+    std::fs::write(path(1), &bytes).unwrap();
+    let r = Recorder::default();
+    assert_same(&fine, &load_or_build_maps(&volume, &loaded, 1, &r).unwrap());
+    let notes = r.notes.lock().unwrap().join("\n");
+    assert!(
+        notes.contains("corrupt") && notes.contains("rebuilding"),
+        "{notes}"
+    );
+    assert!(r.stages.lock().unwrap().join("\n").contains("chaining"));
+    let key1 = chain_key(loaded.key, 1, t);
+    let l1 = levels[0].len();
+    assert!(load_chain(&volume, l1, (1, t), key1, &path(1)).is_ok());
+
+    // Stale: another key, another level or threshold stored under this key.
+    let best = max_influence_landmarks(levels, 1, t);
+    assert!(load_chain(&volume, l1, (1, t), key1 ^ 1, &path(1))
+        .unwrap_err()
+        .to_string()
+        .contains("stale"));
+    save_chain(&best, 1, t * 2.0, key1, &path(1)).unwrap();
+    assert!(load_chain(&volume, l1, (1, t), key1, &path(1))
+        .unwrap_err()
+        .to_string()
+        .contains("stale"));
+    // Inconsistent: too few rows, or landmarks the level does not have.
+    save_chain(&best[1..], 1, t, key1, &path(1)).unwrap();
+    let e = load_chain(&volume, l1, (1, t), key1, &path(1)).unwrap_err();
+    assert!(e.to_string().contains("corrupt"), "{e}");
+    save_chain(&best, 1, t, key1, &path(1)).unwrap();
+    let e = load_chain(&volume, l1 - 1, (1, t), key1, &path(1)).unwrap_err();
+    assert!(e.to_string().contains("corrupt"), "{e}");
+    // Truncated.
+    let bytes = std::fs::read(path(1)).unwrap();
+    std::fs::write(path(1), &bytes[..bytes.len() - 5]).unwrap();
+    assert!(load_chain(&volume, l1, (1, t), key1, &path(1)).is_err());
+    assert_ne!(chain_key(loaded.key, 1, t), chain_key(loaded.key, 2, t));
 }

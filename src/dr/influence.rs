@@ -2,6 +2,7 @@
 //! scale 1, with the threshold and fallbacks ManiVault uses.
 
 use super::hsne::LandmarkLevel;
+use super::progress::Progress;
 use super::sparse::Csr;
 use rayon::prelude::*;
 
@@ -47,6 +48,53 @@ pub fn max_influence_landmarks(
         chain_into(levels, level, threshold, v, s);
         strongest(s.row.iter().copied())
     })
+}
+
+/// Voxels [`max_influence_landmarks_in`] chains between two progress reports.
+const CHAIN_CHUNK: usize = 4096;
+
+/// The max-influence landmark of every voxel on each of levels 1 to `level` (element
+/// `s − 1` for level s), as [`max_influence_landmarks`] gives them level by level, from one
+/// chain per voxel: a voxel's chain to `level` passes through every level below, so the
+/// levels below cost one comparison per entry more. The voxels are chained in the order
+/// `order` (a permutation of the voxels, e.g. [`crate::volume::Volume::rows_by_brick`]) and
+/// reported to `progress` as they are done. Each voxel's chain is its own, so the result (in
+/// voxel order) does not depend on `order` or on threads.
+pub fn max_influence_landmarks_in(
+    levels: &[LandmarkLevel],
+    level: usize,
+    threshold: f32,
+    order: &[u32],
+    progress: &dyn Progress,
+) -> Vec<Vec<Option<u32>>> {
+    assert!(
+        level >= 1 && level <= levels.len(),
+        "level {level} out of range"
+    );
+    let found: Vec<Vec<Option<u32>>> = order
+        .par_chunks(CHAIN_CHUNK)
+        .map_init(ChainScratch::recording, |s, chunk| {
+            let mut found = Vec::with_capacity(chunk.len() * level);
+            for &v in chunk {
+                s.strongest.clear();
+                chain_into(levels, level, threshold, v as usize, s);
+                s.strongest.resize(level, None);
+                found.extend_from_slice(&s.strongest);
+            }
+            progress.advance(chunk.len() as u64);
+            found
+        })
+        .collect();
+    let mut best = vec![vec![None; levels[0].influence.nrows()]; level];
+    for (&v, per_level) in order
+        .iter()
+        .zip(found.iter().flat_map(|f| f.chunks_exact(level)))
+    {
+        for (b, &f) in best.iter_mut().zip(per_level) {
+            b[v as usize] = f;
+        }
+    }
+    best
 }
 
 /// Voxels whose chained rows [`visit_chained_rows`] holds at once.
@@ -113,6 +161,11 @@ struct ChainScratch {
     touched: Vec<u32>,
     /// The current level's normalised row.
     row: Vec<(u32, f32)>,
+    /// When [`max_influence_landmarks_in`] asks for them, the strongest landmark on each
+    /// level the chain has reached so far.
+    strongest: Vec<Option<u32>>,
+    /// Whether to record [`Self::strongest`].
+    record: bool,
 }
 
 /// Chains `voxel`'s influence row up to `level` into `s.row` (normalised; empty when no walk
@@ -133,6 +186,7 @@ fn chain_into(
     s.row.clear();
     s.row.extend(c.iter().copied().zip(w.iter().copied()));
     normalise(&mut s.row);
+    s.record_strongest();
     for next in &levels[1..level] {
         if s.row.is_empty() {
             return;
@@ -143,14 +197,22 @@ fn chain_into(
         let mut theta = threshold;
         for _attempt in 0..4 {
             s.touched.clear();
+            let acc = &mut s.acc[..];
             for &(l, wl) in s.row.iter().filter(|e| e.1 >= theta) {
                 let (ks, iks) = next.influence.row(l as usize);
+                // Every key is written and kept only when it is new: a branch on "new" is
+                // taken about half the time at random, and its mispredictions were most of
+                // the chain's time.
+                let mut n = s.touched.len();
+                s.touched.resize(n + ks.len(), 0);
+                let touched = &mut s.touched[..];
                 for (&k, &ik) in ks.iter().zip(iks) {
-                    if s.acc[k as usize] == 0.0 {
-                        s.touched.push(k);
-                    }
-                    s.acc[k as usize] += wl * ik;
+                    let a = &mut acc[k as usize];
+                    touched[n] = k;
+                    n += (*a == 0.0) as usize;
+                    *a += wl * ik;
                 }
+                s.touched.truncate(n);
             }
             if !s.touched.is_empty() {
                 break;
@@ -164,6 +226,22 @@ fn chain_into(
             s.row.push((k, std::mem::take(&mut s.acc[k as usize])));
         }
         normalise(&mut s.row);
+        s.record_strongest();
+    }
+}
+
+impl ChainScratch {
+    fn recording() -> Self {
+        Self {
+            record: true,
+            ..Self::default()
+        }
+    }
+
+    fn record_strongest(&mut self) {
+        if self.record {
+            self.strongest.push(strongest(self.row.iter().copied()));
+        }
     }
 }
 

@@ -176,3 +176,91 @@ fn read_payload(r: &mut PayloadReader, limit: u64) -> std::io::Result<Payload> {
         report,
     ))
 }
+
+const CHAIN_MAGIC: &[u8; 8] = b"HSNECHN\0";
+/// Bumped whenever how the chain is computed changes.
+const CHAIN_VERSION: u32 = 1;
+/// How a voxel whose chain is empty is stored.
+const NO_LANDMARK: u32 = u32::MAX;
+
+/// The cache key of level `level`'s chained max-influence landmarks (influence threshold
+/// `threshold`) from the hierarchy cached under `hierarchy_key`.
+pub fn chain_key(hierarchy_key: u64, level: usize, threshold: f32) -> u64 {
+    let mut h = crc32fast::Hasher::new();
+    h.update(&hierarchy_key.to_le_bytes());
+    h.update(&(level as u64).to_le_bytes());
+    h.update(&threshold.to_le_bytes());
+    h.update(&CHAIN_VERSION.to_le_bytes());
+    h.update(&FORMAT_VERSION.to_le_bytes());
+    (hierarchy_key & 0xffff_ffff_0000_0000) | h.finalize() as u64
+}
+
+/// The file of level `level`'s chained max-influence landmarks under `key` in `dir`.
+pub fn chain_path_for(dir: &Path, level: usize, key: u64) -> PathBuf {
+    dir.join(format!("chain-level{level}-{key:016x}.hsne"))
+}
+
+/// Saves every voxel's max-influence landmark on `level` (`None` where its chain is empty),
+/// chained with `threshold`, under `key`. A voxel's chain to a coarse level passes through
+/// every finer one, so the level maps of one level leave these of all the levels below:
+/// at the thesis size they spare a later level its chain (minutes).
+pub fn save_chain(
+    best: &[Option<u32>],
+    level: usize,
+    threshold: f32,
+    key: u64,
+    path: &Path,
+) -> Result<(), CacheError> {
+    let stored: Vec<u32> = best.iter().map(|b| b.unwrap_or(NO_LANDMARK)).collect();
+    write_file(path, CHAIN_MAGIC, key, |w| {
+        put_json(w, &(level, threshold))?;
+        put_slice(w, &stored)
+    })
+}
+
+/// Loads level `level`'s chained max-influence landmarks saved under `key`, checking that
+/// there is one per row of `volume` and that each is one of the level's `landmarks`.
+pub fn load_chain(
+    volume: &Volume,
+    landmarks: usize,
+    (level, threshold): (usize, f32),
+    key: u64,
+    path: &Path,
+) -> Result<Vec<Option<u32>>, CacheError> {
+    let (stored, best) = read_file(path, CHAIN_MAGIC, key, |r, limit| {
+        let stored: (usize, f32) = get_json(r, limit)?;
+        Ok((stored, get_slice::<u32>(r, limit)?))
+    })?;
+    if stored != (level, threshold) {
+        return Err(CacheError::Stale {
+            path: path.to_path_buf(),
+            why: format!(
+                "a chain to level {} with threshold {}, asked for level {level} with {threshold}",
+                stored.0, stored.1
+            ),
+        });
+    }
+    let corrupt = |why: String| CacheError::Corrupt {
+        path: path.to_path_buf(),
+        why,
+    };
+    if best.len() != volume.voxel_count() {
+        return Err(corrupt(format!(
+            "{} chained landmarks for {} rows",
+            best.len(),
+            volume.voxel_count()
+        )));
+    }
+    if best
+        .iter()
+        .any(|&l| l != NO_LANDMARK && l as usize >= landmarks)
+    {
+        return Err(corrupt(format!(
+            "chained landmarks beyond the level's {landmarks}"
+        )));
+    }
+    Ok(best
+        .into_iter()
+        .map(|l| (l != NO_LANDMARK).then_some(l))
+        .collect())
+}

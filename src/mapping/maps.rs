@@ -14,7 +14,7 @@ use super::{
     interpolate, CellBackend, CellParams, ExactBackend, LandmarkSet, MappingError, SampleGrid,
 };
 use crate::dr::hsne::LandmarkLevel;
-use crate::dr::influence::{influence_map, max_influence_landmarks, InfluenceMap};
+use crate::dr::influence::{influence_map, max_influence_landmarks_in, InfluenceMap};
 use crate::dr::knn::{self, KnnGraph, KnnParams};
 use crate::dr::progress::{NoProgress, Progress};
 use crate::volume::Volume;
@@ -31,6 +31,10 @@ pub const DEFAULT_GRAPH_K: usize = 16;
 pub const DEFAULT_SEARCH_K: usize = 48;
 /// Exact nearest neighbours the search graph's lists are chosen from.
 pub const DEFAULT_SEARCH_CANDIDATES: usize = 128;
+
+/// Side of the bricks whose voxels the influence chain takes together
+/// ([`Volume::rows_by_brick`]).
+const CHAIN_BRICK: usize = 8;
 
 /// Neighbours per landmark of the graph the searched level maps run on (the first of the
 /// approximate candidate lists).
@@ -738,6 +742,46 @@ pub struct MapVerification {
     pub graph_recall: f64,
 }
 
+/// The hierarchy `levels` is of `volume` and has a level `level`.
+fn check_level(
+    volume: &Volume,
+    levels: &[LandmarkLevel],
+    level: usize,
+) -> Result<(), MappingError> {
+    if level == 0 || level > levels.len() {
+        return Err(MappingError::NoSuchLevel {
+            level,
+            levels: levels.len(),
+        });
+    }
+    if levels[0].influence.nrows() != volume.voxel_count() {
+        return Err(MappingError::LengthMismatch {
+            what: "hierarchy voxels vs volume voxels",
+            expected: volume.voxel_count(),
+            found: levels[0].influence.nrows(),
+        });
+    }
+    Ok(())
+}
+
+/// Every voxel's max-influence landmark on each of levels 1 to `level` (element `s − 1` for
+/// level s; `None` where the chain is empty), from one chain per voxel taken brick by brick
+/// ([`max_influence_landmarks_in`]), reported to `progress` as one stage.
+pub fn chain_levels(
+    volume: &Volume,
+    levels: &[LandmarkLevel],
+    level: usize,
+    threshold: f32,
+    progress: &dyn Progress,
+) -> Vec<Vec<Option<u32>>> {
+    progress.stage(
+        &format!("level {level} maps: chaining the influence"),
+        volume.voxel_count() as u64,
+    );
+    let order = volume.rows_by_brick(CHAIN_BRICK);
+    max_influence_landmarks_in(levels, level, threshold, &order, progress)
+}
+
 /// Seconds spent building each map.
 #[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct MapSeconds {
@@ -819,28 +863,44 @@ impl LevelMaps {
         keep_influence: bool,
         progress: &dyn Progress,
     ) -> Result<Self, MappingError> {
-        if level == 0 || level > levels.len() {
-            return Err(MappingError::NoSuchLevel {
-                level,
-                levels: levels.len(),
-            });
-        }
-        if levels[0].influence.nrows() != volume.voxel_count() {
-            return Err(MappingError::LengthMismatch {
-                what: "hierarchy voxels vs volume voxels",
-                expected: volume.voxel_count(),
-                found: levels[0].influence.nrows(),
-            });
-        }
+        check_level(volume, levels, level)?;
         let clock = Instant::now();
-        progress.stage(&format!("level {level} maps: chaining the influence"), 0);
         let (best, influence) = if keep_influence {
+            progress.stage(&format!("level {level} maps: chaining the influence"), 0);
             let influence = influence_map(levels, level, threshold);
             (influence.max_influence(), Some(influence))
         } else {
-            (max_influence_landmarks(levels, level, threshold), None)
+            let mut chained = chain_levels(volume, levels, level, threshold, progress);
+            (chained.pop().expect("one per level"), None)
         };
         let seconds = clock.elapsed().as_secs_f64();
+        Self::from_chain(
+            volume,
+            levels,
+            lists,
+            level,
+            (best, seconds),
+            influence,
+            graph_k,
+            progress,
+        )
+    }
+
+    /// The maps of level `level` from its voxels' max-influence landmarks `best` (as
+    /// [`chain_levels`] gives them, chained in `seconds`), searched as
+    /// [`Self::for_level_with`] does.
+    #[allow(clippy::too_many_arguments)]
+    pub fn from_chain(
+        volume: &Volume,
+        levels: &[LandmarkLevel],
+        lists: Option<&KnnGraph>,
+        level: usize,
+        (best, seconds): (Vec<Option<u32>>, f64),
+        influence: Option<InfluenceMap>,
+        graph_k: usize,
+        progress: &dyn Progress,
+    ) -> Result<Self, MappingError> {
+        check_level(volume, levels, level)?;
         let original_voxel = &levels[level - 1].original_voxel;
         let search = MapSearch::auto(volume.voxel_count(), original_voxel.len());
         let mut maps = Self::build_from(

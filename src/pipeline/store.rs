@@ -39,6 +39,11 @@ impl Store {
         crate::mapping::cache::maps_path_for(&self.dir, level, key)
     }
 
+    /// The file of `level`'s chained max-influence landmarks under `key`.
+    pub fn chain_path(&self, level: usize, key: u64) -> PathBuf {
+        crate::mapping::cache::chain_path_for(&self.dir, level, key)
+    }
+
     /// The checkpoints of an unfinished build of the hierarchy keyed `key`; they are resumed
     /// from unless the store rebuilds.
     pub fn checkpoints(&self, key: u64) -> Checkpoints {

@@ -222,6 +222,37 @@ impl Volume {
         }
     }
 
+    /// Every attribute row once, brick by brick: the grid cut into `side`³ bricks (in x, y, z
+    /// order), each brick's rows in voxel order. Work over rows in this order touches what
+    /// neighbouring voxels share (their landmarks, their areas of influence) while it is in
+    /// cache. `side` 0 is taken as 1.
+    pub fn rows_by_brick(&self, side: usize) -> Vec<u32> {
+        let side = side.max(1);
+        let [nx, ny, nz] = self.dims;
+        let per_axis = [nx.div_ceil(side), ny.div_ceil(side)];
+        let brick_of = |v: usize| {
+            let (x, y, z) = (v % nx, v / nx % ny, v / (nx * ny));
+            x / side + per_axis[0] * (y / side + per_axis[1] * (z / side))
+        };
+        let bricks = per_axis[0] * per_axis[1] * nz.div_ceil(side);
+        // A counting sort by brick keeps each brick's rows in row (= voxel) order.
+        let mut start = vec![0usize; bricks + 1];
+        let rows = self.voxel_count();
+        for r in 0..rows {
+            start[brick_of(self.voxel_of_row(r)) + 1] += 1;
+        }
+        for b in 0..bricks {
+            start[b + 1] += start[b];
+        }
+        let mut order = vec![0u32; rows];
+        for r in 0..rows {
+            let b = brick_of(self.voxel_of_row(r));
+            order[start[b]] = r as u32;
+            start[b] += 1;
+        }
+        order
+    }
+
     /// `per_row` (one value per attribute row) laid out on the grid, `outside` on the
     /// background: what a writer of a per-voxel NIfTI needs.
     pub fn scatter<T: Copy>(&self, per_row: &[T], outside: T) -> Vec<T> {
@@ -538,6 +569,43 @@ mod tests {
             None,
         )
         .unwrap()
+    }
+
+    #[test]
+    fn rows_by_brick_are_every_row_once_brick_by_brick_masked_or_not() {
+        let dims = [5, 3, 4];
+        let n = 60;
+        let grid = Volume::new(
+            dims,
+            [1.0; 3],
+            SpacingUnit::Unitless,
+            vec!["a".into()],
+            Array2::from_shape_vec((n, 1), (0..n).map(|v| v as f32).collect()).unwrap(),
+            None,
+        )
+        .unwrap();
+        let inside: Vec<bool> = (0..n).map(|v| v % 3 != 0).collect();
+        let masked = grid.clone().with_mask(&inside).unwrap();
+        for (volume, side) in [(&grid, 2), (&grid, 1), (&grid, 0), (&grid, 9), (&masked, 2)] {
+            let order = volume.rows_by_brick(side);
+            let mut sorted = order.clone();
+            sorted.sort_unstable();
+            assert_eq!(sorted, (0..volume.voxel_count() as u32).collect::<Vec<_>>());
+            // Bricks never interleave and rows rise within a brick.
+            let s = side.max(1);
+            let key = |r: u32| {
+                let v = volume.voxel_of_row(r as usize);
+                let (x, y, z) = (v % 5 / s, v / 5 % 3 / s, v / 15 / s);
+                (z, y, x, v)
+            };
+            assert!(
+                order.windows(2).all(|w| key(w[0]) < key(w[1])),
+                "side {side}"
+            );
+        }
+        // A brick as large as the grid, or bricks of one voxel, are plain row order.
+        assert_eq!(grid.rows_by_brick(9), (0..60).collect::<Vec<u32>>());
+        assert_eq!(grid.rows_by_brick(1), (0..60).collect::<Vec<u32>>());
     }
 
     #[test]
