@@ -111,6 +111,26 @@ fn tiny_benchmark_writes_a_complete_report() {
     let search = column(&i, "maps search");
     assert_eq!(i[1][search], "—", "the flat baseline has no maps: {i:?}");
     assert!(i[2..].iter().all(|r| r[search] == "exact"), "{i:?}");
+    // ... how long each stage took, and how long their cached copy takes to load.
+    let (stages, load) = (
+        column(&i, "maps stages (s): chain / graphs / nearest"),
+        column(&i, "maps cached load (s)"),
+    );
+    assert_eq!((i[1][stages].as_str(), i[1][load].as_str()), ("—", "—"));
+    for r in &i[2..] {
+        let parts: Vec<f64> = r[stages].split(" / ").map(number).collect();
+        assert_eq!(parts.len(), 3, "{r:?}");
+        assert!(parts.iter().all(|&t| t >= 0.0), "{r:?}");
+        assert!(number(&r[load]) >= 0.0, "{r:?}");
+    }
+    assert!(
+        std::fs::read_dir(&out).unwrap().all(|e| !e
+            .unwrap()
+            .file_name()
+            .to_string_lossy()
+            .starts_with("maps-")),
+        "the cached copies are removed"
+    );
     assert!(
         report.contains("40×36 pixels"),
         "trade frames at --trade-image"

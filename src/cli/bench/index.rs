@@ -8,6 +8,7 @@ use crate::cli::progress::Bars;
 use crate::dr::hierarchy::Hierarchy;
 use crate::dr::influence::DEFAULT_THRESHOLD;
 use crate::dr::{NoProgress, Progress};
+use crate::mapping::cache::{load_maps, save_maps, MapParams};
 use crate::mapping::{
     CellListBackend, CellLists, CellParams, HnswParams, LandmarkSet, LevelMaps, NearestLandmark,
     DEFAULT_GRAPH_K,
@@ -16,6 +17,7 @@ use crate::pipeline::backend::{Backend, PreparedBackend};
 use crate::report::{chart, Summary, Table};
 use crate::volume::Volume;
 use anyhow::Result;
+use std::time::Instant;
 
 /// The index table and the bars of its chart, filled scale by scale.
 pub(super) struct Index {
@@ -36,7 +38,7 @@ impl Index {
         &mut self,
         level: &Level,
         hnsw: &Summary,
-        maps: Option<(&Summary, &LevelMaps)>,
+        maps: Option<(&Summary, &LevelMaps, f64)>,
         lists: Option<(&Summary, &CellLists)>,
     ) {
         let name = &level.name;
@@ -46,9 +48,14 @@ impl Index {
             hnsw.describe(3, ""),
             maps.map_or(
                 "— (the flat baseline has no landmark maps)".into(),
-                |(s, _)| s.describe(3, ""),
+                |(s, _, _)| s.describe(3, ""),
             ),
-            maps.map_or("—".into(), |(_, m)| match &m.verification {
+            maps.map_or("—".into(), |(_, m, _)| {
+                let t = m.seconds;
+                format!("{:.1} / {:.1} / {:.1}", t.influence, t.graph, t.nearest)
+            }),
+            maps.map_or("—".into(), |(_, _, load)| format!("{load:.2}")),
+            maps.map_or("—".into(), |(_, m, _)| match &m.verification {
                 None => "exact".into(),
                 Some(v) => format!(
                     "graph: {:.4} / {:.4} (landmark graph recall {:.3})",
@@ -61,7 +68,7 @@ impl Index {
             opt(thesis_index_seconds(level.scale), |s| format!("{s:.1}")),
         ]);
         self.bars.push((format!("{name} HNSW"), hnsw.median));
-        if let Some((s, _)) = maps {
+        if let Some((s, _, _)) = maps {
             self.bars.push((format!("{name} cell maps"), s.median));
         }
         if let Some((s, _)) = lists {
@@ -106,17 +113,18 @@ pub(super) fn hnsw<'s>(
     })
 }
 
-/// The level's maps for the cell backends, timed; none for the flat baseline.
+/// The level's maps for the cell backends, timed, and the seconds their cached copy (saved
+/// beside the report, then removed) takes to load; none for the flat baseline.
 pub(super) fn level_maps(
     scene: &Scene,
     hierarchy: &Hierarchy,
     level: &Level,
-) -> Result<Option<(Summary, LevelMaps)>> {
+) -> Result<Option<(Summary, LevelMaps, f64)>> {
     if level.scale == 0 {
         return Ok(None);
     }
     let plan = scene.plan;
-    let maps = repeat(plan.runs, plan.args.repeat_below_seconds, || {
+    let (summary, maps) = repeat(plan.runs, plan.args.repeat_below_seconds, || {
         timed(|| {
             // The trade uses max-influence positions only: no influence map kept.
             Ok(LevelMaps::for_level_with(
@@ -131,7 +139,26 @@ pub(super) fn level_maps(
             )?)
         })
     })?;
-    Ok(Some(maps))
+    let params = MapParams {
+        level: level.scale,
+        threshold: DEFAULT_THRESHOLD,
+        graph_k: DEFAULT_GRAPH_K,
+    };
+    let path = plan
+        .args
+        .out
+        .join(format!("maps-level{}.hsne", level.scale));
+    save_maps(&maps, &params, 0, &path)?;
+    let clock = Instant::now();
+    let loaded = load_maps(scene.volume, &level.original, &params, 0, &path);
+    let cached_load_s = clock.elapsed().as_secs_f64();
+    std::fs::remove_file(&path)?;
+    anyhow::ensure!(
+        loaded?.nearest == maps.nearest,
+        "the cached maps of {} differ from the built ones",
+        level.name
+    );
+    Ok(Some((summary, maps, cached_load_s)))
 }
 
 /// The per-cell candidate lists over `maps`, timed; none without maps or --cell-list-beam.
@@ -306,6 +333,8 @@ fn index_table(plan: &Plan) -> Table {
             "points",
             "HNSW over the points (s)",
             "cell backend maps (s)",
+            "maps stages (s): chain / graphs / nearest",
+            "maps cached load (s)",
             "maps search",
             "cell lists (s, mean landmarks per list)",
             THESIS_HARDWARE,
@@ -316,9 +345,12 @@ fn index_table(plan: &Plan) -> Table {
          as the thesis's ANN index. Cell backend maps: the nearest landmark of every voxel \
          and cell centre, the max-influence landmark and the landmark search graph: brute \
          force (exact) up to {pairs:.0e} voxel × landmark pairs or below {floor} landmarks, beyond \
-         that an NN-descent graph \
-         over the landmarks and seeded graph searches, checked against brute force on {sample} \
+         that the voxels' kNN lists where they hold enough landmarks, else an NN-descent graph \
+         over the landmarks, and seeded graph searches, checked against brute force on {sample} \
          evenly spaced voxels and cell centres (agreement given as voxels / cell centres). \
+         Stages of the last run: the influence chain, the landmark graphs, the nearest \
+         landmarks of voxels and cell centres. Cached load: the maps saved to the maps cache's \
+         file format and loaded back (the load alone is timed). \
          Cell lists: the cell-list backend's candidates per trilinear cell, the nearest \
          landmarks of a 3×3×3 lattice over it (built on the maps). \
          Median (min–max, runs) of up to {runs} runs.",

@@ -73,12 +73,18 @@ fn render_scale(
     );
     let set = LandmarkSet::from_volume(volume, &level.original)?;
     let (hnsw_s, mut hnsw) = index::hnsw(scene, &set)?;
-    let (maps_s, maps) = index::level_maps(scene, hierarchy, level)?.unzip();
+    let (maps_s, maps, maps_load) = match index::level_maps(scene, hierarchy, level)? {
+        Some((s, m, load)) => (Some(s), Some(m), load),
+        None => (None, None, 0.0),
+    };
     let lists = index::cell_lists(scene, level, maps.as_ref())?;
     out.index.push(
         level,
         &hnsw_s,
-        maps_s.as_ref().zip(maps.as_ref()),
+        maps_s
+            .as_ref()
+            .zip(maps.as_ref())
+            .map(|(s, m)| (s, m, maps_load)),
         lists
             .as_ref()
             .map(|(s, l)| (s, l.cell_lists().expect("built by the factory"))),
