@@ -326,7 +326,7 @@ fn maps_searched_on_the_transition_graph_agree_with_brute_force_on_any_thread_co
 #[test]
 fn maps_from_the_voxels_knn_lists_agree_with_brute_force_on_any_thread_count() {
     use hsne_volume::dr::influence::{max_influence_landmarks, DEFAULT_THRESHOLD};
-    use hsne_volume::mapping::{lists_pay, GraphSource, MapSearchParams};
+    use hsne_volume::mapping::{lists_pay, two_hops_pay, GraphSource, MapSearchParams};
     let plain = phantom([22, 20, 18], 26);
     // Half the grid outside: the lists are over the foreground's rows.
     let inside: Vec<bool> = (0..plain.grid_voxel_count()).map(|v| v % 22 < 14).collect();
@@ -353,7 +353,7 @@ fn maps_from_the_voxels_knn_lists_agree_with_brute_force_on_any_thread_count() {
             )
             .unwrap();
             let best = max_influence_landmarks(&h.levels, level, DEFAULT_THRESHOLD);
-            let on = |threads: usize, source: GraphSource| {
+            let on_with = |threads: usize, source: GraphSource, progress: &dyn Progress| {
                 rayon::ThreadPoolBuilder::new()
                     .num_threads(threads)
                     .build()
@@ -368,11 +368,12 @@ fn maps_from_the_voxels_knn_lists_agree_with_brute_force_on_any_thread_count() {
                             8,
                             MapSearchParams::default(),
                             source,
-                            &NoProgress,
+                            progress,
                         )
                         .unwrap()
                     })
             };
+            let on = |threads: usize, source: GraphSource| on_with(threads, source, &NoProgress);
             let (one, two) = (
                 on(1, GraphSource::VoxelLists),
                 on(2, GraphSource::VoxelLists),
@@ -386,8 +387,22 @@ fn maps_from_the_voxels_knn_lists_agree_with_brute_force_on_any_thread_count() {
             };
             same(&one, &two);
             if level == coarse {
-                // Too few listed landmarks: the lists are not used.
-                same(&one, &descent);
+                // Too few listed landmarks for the lists' graphs: the graphs are NN-descent's,
+                // but the lists two hops deep answer the voxels.
+                assert!(two_hops_pay(&h.knn, rows, lv.len()), "level {coarse}");
+                assert_eq!(one.graph.as_slice(), descent.graph.as_slice());
+                assert_eq!(one.search_graph.as_slice(), descent.search_graph.as_slice());
+                let r = Recorder::default();
+                on_with(2, GraphSource::VoxelLists, &r);
+                let all = [(rows as u64, rows as u64)];
+                assert_eq!(stages_named(&r, "kNN lists, two hops deep"), all);
+                // The descent follows where the answers pass their sampled check, as they do
+                // on the whole grid (on the masked half's 20-odd landmarks they need not).
+                let descent = stages_named(&r, "descent from the answers");
+                if volume.foreground().is_none() {
+                    assert_eq!(descent, all, "level {coarse}");
+                }
+                assert!(descent.len() <= 1);
             } else {
                 // Lists that are not the voxels' neighbours (each row's next rows) fail the
                 // sampled check against brute force and are not used either.

@@ -11,8 +11,11 @@
 //! sample, as the searched maps are).
 //!
 //! With L landmarks among n voxels a list holds k·L/n of them on average: about 14 on the
-//! thesis-size phantom's level 1 (k = 90), 2.4 on its level 2. The lists pay only where
-//! nearly every voxel's list holds one ([`lists_pay`]).
+//! thesis-size phantom's level 1 (k = 90), 2.4 on its level 2. The lists give the landmark
+//! graphs only where nearly every voxel's list holds one ([`lists_pay`]). Below that, down to
+//! [`TWO_HOPS_FROM`], they still answer the voxels: a voxel whose list holds no landmark takes
+//! the nearest of those its listed voxels' lists hold ([`two_hops_pay`]); that is not exact
+//! even for exact lists, so these answers face the same sampled check.
 
 use super::brute::MAP_CHUNK;
 use super::graph::nearest_gathered;
@@ -36,6 +39,16 @@ const LIST_JOIN_MEMBERS: usize = 8;
 /// Landmarks a voxel's list holds on average from which the lists are used: the chance that
 /// a list of a uniformly spread level holds none is then about e⁻⁸ (0.03 %).
 pub const LISTED_FROM: f64 = 8.0;
+
+/// Landmarks a voxel's list holds on average from which the lists two hops deep answer the
+/// voxels whose own lists hold none (below [`LISTED_FROM`]; the landmark graphs are then
+/// NN-descent's). Two hops reach about k² rows. Measured on the 64³ phantom (k = 90), by
+/// `examples/two_hop_probe`: level 2 (2.86 per list) left 6.85 % of voxels without a listed
+/// landmark, two hops none, agreeing with brute force on 0.9995 of sampled voxels (one hop
+/// 0.9997 of those it answers); level 3 (0.51 per list) left 27.1 %, two hops 0.07 %, at
+/// 0.9978. A short graph descent from the answers then mends most of the rest (see
+/// `maps::DEEP_BEAM`).
+pub const TWO_HOPS_FROM: f64 = 0.25;
 
 /// Share of sampled voxels whose listed answer must equal brute force's for the lists to be
 /// used: about the lowest the NN-descent search gave on the phantoms (0.9925 of sampled voxels
@@ -86,9 +99,21 @@ pub(super) fn sampled_agreement(volume: &Volume, landmarks: &LandmarkSet, answer
 /// Whether the voxels' lists `knn` are worth using for a level of `landmarks` landmarks over
 /// `rows` attribute rows (the lists must be over those rows).
 pub fn lists_pay(knn: &KnnGraph, rows: usize, landmarks: usize) -> bool {
-    knn.n == rows
-        && knn.k > 0
-        && knn.k as f64 * landmarks as f64 / rows.max(1) as f64 >= LISTED_FROM
+    listed_per_row(knn, rows, landmarks) >= LISTED_FROM
+}
+
+/// Whether the voxels' lists `knn` two hops deep are worth using for the voxels' answers of
+/// a level of `landmarks` landmarks over `rows` rows, where one hop is not ([`lists_pay`]).
+pub fn two_hops_pay(knn: &KnnGraph, rows: usize, landmarks: usize) -> bool {
+    (TWO_HOPS_FROM..LISTED_FROM).contains(&listed_per_row(knn, rows, landmarks))
+}
+
+/// Landmarks a row's list holds on average, k·L/n; 0 for lists over other rows.
+fn listed_per_row(knn: &KnnGraph, rows: usize, landmarks: usize) -> f64 {
+    if knn.n != rows || knn.k == 0 {
+        return 0.0;
+    }
+    knn.k as f64 * landmarks as f64 / rows.max(1) as f64
 }
 
 /// The landmark at each attribute row (the lowest index where several share one), or
@@ -116,36 +141,74 @@ fn nearest_of(landmarks: &LandmarkSet, q: &[f32], candidates: impl Iterator<Item
 }
 
 /// Per attribute row, the nearest of the landmark at that row and the landmarks its list
-/// holds ([`NONE`] where there is none), and how many rows got none.
+/// holds; with `two_hops`, where those are none, the nearest of the landmarks its listed
+/// rows' lists hold ([`NONE`] where there is still none); and how many rows got none.
 pub(super) fn listed_voxel_map(
     volume: &Volume,
     landmarks: &LandmarkSet,
     knn: &KnnGraph,
     at: &[u32],
+    two_hops: bool,
     progress: &dyn Progress,
 ) -> (Vec<u32>, usize) {
     let (attrs, d) = (volume.attributes_slice(), volume.channel_count());
-    let mut out = vec![NONE; volume.voxel_count()];
-    let missing = out
-        .par_chunks_mut(MAP_CHUNK)
-        .enumerate()
+    let list = |v: usize| &knn.neighbours[v * knn.k..(v + 1) * knn.k];
+    // Per chunk of rows: their answers, and each row's listed landmarks (for two hops).
+    let chunks: Vec<(Vec<u32>, Vec<u32>, Vec<u32>)> = (0..volume.voxel_count())
+        .into_par_iter()
+        .step_by(MAP_CHUNK)
         .map_init(
             || vec![0.0f32; landmarks.stride()],
-            |q, (chunk, answers)| {
-                let mut missing = 0;
-                for (i, a) in answers.iter_mut().enumerate() {
-                    let v = chunk * MAP_CHUNK + i;
+            |q, start| {
+                let end = (start + MAP_CHUNK).min(volume.voxel_count());
+                let (mut answers, mut ids, mut ends) = (Vec::new(), Vec::new(), Vec::new());
+                for v in start..end {
                     landmarks.pad_into(&attrs[v * d..(v + 1) * d], q);
-                    let list = &knn.neighbours[v * knn.k..(v + 1) * knn.k];
-                    let listed = list.iter().map(|&u| at[u as usize]);
-                    *a = nearest_of(landmarks, q, std::iter::once(at[v]).chain(listed));
-                    missing += (*a == NONE) as usize;
+                    let listed = std::iter::once(at[v])
+                        .chain(list(v).iter().map(|&u| at[u as usize]))
+                        .filter(|&l| l != NONE);
+                    if two_hops {
+                        let first = ids.len();
+                        ids.extend(listed);
+                        answers.push(nearest_of(landmarks, q, ids[first..].iter().copied()));
+                        ends.push(ids.len() as u32);
+                    } else {
+                        answers.push(nearest_of(landmarks, q, listed));
+                    }
                 }
-                progress.advance(answers.len() as u64);
-                missing
+                progress.advance((end - start) as u64);
+                (answers, ids, ends)
             },
         )
-        .sum();
+        .collect();
+    let mut out = Vec::with_capacity(volume.voxel_count());
+    let (mut ids, mut ends) = (Vec::new(), Vec::new());
+    for (answers, chunk_ids, chunk_ends) in chunks {
+        out.extend(answers);
+        let base = ids.len() as u32;
+        ids.extend(chunk_ids);
+        ends.extend(chunk_ends.into_iter().map(|e| base + e));
+    }
+    if two_hops {
+        let listed_at = |u: usize| {
+            let start = if u == 0 { 0 } else { ends[u - 1] as usize };
+            &ids[start..ends[u] as usize]
+        };
+        out.par_chunks_mut(MAP_CHUNK).enumerate().for_each_init(
+            || vec![0.0f32; landmarks.stride()],
+            |q, (chunk, answers)| {
+                for (i, a) in answers.iter_mut().enumerate() {
+                    let v = chunk * MAP_CHUNK + i;
+                    if *a == NONE {
+                        landmarks.pad_into(&attrs[v * d..(v + 1) * d], q);
+                        let second = list(v).iter().flat_map(|&u| listed_at(u as usize));
+                        *a = nearest_of(landmarks, q, second.copied());
+                    }
+                }
+            },
+        );
+    }
+    let missing = out.iter().filter(|&&a| a == NONE).count();
     (out, missing)
 }
 

@@ -408,10 +408,45 @@ struct SearchedMaps {
     verification: MapVerification,
 }
 
+/// The voxels' answers from their kNN lists `knn` (two hops deep with `deep`) and how many
+/// rows got none, kept only where they agree with brute force on a sample as well as the
+/// search would: on smooth low-dimensional data a voxel's list spans so small a neighbourhood
+/// that it misses nearer landmarks (MNI152, 3 channels: 0.9891 of voxels).
+fn checked_listed_answers(
+    volume: &Volume,
+    landmarks: &LandmarkSet,
+    knn: &KnnGraph,
+    at: &[u32],
+    deep: bool,
+    progress: &dyn Progress,
+) -> Option<(Vec<u32>, usize)> {
+    progress.stage(
+        if deep {
+            "nearest landmark per voxel from the kNN lists, two hops deep"
+        } else {
+            "nearest landmark per voxel from the kNN lists"
+        },
+        volume.voxel_count() as u64,
+    );
+    let (answers, missing) = listed::listed_voxel_map(volume, landmarks, knn, at, deep, progress);
+    progress.stage("checking the lists' answers against brute force", 0);
+    let agreement = listed::sampled_agreement(volume, landmarks, &answers);
+    if agreement >= listed::LISTS_MIN_AGREEMENT {
+        return Some((answers, missing));
+    }
+    progress.note(&format!(
+        "the voxels' kNN lists agree with brute force on {agreement:.4} of sampled voxels \
+         (below {}): searching instead",
+        listed::LISTS_MIN_AGREEMENT
+    ));
+    None
+}
+
 /// The nearest-landmark maps and landmark graphs of [`MapSearch::Graph`]: from the voxels'
 /// kNN lists where they pay ([`listed::lists_pay`]), else from a landmark graph (an
-/// NN-descent, or the level's transition matrix) and seeded searches; then the cell centres
-/// by search, and a check against brute force on a sample.
+/// NN-descent, or the level's transition matrix) and seeded searches, the voxels' answers
+/// still from the lists two hops deep where those pay ([`listed::two_hops_pay`]); then the
+/// cell centres by search, and a check against brute force on a sample.
 fn searched_maps(
     volume: &Volume,
     landmarks: &LandmarkSet,
@@ -427,31 +462,19 @@ fn searched_maps(
     let lists = known
         .lists
         .filter(|k| listed::lists_pay(k, rows, landmarks.len()));
+    let two_hops = known
+        .lists
+        .filter(|k| listed::two_hops_pay(k, rows, landmarks.len()));
+    let answering = lists.or(two_hops);
     // A level without a transition row per landmark (none is stored for some) has nothing
     // to gather from.
     let transition = known
         .transition
         .filter(|l| l.transition.nrows() == landmarks.len() && l.transition.nnz() > 0);
-    let at = lists.map(|_| listed::landmark_at_rows(rows, landmarks));
-    // The lists' answers, kept only where they agree with brute force on a sample as well as
-    // the search would: on smooth low-dimensional data a voxel's list spans so small a
-    // neighbourhood that it misses nearer landmarks (MNI152, 3 channels: 0.9891 of voxels).
-    let listed_answers = match (lists, &at) {
+    let at = answering.map(|_| listed::landmark_at_rows(rows, landmarks));
+    let listed_answers = match (answering, &at) {
         (Some(knn), Some(at)) => {
-            progress.stage("nearest landmark per voxel from the kNN lists", n);
-            let (answers, missing) = listed::listed_voxel_map(volume, landmarks, knn, at, progress);
-            progress.stage("checking the lists' answers against brute force", 0);
-            let agreement = listed::sampled_agreement(volume, landmarks, &answers);
-            if agreement >= listed::LISTS_MIN_AGREEMENT {
-                Some((answers, missing))
-            } else {
-                progress.note(&format!(
-                    "the voxels' kNN lists agree with brute force on {agreement:.4} of sampled \
-                     voxels (below {}): searching instead",
-                    listed::LISTS_MIN_AGREEMENT
-                ));
-                None
-            }
+            checked_listed_answers(volume, landmarks, knn, at, lists.is_none(), progress)
         }
         _ => None,
     };
@@ -483,8 +506,13 @@ fn searched_maps(
     };
     seconds.graph = clock.elapsed().as_secs_f64();
     let clock = Instant::now();
+    let deep = listed_answers.is_some() && lists.is_none();
     let mut nearest = match listed_answers {
         Some((mut nearest, missing)) => {
+            if deep {
+                progress.stage("graph descent from the answers two hops deep", n);
+                descend_from_answers(volume, landmarks, &wide, &mut nearest, DEEP_BEAM, progress);
+            }
             if missing > 0 {
                 progress.stage(
                     &format!("graph search: {missing} voxels whose lists hold no landmark"),
@@ -595,6 +623,43 @@ fn search_unlisted(
     for (v, id) in unlisted.into_iter().zip(found) {
         nearest[v] = id;
     }
+}
+
+/// The list of the descent from the answers two hops deep ([`descend_from_answers`]), on the
+/// [`MAP_SEARCH_K`]-neighbour graph. Measured against brute force over every voxel of MNI152
+/// (half resolution, masked; `examples/real_maps_probe`), levels 2 / 3: the two-hop answers
+/// alone 0.9984 / 0.9963; a descent of list 1 / 2 / 4 on the 16-neighbour graph 0.9993 /
+/// 0.9994 / 0.9996 at level 2, 0.9994 / 0.9995 / 0.9995 at level 3; list 2 on this graph
+/// 1.0000 / 0.9996 (the NN-descent search: 0.9991 / 1.0000). On the 128³ phantom's level 2
+/// (2,000 sampled voxels) 0.9985 without, 0.9985 on 16 neighbours (1.8 s), 0.999 on this
+/// graph (7.5 s), against 78.5 s for the seeded searches that gave 0.9975.
+const DEEP_BEAM: usize = 2;
+
+/// Every answered row's answer becomes the best of a best-first search on `graph` with a list
+/// of `beam` seeded by it: an answer from the lists two hops deep is near the nearest
+/// landmark but not always it, and the graph leads on from there.
+fn descend_from_answers(
+    volume: &Volume,
+    landmarks: &LandmarkSet,
+    graph: &LandmarkGraph,
+    nearest: &mut [u32],
+    beam: usize,
+    progress: &dyn Progress,
+) {
+    let (attrs, d) = (volume.attributes_slice(), volume.channel_count());
+    nearest.par_chunks_mut(MAP_CHUNK).enumerate().for_each_init(
+        || vec![0.0f32; landmarks.stride()],
+        |q, (chunk, answers)| {
+            for (i, a) in answers.iter_mut().enumerate() {
+                if *a != listed::NONE {
+                    let v = chunk * MAP_CHUNK + i;
+                    landmarks.pad_into(&attrs[v * d..(v + 1) * d], q);
+                    *a = seeded_search(landmarks, graph, q, [*a], beam).unwrap_or(*a);
+                }
+            }
+            progress.advance(answers.len() as u64);
+        },
+    );
 }
 
 /// Brute force on [`MAP_VERIFY_SAMPLE`] evenly spaced voxels and cell centres.

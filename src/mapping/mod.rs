@@ -23,7 +23,7 @@ mod exact;
 mod graph;
 mod hnsw;
 mod listed;
-pub use listed::{lists_pay, LISTED_FROM};
+pub use listed::{lists_pay, two_hops_pay, LISTED_FROM, TWO_HOPS_FROM};
 mod maps;
 mod positions;
 mod usearch;
