@@ -4,6 +4,7 @@
 use super::hsne::LandmarkLevel;
 use super::progress::Progress;
 use super::sparse::Csr;
+use crate::volume::prefetch::prefetch;
 use rayon::prelude::*;
 
 /// Landmarks with at least this influence pass it on to the next scale (thesis: 0.05).
@@ -198,7 +199,16 @@ fn chain_into(
         for _attempt in 0..4 {
             s.touched.clear();
             let acc = &mut s.acc[..];
-            for &(l, wl) in s.row.iter().filter(|e| e.1 >= theta) {
+            let mut passing = s.row.iter().filter(|e| e.1 >= theta).peekable();
+            while let Some(&(l, wl)) = passing.next() {
+                // The next passing landmark's area of influence is asked for while this one's
+                // products are summed: rows sit at random in a matrix far larger than the
+                // cache (at 128³ this took the chain to level 2 from 25.6 to 16.9 s).
+                if let Some(&&(following, _)) = passing.peek() {
+                    let (ks, iks) = next.influence.row(following as usize);
+                    prefetch(bytemuck::cast_slice(ks), 0, ks.len());
+                    prefetch(iks, 0, iks.len());
+                }
                 let (ks, iks) = next.influence.row(l as usize);
                 // Every key is written and kept only when it is new: a branch on "new" is
                 // taken about half the time at random, and its mispredictions were most of
