@@ -3,7 +3,8 @@
 //! answers for less (the voxels' own kNN lists, then an NN-descent over the landmarks).
 //! Agreement is over every voxel and cell centre against brute force. `PROBE_PRODUCT=1`
 //! instead builds each level's maps as the product does, then saves and loads them through
-//! the maps cache, timed. With
+//! the maps cache, timed (`PROBE_CHAIN_CACHED=1`: the chain taken from the maps an earlier
+//! run cached). With
 //! `PROBE_WHOLE_ROWS=1` it also times the chain that keeps whole rows and checks that both
 //! give the same strongest landmarks.
 //! `cargo run --release --no-default-features --example level_maps_probe -- HIERARCHY.hsne
@@ -244,18 +245,46 @@ fn product_maps(
         "level {level}: {} landmarks",
         hierarchy.levels[level - 1].len()
     );
+    let mkey = maps_key(key, &params);
+    let file = maps_path_for(path.parent().unwrap(), level, mkey);
+    // `PROBE_CHAIN_CACHED=1`: the max-influence landmarks of the maps cached by an earlier
+    // run stand in for the chain, as the chain cache does in the product, so that the stages
+    // after the chain can be rerun without it.
+    let cached_chain = std::env::var("PROBE_CHAIN_CACHED").is_ok().then(|| {
+        let original_voxel = &hierarchy.levels[level - 1].original_voxel;
+        let earlier = load_maps(volume, original_voxel, &params, mkey, &file).unwrap();
+        earlier
+            .max_influence
+            .into_iter()
+            .map(Some)
+            .collect::<Vec<_>>()
+    });
     let clock = Instant::now();
-    let maps = LevelMaps::for_level_with(
-        volume,
-        &hierarchy.levels,
-        Some(&hierarchy.knn),
-        level,
-        params.threshold,
-        params.graph_k,
-        false,
-        &StageClock(Mutex::new(None)),
-    )
+    let progress = StageClock(Mutex::new(None));
+    let maps = match cached_chain {
+        Some(best) => LevelMaps::from_chain(
+            volume,
+            &hierarchy.levels,
+            Some(&hierarchy.knn),
+            level,
+            (best, 0.0),
+            None,
+            params.graph_k,
+            &progress,
+        ),
+        None => LevelMaps::for_level_with(
+            volume,
+            &hierarchy.levels,
+            Some(&hierarchy.knn),
+            level,
+            params.threshold,
+            params.graph_k,
+            false,
+            &progress,
+        ),
+    }
     .unwrap();
+    progress.end();
     println!(
         "  first build: {:.1} s (influence {:.1} s, graph {:.1} s, nearest {:.1} s), search \
          {:?}, sampled check {:?}",
@@ -266,8 +295,6 @@ fn product_maps(
         maps.search,
         maps.verification
     );
-    let mkey = maps_key(key, &params);
-    let file = maps_path_for(path.parent().unwrap(), level, mkey);
     let clock = Instant::now();
     save_maps(&maps, &params, mkey, &file).unwrap();
     println!("  saved in {:.1} s", clock.elapsed().as_secs_f64());

@@ -396,13 +396,13 @@ fn maps_from_the_voxels_knn_lists_agree_with_brute_force_on_any_thread_count() {
                 on_with(2, GraphSource::VoxelLists, &r);
                 let all = [(rows as u64, rows as u64)];
                 assert_eq!(stages_named(&r, "kNN lists, two hops deep"), all);
-                // The descent follows where the answers pass their sampled check, as they do
-                // on the whole grid (on the masked half's 20-odd landmarks they need not).
-                let descent = stages_named(&r, "descent from the answers");
-                if volume.foreground().is_none() {
-                    assert_eq!(descent, all, "level {coarse}");
-                }
-                assert!(descent.len() <= 1);
+                // The descent always follows the answers two hops deep, and its answers face
+                // the sampled check.
+                assert_eq!(stages_named(&r, "descent from the answers"), all);
+                assert_eq!(
+                    stages_named(&r, "two hops deep against brute force").len(),
+                    1
+                );
             } else {
                 // Lists that are not the voxels' neighbours (each row's next rows) fail the
                 // sampled check against brute force and are not used either.

@@ -109,7 +109,7 @@ pub fn two_hops_pay(knn: &KnnGraph, rows: usize, landmarks: usize) -> bool {
 }
 
 /// Landmarks a row's list holds on average, k·L/n; 0 for lists over other rows.
-fn listed_per_row(knn: &KnnGraph, rows: usize, landmarks: usize) -> f64 {
+pub(super) fn listed_per_row(knn: &KnnGraph, rows: usize, landmarks: usize) -> f64 {
     if knn.n != rows || knn.k == 0 {
         return 0.0;
     }

@@ -411,7 +411,10 @@ struct SearchedMaps {
 /// The voxels' answers from their kNN lists `knn` (two hops deep with `deep`) and how many
 /// rows got none, kept only where they agree with brute force on a sample as well as the
 /// search would: on smooth low-dimensional data a voxel's list spans so small a neighbourhood
-/// that it misses nearer landmarks (MNI152, 3 channels: 0.9891 of voxels).
+/// that it misses nearer landmarks (MNI152, 3 channels: 0.9891 of voxels). Answers two hops
+/// deep are not checked here but after the graph descent that follows them
+/// ([`finish_listed_answers`]): at the thesis size's level 3 (0.46 landmarks per list) they
+/// fell below the bar alone.
 fn checked_listed_answers(
     volume: &Volume,
     landmarks: &LandmarkSet,
@@ -429,17 +432,84 @@ fn checked_listed_answers(
         volume.voxel_count() as u64,
     );
     let (answers, missing) = listed::listed_voxel_map(volume, landmarks, knn, at, deep, progress);
-    progress.stage("checking the lists' answers against brute force", 0);
-    let agreement = listed::sampled_agreement(volume, landmarks, &answers);
-    if agreement >= listed::LISTS_MIN_AGREEMENT {
+    if deep {
         return Some((answers, missing));
+    }
+    progress.stage("checking the lists' answers against brute force", 0);
+    lists_agree(volume, landmarks, &answers, progress).then_some((answers, missing))
+}
+
+/// Whether `answers` agree with brute force on a sample of voxels as well as the search
+/// would ([`listed::LISTS_MIN_AGREEMENT`]); a note says so when they do not.
+fn lists_agree(
+    volume: &Volume,
+    landmarks: &LandmarkSet,
+    answers: &[u32],
+    progress: &dyn Progress,
+) -> bool {
+    let agreement = listed::sampled_agreement(volume, landmarks, answers);
+    if agreement >= listed::LISTS_MIN_AGREEMENT {
+        return true;
     }
     progress.note(&format!(
         "the voxels' kNN lists agree with brute force on {agreement:.4} of sampled voxels \
          (below {}): searching instead",
         listed::LISTS_MIN_AGREEMENT
     ));
-    None
+    false
+}
+
+/// The voxels' answers from their lists `(answers, missing)` made whole: led on by a graph
+/// descent with the list `deep` where they came two hops deep, searched where the lists held no landmark,
+/// and polished by the grid neighbours' answers. Answers two hops deep are then checked
+/// against brute force on a sample ([`lists_agree`]); `None` when they fail.
+#[allow(clippy::too_many_arguments)]
+fn finish_listed_answers(
+    volume: &Volume,
+    landmarks: &LandmarkSet,
+    wide: &LandmarkGraph,
+    best_influence: Option<&[Option<u32>]>,
+    (mut nearest, missing): (Vec<u32>, usize),
+    deep: Option<usize>,
+    sp: MapSearchParams,
+    progress: &dyn Progress,
+) -> Option<Vec<u32>> {
+    let n = volume.voxel_count() as u64;
+    if let Some(beam) = deep {
+        progress.stage("graph descent from the answers two hops deep", n);
+        descend_from_answers(volume, landmarks, wide, &mut nearest, beam, progress);
+    }
+    if missing > 0 {
+        progress.stage(
+            &format!("graph search: {missing} voxels whose lists hold no landmark"),
+            missing as u64,
+        );
+        search_unlisted(
+            volume,
+            landmarks,
+            wide,
+            best_influence,
+            &mut nearest,
+            sp.first_beam,
+            progress,
+        );
+    }
+    for pass in 1..=sp.refine_passes {
+        progress.stage(&format!("grid neighbours' answers, pass {pass}"), n);
+        let (next, changed) =
+            listed::polish_with_grid_neighbours(volume, landmarks, &nearest, progress);
+        nearest = next;
+        if changed == 0 {
+            break;
+        }
+    }
+    if deep.is_some() {
+        progress.stage("checking the answers two hops deep against brute force", 0);
+        if !lists_agree(volume, landmarks, &nearest, progress) {
+            return None;
+        }
+    }
+    Some(nearest)
 }
 
 /// The nearest-landmark maps and landmark graphs of [`MapSearch::Graph`]: from the voxels'
@@ -506,40 +576,16 @@ fn searched_maps(
     };
     seconds.graph = clock.elapsed().as_secs_f64();
     let clock = Instant::now();
-    let deep = listed_answers.is_some() && lists.is_none();
-    let mut nearest = match listed_answers {
-        Some((mut nearest, missing)) => {
-            if deep {
-                progress.stage("graph descent from the answers two hops deep", n);
-                descend_from_answers(volume, landmarks, &wide, &mut nearest, DEEP_BEAM, progress);
-            }
-            if missing > 0 {
-                progress.stage(
-                    &format!("graph search: {missing} voxels whose lists hold no landmark"),
-                    missing as u64,
-                );
-                search_unlisted(
-                    volume,
-                    landmarks,
-                    &wide,
-                    best_influence,
-                    &mut nearest,
-                    sp.first_beam,
-                    progress,
-                );
-            }
-            for pass in 1..=sp.refine_passes {
-                progress.stage(&format!("grid neighbours' answers, pass {pass}"), n);
-                let (next, changed) =
-                    listed::polish_with_grid_neighbours(volume, landmarks, &nearest, progress);
-                nearest = next;
-                if changed == 0 {
-                    break;
-                }
-            }
-            nearest
-        }
-        _ => {
+    let deep = two_hops
+        .filter(|_| lists.is_none())
+        .map(|knn| deep_beam(knn, rows, landmarks.len()));
+    let finished = listed_answers.and_then(|answers| {
+        let (wide, best) = (&wide, best_influence);
+        finish_listed_answers(volume, landmarks, wide, best, answers, deep, sp, progress)
+    });
+    let mut nearest = match finished {
+        Some(nearest) => nearest,
+        None => {
             progress.stage("graph search: nearest landmark per voxel", n);
             let mut nearest = searched_voxel_map(
                 volume,
@@ -634,6 +680,26 @@ fn search_unlisted(
 /// (2,000 sampled voxels) 0.9985 without, 0.9985 on 16 neighbours (1.8 s), 0.999 on this
 /// graph (7.5 s), against 78.5 s for the seeded searches that gave 0.9975.
 const DEEP_BEAM: usize = 2;
+
+/// The descent's list where the voxels' lists hold fewer than [`SPARSE_LISTS_BELOW`]
+/// landmarks each: the answers two hops deep are then further off. At the thesis size's level
+/// 3 (30,624 landmarks, 0.46 per list; 2,000 sampled voxels) a list of 2 / 4 / 8 agreed on
+/// 0.9965 / 0.9975 / 0.9985 of voxels in 10.8 / 17.3 / 30.0 s, against 0.998 for the seeded
+/// searches (102.5 s).
+const SPARSE_DEEP_BEAM: usize = 8;
+
+/// Landmarks per voxel list below which the descent takes [`SPARSE_DEEP_BEAM`].
+const SPARSE_LISTS_BELOW: f64 = 1.0;
+
+/// The list of the descent from answers two hops deep on lists `knn` over `rows` rows, for
+/// `landmarks` landmarks.
+fn deep_beam(knn: &KnnGraph, rows: usize, landmarks: usize) -> usize {
+    if listed::listed_per_row(knn, rows, landmarks) < SPARSE_LISTS_BELOW {
+        SPARSE_DEEP_BEAM
+    } else {
+        DEEP_BEAM
+    }
+}
 
 /// Every answered row's answer becomes the best of a best-first search on `graph` with a list
 /// of `beam` seeded by it: an answer from the lists two hops deep is near the nearest
@@ -1232,5 +1298,65 @@ impl LevelMaps {
             &self.search_graph,
             params,
         )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dr::NoProgress;
+    use crate::mapping::brute::nearest_landmark_map;
+    use crate::volume::phantom::{generate, PhantomParams};
+
+    /// Answers two hops deep are kept only when, after their descent, they pass the sampled
+    /// check: exact answers pass; wrong answers on a graph with no edges (so the descent cannot
+    /// lead them on) fail, and the caller searches instead; on a graph with edges the descent
+    /// leads them to the nearest landmarks and they pass.
+    #[test]
+    fn answers_two_hops_deep_are_checked_after_their_descent() {
+        let volume = generate(&PhantomParams {
+            dims: [12, 10, 8],
+            channels: 6,
+            seed: 3,
+        })
+        .unwrap();
+        let rows = volume.voxel_count() as u32;
+        let on: Vec<u32> = (0..rows).step_by(9).collect();
+        let (attrs, d) = (volume.attributes_slice(), volume.channel_count());
+        let landmarks = LandmarkSet::new(attrs, d, &on).unwrap();
+        let exact = nearest_landmark_map(attrs, &landmarks);
+        let connected = LandmarkGraph::exact(&landmarks, 8);
+        let unconnected = LandmarkGraph::from_parts(0, landmarks.len(), Vec::new()).unwrap();
+        let finish = |answers: Vec<u32>, graph: &LandmarkGraph, deep: Option<usize>| {
+            let sp = MapSearchParams::default();
+            let answers = (answers, 0);
+            finish_listed_answers(
+                &volume,
+                &landmarks,
+                graph,
+                None,
+                answers,
+                deep,
+                sp,
+                &NoProgress,
+            )
+        };
+        assert_eq!(
+            finish(exact.clone(), &unconnected, Some(DEEP_BEAM)),
+            Some(exact.clone())
+        );
+        // Each answer one graph edge off its nearest landmark: near, and wrong everywhere.
+        let wrong: Vec<u32> = exact
+            .iter()
+            .map(|&a| connected.neighbours(a as usize)[0])
+            .collect();
+        assert!(wrong.iter().zip(&exact).all(|(w, a)| w != a));
+        assert_eq!(finish(wrong.clone(), &unconnected, Some(DEEP_BEAM)), None);
+        // One hop deep, the check came before (checked_listed_answers): nothing is refused here.
+        assert!(finish(wrong.clone(), &unconnected, None).is_some());
+        // With edges the descent leads the wrong answers to the nearest landmarks.
+        let led = finish(wrong, &connected, Some(SPARSE_DEEP_BEAM)).expect("passes the check");
+        let same = led.iter().zip(&exact).filter(|(a, b)| a == b).count();
+        assert!(same as f64 >= listed::LISTS_MIN_AGREEMENT * exact.len() as f64);
     }
 }
