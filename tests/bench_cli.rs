@@ -116,19 +116,24 @@ fn tiny_benchmark_writes_a_complete_report() {
         column(&i, "maps stages (s): chain / graphs / nearest"),
         column(&i, "maps cached load (s)"),
     );
+    let positions = column(&i, "2D-position maps from the stored chain (s)");
     assert_eq!((i[1][stages].as_str(), i[1][load].as_str()), ("—", "—"));
+    assert_eq!(i[1][positions], "—");
     for r in &i[2..] {
         let parts: Vec<f64> = r[stages].split(" / ").map(number).collect();
         assert_eq!(parts.len(), 3, "{r:?}");
         assert!(parts.iter().all(|&t| t >= 0.0), "{r:?}");
         assert!(number(&r[load]) >= 0.0, "{r:?}");
+        // "S (N voxels without a chain)": brute force answers them at this size.
+        let seconds = r[positions].split(' ').next().map(number).unwrap();
+        assert!(seconds >= 0.0, "{r:?}");
+        assert!(r[positions].contains("voxels without a chain"), "{r:?}");
     }
     assert!(
-        std::fs::read_dir(&out).unwrap().all(|e| !e
-            .unwrap()
-            .file_name()
-            .to_string_lossy()
-            .starts_with("maps-")),
+        std::fs::read_dir(&out).unwrap().all(|e| {
+            let name = e.unwrap().file_name().to_string_lossy().into_owned();
+            !name.starts_with("maps-") && !name.starts_with("chain-")
+        }),
         "the cached copies are removed"
     );
     assert!(

@@ -103,6 +103,10 @@ fn measure_agreement(
     let (Some(data), Ok((transform, projection))) = (levels.get(level), cameras.single()) else {
         return;
     };
+    // The cell search needs the full maps, which full-data mode is building.
+    if !data.maps.is_full() {
+        return;
+    }
     let camera = super::camera::cpu_camera_of(transform, projection);
     // The shown TF decides where rays stop early, so the twin composites with it.
     let landmark_colours = if colours.level == level {

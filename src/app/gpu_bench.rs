@@ -294,13 +294,16 @@ fn show(app: &mut App, renderer: RendererMode, timeout: Duration) -> Result<Arc<
     *app.world_mut().resource_mut::<RendererMode>() = renderer;
     app.world_mut()
         .resource_mut::<Levels>()
-        .request(renderer.level);
+        .request_for(renderer.mode, renderer.level);
     let clock = Instant::now();
     loop {
         frame(app)?;
         let world = app.world();
         let levels = world.resource::<Levels>();
-        let (state, busy) = (levels.state(renderer.level), levels.busy());
+        let (state, busy) = (
+            levels.state_for(renderer.mode, renderer.level),
+            levels.busy(),
+        );
         let switched_away = *world.resource::<RendererMode>() != renderer;
         let shown = world.resource::<ShownRenderer>().0 == Some(renderer)
             && world.resource::<TfColours>().level == renderer.level;

@@ -8,6 +8,7 @@
 use super::intent::{SetLevel, SetMode, ViewerSet};
 use crate::dr::drill::DrillDown;
 use crate::dr::Progress;
+use crate::mapping::MapScope;
 use crate::pipeline::{LevelSource, PipelineError, PreparedLevel};
 use bevy::prelude::*;
 use bevy::tasks::{block_on, futures_lite::future, AsyncComputeTaskPool, Task};
@@ -85,13 +86,22 @@ impl Progress for StageProgress {
     }
 }
 
+/// A level's build on a background task, when it began, and the maps it makes.
+type LevelBuild = (
+    Task<Result<PreparedLevel, PipelineError>>,
+    Instant,
+    MapScope,
+);
+
 /// The level source, the levels built so far and those being built.
 #[derive(Resource)]
 pub struct Levels {
     source: Option<Arc<dyn LevelSource>>,
     built: HashMap<usize, Arc<PreparedLevel>>,
-    building: HashMap<usize, (Task<Result<PreparedLevel, PipelineError>>, Instant)>,
+    building: HashMap<usize, LevelBuild>,
     failed: HashMap<usize, String>,
+    /// Levels built for 2D-position mode whose full maps failed.
+    failed_full: HashMap<usize, String>,
     progress: Arc<StageProgress>,
 }
 
@@ -116,6 +126,7 @@ impl Levels {
             built: HashMap::new(),
             building: HashMap::new(),
             failed: HashMap::new(),
+            failed_full: HashMap::new(),
             progress: Arc::default(),
         }
     }
@@ -126,7 +137,9 @@ impl Levels {
     }
 
     /// Level `level`'s data when it is built; otherwise starts building it in the background
-    /// (once) and returns `None`.
+    /// (once) and returns `None`. A first build makes only what 2D-position mode needs
+    /// ([`MapScope::Positions`]): a level's chain, which `preprocess` stores, instead of its
+    /// searches; [`Self::request_full`] asks for the rest.
     pub fn request(&mut self, level: usize) -> Option<Arc<PreparedLevel>> {
         if let Some(data) = self.built.get(&level) {
             return Some(data.clone());
@@ -134,18 +147,76 @@ impl Levels {
         if self.building.contains_key(&level) || self.failed.contains_key(&level) {
             return None;
         }
+        self.spawn(level, MapScope::Positions);
+        None
+    }
+
+    /// Level `level`'s data once its full maps are built (full-data mode's search needs
+    /// them); otherwise starts building them in the background (once) and returns `None`. The
+    /// level's data for 2D-position mode stays in [`Self::get`] meanwhile.
+    pub fn request_full(&mut self, level: usize) -> Option<Arc<PreparedLevel>> {
+        match self.built.get(&level) {
+            Some(data) if data.maps.is_full() => return Some(data.clone()),
+            Some(_) => {}
+            None if self.building.contains_key(&level) || self.failed.contains_key(&level) => {
+                return None
+            }
+            None => {
+                self.spawn(level, MapScope::Full);
+                return None;
+            }
+        }
+        if !self.building.contains_key(&level) && !self.failed_full.contains_key(&level) {
+            self.spawn(level, MapScope::Full);
+        }
+        None
+    }
+
+    /// What `mode` needs of level `level`: [`Self::request_full`] in full-data mode, else
+    /// [`Self::request`].
+    pub fn request_for(&mut self, mode: RenderMode, level: usize) -> Option<Arc<PreparedLevel>> {
+        if mode == RenderMode::Full {
+            self.request_full(level)
+        } else {
+            self.request(level)
+        }
+    }
+
+    /// Where level `level` stands for `mode`: [`Self::full_state`] in full-data mode, else
+    /// [`Self::state`].
+    pub fn state_for(&self, mode: RenderMode, level: usize) -> LevelState {
+        if mode == RenderMode::Full {
+            self.full_state(level)
+        } else {
+            self.state(level)
+        }
+    }
+
+    /// Starts building level `level` with maps of `scope` on a background task.
+    fn spawn(&mut self, level: usize, scope: MapScope) {
         let Some(source) = self.source.clone() else {
             self.failed.insert(
                 level,
                 "this viewer was started without a hierarchy (use --mode full|position)".into(),
             );
-            return None;
+            return;
         };
         let progress = self.progress.clone();
-        let task =
-            AsyncComputeTaskPool::get().spawn(async move { source.level(level, &*progress) });
-        self.building.insert(level, (task, Instant::now()));
-        None
+        let task = AsyncComputeTaskPool::get()
+            .spawn(async move { source.level(level, scope, &*progress) });
+        self.building.insert(level, (task, Instant::now(), scope));
+    }
+
+    /// Where level `level`'s full maps stand ([`Self::request_full`]).
+    pub fn full_state(&self, level: usize) -> LevelState {
+        match self.built.get(&level) {
+            Some(data) if data.maps.is_full() => LevelState::Ready,
+            _ => match (self.building.get(&level), self.failed_full.get(&level)) {
+                (Some((_, since, _)), _) => LevelState::Building(since.elapsed().as_secs_f64()),
+                (None, Some(e)) => LevelState::Failed(e.clone()),
+                (None, None) => self.state(level),
+            },
+        }
     }
 
     /// Level `level`'s data if it is built (never starts a build).
@@ -157,7 +228,7 @@ impl Levels {
     pub fn state(&self, level: usize) -> LevelState {
         if self.built.contains_key(&level) {
             LevelState::Ready
-        } else if let Some((_, since)) = self.building.get(&level) {
+        } else if let Some((_, since, _)) = self.building.get(&level) {
             LevelState::Building(since.elapsed().as_secs_f64())
         } else if let Some(e) = self.failed.get(&level) {
             LevelState::Failed(e.clone())
@@ -194,10 +265,10 @@ impl Levels {
         let done: Vec<usize> = self
             .building
             .iter_mut()
-            .filter_map(|(&l, (task, _))| task.is_finished().then_some(l))
+            .filter_map(|(&l, (task, _, _))| task.is_finished().then_some(l))
             .collect();
         for level in done {
-            let (task, since) = self.building.remove(&level).expect("listed above");
+            let (task, since, scope) = self.building.remove(&level).expect("listed above");
             match block_on(future::poll_once(task)).expect("the task has finished") {
                 Ok(data) => {
                     info!(
@@ -209,8 +280,12 @@ impl Levels {
                 }
                 Err(e) => {
                     let text = crate::pipeline::error_chain(&e);
-                    error!("cannot build level {level}: {text}");
-                    self.failed.insert(level, text);
+                    error!("cannot build level {level} ({scope:?} maps): {text}");
+                    if self.built.contains_key(&level) {
+                        self.failed_full.insert(level, text);
+                    } else {
+                        self.failed.insert(level, text);
+                    }
                 }
             }
         }

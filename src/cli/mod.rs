@@ -326,12 +326,12 @@ fn export_level(
     let seed = args.hierarchy.hsne_seed.unwrap_or(args.data.seed);
     let embed = || preprocess::load_or_embed(volume, &loaded, args.level, &args.tsne.params(seed));
     if let (Some(path), Some(tf)) = (&args.segmentation, tf) {
-        let maps = crate::pipeline::load_or_build_maps(
-            volume,
-            &loaded,
-            args.level,
-            &progress::Bars::default(),
-        )?;
+        // The position rule needs only the chain; the full-data rule the full maps.
+        let build = match args.mode {
+            SegmentModeArg::Full => crate::pipeline::load_or_build_maps,
+            SegmentModeArg::Position => crate::pipeline::maps::load_or_build_position_maps,
+        };
+        let maps = build(volume, &loaded, args.level, &progress::Bars::default())?;
         let e = embed()?;
         let raw = args.data.load_raw()?;
         use crate::pipeline::segment;

@@ -169,6 +169,11 @@ pub struct PreprocessArgs {
     /// as level 0. Slow on large volumes.
     #[arg(long)]
     flat: bool,
+    /// Do not chain every voxel's influence to each level after the build. By default the
+    /// chains are stored beside the hierarchy, so that 2D-position mode opens every level
+    /// from the store and no level's first maps chain again.
+    #[arg(long)]
+    no_chain: bool,
     /// Worker threads (default: all cores). The result does not depend on it.
     #[arg(long)]
     threads: Option<usize>,
@@ -258,6 +263,15 @@ pub fn run(args: &PreprocessArgs) -> Result<()> {
         .embedding
         .params(args.hierarchy.hsne_seed.unwrap_or(args.data.seed));
     let first = if args.flat { 0 } else { 1 };
+    let chained = if args.no_chain {
+        None
+    } else {
+        let progress = Bars::default();
+        Some(
+            pipeline::maps::chain_every_level(&volume, &loaded, &progress)
+                .context("chaining the influence to every level")?,
+        )
+    };
     let mut embeddings = Vec::new();
     if !args.no_embed {
         for level in first..=h.levels.len() {
@@ -323,6 +337,7 @@ pub fn run(args: &PreprocessArgs) -> Result<()> {
         "knn": { "k": h.knn_report.k, "recall": h.knn_report.recall,
                  "recall_sample": h.knn_report.recall_sample, "exact": h.knn_report.exact },
         "levels": levels,
+        "chain": chained,
         "stopped": h.stopped.as_ref().map(|s| s.to_string()),
     });
     if args.json {
@@ -342,6 +357,14 @@ pub fn run(args: &PreprocessArgs) -> Result<()> {
                 .collect::<Vec<_>>()
                 .join(", ")
         );
+        if let Some(c) = &chained {
+            eprintln!(
+                "influence chained to levels 1 to {}: {} in {:.1} s",
+                c.levels,
+                if c.cached { "loaded" } else { "chained" },
+                c.seconds
+            );
+        }
         for (level, e) in &embeddings {
             eprintln!(
                 "level {level} embedding: KL {:.4}, {} ({})",

@@ -317,8 +317,17 @@ fn level_maps(
     let keep_influence =
         args.mode == ModeArg::Position && matches!(args.position_rule, PositionRuleArg::Weighted);
     if !keep_influence {
-        let maps =
-            crate::pipeline::load_or_build_maps(volume, loaded, args.level, &Bars::default())?;
+        // 2D-position mode needs only the chain; full-data mode's searches the full maps.
+        let maps = if args.mode == ModeArg::Position {
+            crate::pipeline::maps::load_or_build_position_maps(
+                volume,
+                loaded,
+                args.level,
+                &Bars::default(),
+            )?
+        } else {
+            crate::pipeline::load_or_build_maps(volume, loaded, args.level, &Bars::default())?
+        };
         return Ok(Some(maps));
     }
     eprintln!("building the level {} maps…", args.level);
@@ -672,6 +681,7 @@ fn report(
             .map(CellExactSets::length_stats),
         "level_maps_search": maps.map(|m| m.search),
         "level_maps_verification": maps.and_then(|m| m.verification),
+        "level_maps_scope": maps.map(|m| m.scope),
         "sample_agreement": reference.get("sample_agreement"),
         "psnr_vs_exact_db": reference.get("psnr_vs_exact_db"),
         "differing_pixel_share_vs_exact": reference.get("differing_pixel_share"),

@@ -21,7 +21,7 @@ use std::path::{Path, PathBuf};
 
 const MAPS_MAGIC: &[u8; 8] = b"HSNEMAP\0";
 /// Bumped whenever the maps' layout or how they are computed changes.
-const MAPS_VERSION: u32 = 5;
+const MAPS_VERSION: u32 = 6;
 
 /// The parameters a level's maps are built with, part of their key.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -65,6 +65,13 @@ pub fn save_maps(
         return Err(CacheError::Corrupt {
             path: path.to_path_buf(),
             why: "maps with a kept influence map are not cached".into(),
+        });
+    }
+    if !maps.is_full() {
+        return Err(CacheError::Corrupt {
+            path: path.to_path_buf(),
+            why: "maps for 2D-position mode only are not cached (the chains they come from are)"
+                .into(),
         });
     }
     write_file(path, MAPS_MAGIC, key, |w| {
@@ -139,6 +146,7 @@ pub fn load_maps(
         seconds,
         search,
         verification,
+        scope: crate::mapping::MapScope::Full,
     })
 }
 

@@ -44,6 +44,12 @@ pub enum MappingError {
         /// What is allowed.
         allowed: &'static str,
     },
+    /// Maps built for 2D-position mode only were asked for what only the full maps hold.
+    #[error(
+        "these level maps hold only what 2D-position mode needs; the searched backends need \
+         the full maps"
+    )]
+    PositionsOnly,
     /// The nearest-neighbour library failed (its own message).
     #[error("{0}")]
     Index(String),

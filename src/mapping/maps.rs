@@ -49,6 +49,57 @@ pub fn max_influence_map(
     fill_max_influence(influence.max_influence(), nearest)
 }
 
+/// Most row–landmark pairs that the exact answers of the rows no chain reached may take
+/// (seconds on two cores at 26 channels). Past it those rows take the searched nearest
+/// landmark, and 2D-position mode needs the full maps for them.
+pub const FALLBACK_EXACT_PAIRS: f64 = 2.0e9;
+
+/// The exact nearest landmark of every row whose chain is empty (`best[r]` is `None`), as
+/// (row, landmark) in row order, when their count times the landmarks is at most
+/// [`FALLBACK_EXACT_PAIRS`]; else `None`.
+fn exact_fallbacks(
+    volume: &Volume,
+    landmarks: &LandmarkSet,
+    best: &[Option<u32>],
+    progress: &dyn Progress,
+) -> Option<Vec<(u32, u32)>> {
+    let empty: Vec<u32> = (0..best.len() as u32)
+        .filter(|&r| best[r as usize].is_none())
+        .collect();
+    if empty.len() as f64 * landmarks.len() as f64 > FALLBACK_EXACT_PAIRS {
+        return None;
+    }
+    if empty.is_empty() {
+        return Some(Vec::new());
+    }
+    progress.stage(
+        &format!(
+            "nearest of {} landmarks for the {} voxels no chain reached",
+            landmarks.len(),
+            empty.len()
+        ),
+        empty.len() as u64,
+    );
+    let (attrs, d) = (volume.attributes_slice(), volume.channel_count());
+    let answers = empty
+        .par_chunks(MAP_CHUNK)
+        .flat_map_iter(|chunk| {
+            let mut q = vec![0.0f32; landmarks.stride()];
+            let answered: Vec<(u32, u32)> = chunk
+                .iter()
+                .map(|&r| {
+                    let at = r as usize * d;
+                    landmarks.pad_into(&attrs[at..at + d], &mut q);
+                    (r, landmarks.nearest(&q).0)
+                })
+                .collect();
+            progress.advance(chunk.len() as u64);
+            answered
+        })
+        .collect();
+    Some(answers)
+}
+
 /// `best[v]`, or `nearest[v]` where the voxel's influence row is empty.
 fn fill_max_influence(best: Vec<Option<u32>>, nearest: &[u32]) -> Result<Vec<u32>, MappingError> {
     if best.len() != nearest.len() {
@@ -951,6 +1002,19 @@ pub struct LevelMaps {
     pub search: MapSearch,
     /// For [`MapSearch::Graph`]: agreement with brute force on a sample.
     pub verification: Option<MapVerification>,
+    /// Which maps were built: all of them, or only what 2D-position mode needs.
+    pub scope: MapScope,
+}
+
+/// Which of a level's maps a [`LevelMaps`] holds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum MapScope {
+    /// Every map.
+    Full,
+    /// The landmark rows and every voxel's max-influence landmark only: what 2D-position
+    /// mode, the exact backend and HNSW need. The per-voxel and per-cell nearest landmarks
+    /// and the graphs are empty ([`LevelMaps::positions_only`]).
+    Positions,
 }
 
 impl LevelMaps {
@@ -1224,20 +1288,80 @@ impl LevelMaps {
             seconds,
             search,
             verification,
+            scope: MapScope::Full,
         };
         if let Some(best) = best_influence {
-            maps.attach_influence(influence, best)?;
+            maps.attach_influence(volume, influence, best, progress)?;
         }
         Ok(maps)
     }
 
+    /// Only what 2D-position mode needs ([`MapScope::Positions`]): the rows of the landmarks
+    /// whose voxels are `original_voxel` and every voxel's max-influence landmark from `best`
+    /// (as [`chain_levels`] gives it, chained in `seconds`), the voxels no chain reached
+    /// answered by brute force, as the full maps answer them. `None` when those voxels are
+    /// too many for brute force ([`FALLBACK_EXACT_PAIRS`]): only the full maps' search
+    /// answers them then.
+    pub fn positions_only(
+        volume: &Volume,
+        original_voxel: &[u32],
+        (best, seconds): (Vec<Option<u32>>, f64),
+        progress: &dyn Progress,
+    ) -> Result<Option<Self>, MappingError> {
+        let landmarks = LandmarkSet::from_volume(volume, original_voxel)?;
+        let empty_graph = || LandmarkGraph::from_parts(0, 0, Vec::new()).expect("empty fits");
+        let mut maps = Self {
+            landmarks,
+            nearest: Vec::new(),
+            cell_nearest: Vec::new(),
+            graph: empty_graph(),
+            search_graph: empty_graph(),
+            max_influence: Vec::new(),
+            fallback_voxels: 0,
+            influence: None,
+            seconds: MapSeconds::default(),
+            search: MapSearch::Exact,
+            verification: None,
+            scope: MapScope::Positions,
+        };
+        if best.len() != volume.voxel_count() {
+            return Err(MappingError::LengthMismatch {
+                what: "influence rows vs voxels",
+                expected: volume.voxel_count(),
+                found: best.len(),
+            });
+        }
+        let answered = maps.attach_influence(volume, None, best, progress)?;
+        progress.finish();
+        maps.seconds.influence += seconds;
+        Ok(answered.then_some(maps))
+    }
+
+    /// An error unless every map is built: what the searched backends need.
+    pub fn check_full(&self) -> Result<(), MappingError> {
+        match self.scope {
+            MapScope::Full => Ok(()),
+            MapScope::Positions => Err(MappingError::PositionsOnly),
+        }
+    }
+
+    /// True when every map is built ([`MapScope::Full`]).
+    pub fn is_full(&self) -> bool {
+        self.scope == MapScope::Full
+    }
+
     /// Sets the max-influence map (and the kept influence map) from `influence` and its
     /// per-voxel strongest landmarks `best` ([`InfluenceMap::max_influence`]).
+    /// The rows no chain reached take their exact nearest landmark while they are few
+    /// ([`exact_fallbacks`]), else their searched one; false (and nothing set) when they are
+    /// many and no searched one is at hand ([`MapScope::Positions`]).
     fn attach_influence(
         &mut self,
+        volume: &Volume,
         influence: Option<InfluenceMap>,
         best: Vec<Option<u32>>,
-    ) -> Result<(), MappingError> {
+        progress: &dyn Progress,
+    ) -> Result<bool, MappingError> {
         let clock = Instant::now();
         if let Some(influence) = &influence {
             if influence.rows.ncols != self.landmarks.len() {
@@ -1261,10 +1385,25 @@ impl LevelMaps {
         // An empty chain (no walk reached the level) is exactly a voxel without a strongest
         // landmark.
         self.fallback_voxels = best.iter().filter(|b| b.is_none()).count();
-        self.max_influence = fill_max_influence(best, &self.nearest)?;
+        // Brute-force maps hold the exact answers already.
+        let exact = self.search == MapSearch::Exact && self.nearest.len() == best.len();
+        let answers = (!exact)
+            .then(|| exact_fallbacks(volume, &self.landmarks, &best, progress))
+            .flatten();
+        self.max_influence = match answers {
+            Some(answers) => {
+                let mut filled: Vec<u32> = best.iter().map(|b| b.unwrap_or(0)).collect();
+                answers
+                    .into_iter()
+                    .for_each(|(r, l)| filled[r as usize] = l);
+                filled
+            }
+            None if self.nearest.len() == best.len() => fill_max_influence(best, &self.nearest)?,
+            None => return Ok(false),
+        };
         self.influence = influence;
         self.seconds.influence = clock.elapsed().as_secs_f64();
-        Ok(())
+        Ok(true)
     }
 
     /// Per-voxel 2D positions under `rule`. [`PositionRule::WeightedAverage`] needs the
@@ -1291,6 +1430,7 @@ impl LevelMaps {
     /// The cell backend over this level (fails only if the public fields were edited into
     /// disagreement).
     pub fn cell(&self, params: CellParams) -> Result<CellBackend<'_>, MappingError> {
+        self.check_full()?;
         CellBackend::new(
             &self.landmarks,
             &self.nearest,

@@ -37,10 +37,10 @@ pub use exact::ExactBackend;
 pub use graph::LandmarkGraph;
 pub use hnsw::{HnswBackend, HnswParams};
 pub use maps::{
-    chain_levels, every_nth_voxel, max_influence_map, GraphSource, LevelMaps, MapSearch,
+    chain_levels, every_nth_voxel, max_influence_map, GraphSource, LevelMaps, MapScope, MapSearch,
     MapSearchParams, MapSeconds, MapVerification, DEFAULT_GRAPH_K, DEFAULT_SEARCH_CANDIDATES,
-    DEFAULT_SEARCH_K, EXACT_MAP_PAIRS, GRAPH_FROM_LANDMARKS, MAP_REFINE_BEAM, MAP_SEARCH_BEAM,
-    MAP_SEARCH_K, MAP_VERIFY_SAMPLE,
+    DEFAULT_SEARCH_K, EXACT_MAP_PAIRS, FALLBACK_EXACT_PAIRS, GRAPH_FROM_LANDMARKS, MAP_REFINE_BEAM,
+    MAP_SEARCH_BEAM, MAP_SEARCH_K, MAP_VERIFY_SAMPLE,
 };
 pub use positions::{voxel_positions, weighted_positions, PositionRule};
 pub use usearch::UsearchBackend;

@@ -78,6 +78,12 @@ impl Backend {
         !matches!(self, Backend::Hnsw(_))
     }
 
+    /// Whether the backend searches from the per-voxel and per-cell nearest landmarks or the
+    /// search graph, which only the full maps hold ([`crate::mapping::MapScope::Full`]).
+    pub fn needs_full_maps(&self) -> bool {
+        !matches!(self, Backend::Hnsw(_) | Backend::Exact)
+    }
+
     /// Short label for reports: `exact`, `hnsw ef 16`, `cell list 8`, `cell-list`,
     /// `cell-list descent 4`, `cell-exact`.
     pub fn label(&self) -> String {
@@ -123,6 +129,9 @@ impl<'a> PreparedBackend<'a> {
                  baseline) renders with hnsw",
                 choice.label()
             )));
+        }
+        if let (true, Some(m)) = (choice.needs_full_maps(), maps) {
+            m.check_full()?;
         }
         let hnsw = match choice {
             Backend::Hnsw(params) => {

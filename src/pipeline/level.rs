@@ -10,7 +10,7 @@ use super::PipelineError;
 use crate::dr::drill::DrillDown;
 use crate::dr::tsne::TsneParams;
 use crate::dr::Progress;
-use crate::mapping::{LevelMaps, PositionRule};
+use crate::mapping::{LevelMaps, MapScope, PositionRule};
 use crate::tf::labels::LabelTf;
 use crate::tf::unlabelled;
 use crate::tf::{Rgba, TfRaster};
@@ -20,7 +20,7 @@ use std::sync::{Arc, OnceLock};
 /// One level, ready for the renderers.
 pub struct PreparedLevel {
     /// The level's maps: landmark rows, per-voxel and per-cell nearest landmark, search graph,
-    /// max-influence landmark.
+    /// max-influence landmark; or, in [`MapScope::Positions`], the first and the last only.
     pub maps: LevelMaps,
     /// One straight RGBA per landmark (full mode).
     pub landmark_colours: Vec<Rgba>,
@@ -56,12 +56,14 @@ impl PreparedLevel {
 }
 
 /// Prepares landmark level `level` of `loaded` (the hierarchy of `volume`): its embedding
-/// (cached), its maps, its `colours` and a raster of `raster_side`² texels, as
-/// `hsne-volume render --tf auto` colours it.
+/// (cached), its maps of `scope` (or more, when the store holds them), its `colours` and a
+/// raster of `raster_side`² texels, as `hsne-volume render --tf auto` colours it.
+#[allow(clippy::too_many_arguments)]
 pub fn prepare_level(
     volume: &Volume,
     loaded: &Loaded,
     level: usize,
+    scope: MapScope,
     tsne: &TsneParams,
     colours: &DefaultColours,
     raster_side: usize,
@@ -74,7 +76,12 @@ pub fn prepare_level(
         .positions;
     // Max-influence positions only, so no chained influence map: at the thesis size level 2's
     // does not fit in memory beside the hierarchy. Cached: a revisited level loads.
-    let maps = super::maps::load_or_build_maps(volume, loaded, level, progress)?;
+    let maps = match scope {
+        MapScope::Full => super::maps::load_or_build_maps(volume, loaded, level, progress)?,
+        MapScope::Positions => {
+            super::maps::load_or_build_position_maps(volume, loaded, level, progress)?
+        }
+    };
     let landmark_colours =
         colours.landmark_colours(volume, &embedding, maps.landmarks.original_voxel())?;
     // The same raster as `hsne-volume render --tf auto`.
@@ -145,8 +152,14 @@ impl DefaultColours {
 pub trait LevelSource: Send + Sync {
     /// Number of landmark levels (levels 1..=count exist).
     fn level_count(&self) -> usize;
-    /// Level `level`'s data; long steps report to `progress`.
-    fn level(&self, level: usize, progress: &dyn Progress) -> Result<PreparedLevel, PipelineError>;
+    /// Level `level`'s data with at least the maps of `scope`; long steps report to
+    /// `progress`.
+    fn level(
+        &self,
+        level: usize,
+        scope: MapScope,
+        progress: &dyn Progress,
+    ) -> Result<PreparedLevel, PipelineError>;
     /// The drill-down from landmarks `selected` of `level` into level `level − 1`.
     fn drill_down(
         &self,
@@ -189,11 +202,17 @@ impl LevelSource for HierarchyLevels {
         self.loaded.hierarchy.levels.len()
     }
 
-    fn level(&self, level: usize, progress: &dyn Progress) -> Result<PreparedLevel, PipelineError> {
+    fn level(
+        &self,
+        level: usize,
+        scope: MapScope,
+        progress: &dyn Progress,
+    ) -> Result<PreparedLevel, PipelineError> {
         prepare_level(
             &self.volume,
             &self.loaded,
             level,
+            scope,
             &self.tsne,
             &self.colours,
             self.raster_side,
@@ -277,8 +296,13 @@ impl LevelSource for LazyHierarchyLevels {
         }
     }
 
-    fn level(&self, level: usize, progress: &dyn Progress) -> Result<PreparedLevel, PipelineError> {
-        self.levels(progress)?.level(level, progress)
+    fn level(
+        &self,
+        level: usize,
+        scope: MapScope,
+        progress: &dyn Progress,
+    ) -> Result<PreparedLevel, PipelineError> {
+        self.levels(progress)?.level(level, scope, progress)
     }
 
     fn drill_down(

@@ -64,6 +64,13 @@ pub fn write(input: &SegmentInput, out: &Path) -> Result<Vec<SegmentStatistics>,
     if tf.widgets.is_empty() {
         return refuse("the transfer function has no widgets: there is nothing to segment".into());
     }
+    if mode == SegmentMode::Full && !maps.is_full() {
+        return refuse(
+            "full-data segmentation needs the level's full maps: show the level in full-data \
+             mode first"
+                .into(),
+        );
+    }
     if embedding.len() != maps.landmarks.len() {
         return refuse(format!(
             "the embedding has {} positions for {} landmarks",

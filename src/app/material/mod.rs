@@ -679,7 +679,8 @@ pub fn rebuild_volume_material(
         .map_or(row_texels::MAX_SIDE, |l| l.max_texture_dimension_3d);
     let built = match renderer.mode {
         RenderMode::Channel => Ok(Upload::channel(vol, channel.0)),
-        mode => match levels.request(renderer.level) {
+        // The GPU's search needs the full maps; 2D-position mode only the chain.
+        mode => match levels.request_for(mode, renderer.level) {
             Some(level) => match mode {
                 RenderMode::Full => {
                     Upload::full((vol, &level), tf_here, march.step, cell, brush, max_side)
@@ -687,7 +688,7 @@ pub fn rebuild_volume_material(
                 }
                 _ => Ok(Upload::position(vol, &level, tf_here, march.step, brush)),
             },
-            None => match levels.state(renderer.level) {
+            None => match levels.state_for(mode, renderer.level) {
                 LevelState::Failed(e) => Err(anyhow::anyhow!(e)),
                 // Still building: keep showing what is shown.
                 _ => return,

@@ -153,7 +153,8 @@ fn mode_and_level(ui: &mut egui::Ui, p: &mut ViewPanel) {
             // The level starts building at once; the old picture stays meanwhile.
             p.level_requests.write(SetLevel(l));
         }
-        match p.levels.state(p.renderer.level) {
+        // Full-data mode waits for the level's full maps, 2D-position mode only for its chain.
+        match p.levels.state_for(p.renderer.mode, p.renderer.level) {
             LevelState::Ready => {
                 let n = p
                     .levels

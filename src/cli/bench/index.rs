@@ -8,10 +8,10 @@ use crate::cli::progress::Bars;
 use crate::dr::hierarchy::Hierarchy;
 use crate::dr::influence::DEFAULT_THRESHOLD;
 use crate::dr::{NoProgress, Progress};
-use crate::mapping::cache::{load_maps, save_maps, MapParams};
+use crate::mapping::cache::{load_chain, load_maps, save_chain, save_maps, MapParams};
 use crate::mapping::{
-    CellListBackend, CellLists, CellParams, HnswParams, LandmarkSet, LevelMaps, NearestLandmark,
-    DEFAULT_GRAPH_K,
+    chain_levels, CellListBackend, CellLists, CellParams, HnswParams, LandmarkSet, LevelMaps,
+    NearestLandmark, DEFAULT_GRAPH_K,
 };
 use crate::pipeline::backend::{Backend, PreparedBackend};
 use crate::report::{chart, Summary, Table};
@@ -38,7 +38,7 @@ impl Index {
         &mut self,
         level: &Level,
         hnsw: &Summary,
-        maps: Option<(&Summary, &LevelMaps, f64)>,
+        maps: Option<(&Summary, &LevelMaps, MapLoads)>,
         lists: Option<(&Summary, &CellLists)>,
     ) {
         let name = &level.name;
@@ -54,7 +54,13 @@ impl Index {
                 let t = m.seconds;
                 format!("{:.1} / {:.1} / {:.1}", t.influence, t.graph, t.nearest)
             }),
-            maps.map_or("—".into(), |(_, _, load)| format!("{load:.2}")),
+            maps.map_or("—".into(), |(_, _, load)| format!("{:.2}", load.cached)),
+            maps.map_or("—".into(), |(_, m, load)| {
+                format!(
+                    "{:.2} ({} voxels without a chain)",
+                    load.positions, m.fallback_voxels
+                )
+            }),
             maps.map_or("—".into(), |(_, m, _)| match &m.verification {
                 None => "exact".into(),
                 Some(v) => format!(
@@ -113,32 +119,79 @@ pub(super) fn hnsw<'s>(
     })
 }
 
-/// The level's maps for the cell backends, timed, and the seconds their cached copy (saved
-/// beside the report, then removed) takes to load; none for the flat baseline.
+/// What loading a level's maps takes once something is stored.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct MapLoads {
+    /// The full maps from their cache file.
+    pub cached: f64,
+    /// 2D-position mode's maps from the stored chain ([`LevelMaps::positions_only`]), as a
+    /// level's first visit in that mode after `preprocess` builds them.
+    pub positions: f64,
+}
+
+/// The level's maps for the cell backends, timed, and the seconds their cached copy and the
+/// position scope from the stored chain (saved beside the report, then removed) take to load;
+/// none for the flat baseline.
 pub(super) fn level_maps(
     scene: &Scene,
     hierarchy: &Hierarchy,
     level: &Level,
-) -> Result<Option<(Summary, LevelMaps, f64)>> {
+) -> Result<Option<(Summary, LevelMaps, MapLoads)>> {
     if level.scale == 0 {
         return Ok(None);
     }
     let plan = scene.plan;
-    let (summary, maps) = repeat(plan.runs, plan.args.repeat_below_seconds, || {
+    let (summary, (maps, best)) = repeat(plan.runs, plan.args.repeat_below_seconds, || {
         timed(|| {
-            // The trade uses max-influence positions only: no influence map kept.
-            Ok(LevelMaps::for_level_with(
+            // What LevelMaps::for_level_with does without a kept influence map (the trade
+            // uses max-influence positions only), with the chain kept for the position scope.
+            let clock = Instant::now();
+            let best = chain_levels(
+                scene.volume,
+                &hierarchy.levels,
+                level.scale,
+                DEFAULT_THRESHOLD,
+                &Bars::default(),
+            )
+            .pop()
+            .expect("one per level");
+            let maps = LevelMaps::from_chain(
                 scene.volume,
                 &hierarchy.levels,
                 Some(&hierarchy.knn),
                 level.scale,
-                DEFAULT_THRESHOLD,
+                (best.clone(), clock.elapsed().as_secs_f64()),
+                None,
                 DEFAULT_GRAPH_K,
-                false,
                 &Bars::default(),
-            )?)
+            )?;
+            Ok((maps, best))
         })
     })?;
+    let chain = plan
+        .args
+        .out
+        .join(format!("chain-level{}.hsne", level.scale));
+    save_chain(&best, level.scale, DEFAULT_THRESHOLD, 0, &chain)?;
+    let clock = Instant::now();
+    let stored = load_chain(
+        scene.volume,
+        level.points,
+        (level.scale, DEFAULT_THRESHOLD),
+        0,
+        &chain,
+    )?;
+    let positions =
+        LevelMaps::positions_only(scene.volume, &level.original, (stored, 0.0), &NoProgress)?;
+    let positions_s = clock.elapsed().as_secs_f64();
+    std::fs::remove_file(&chain)?;
+    if let Some(p) = &positions {
+        anyhow::ensure!(
+            p.max_influence == maps.max_influence,
+            "the position maps of {} differ from the full ones",
+            level.name
+        );
+    }
     let params = MapParams {
         level: level.scale,
         threshold: DEFAULT_THRESHOLD,
@@ -158,7 +211,16 @@ pub(super) fn level_maps(
         "the cached maps of {} differ from the built ones",
         level.name
     );
-    Ok(Some((summary, maps, cached_load_s)))
+    let loads = MapLoads {
+        cached: cached_load_s,
+        // Too many voxels without a chain for brute force: position mode builds the full maps.
+        positions: if positions.is_some() {
+            positions_s
+        } else {
+            f64::NAN
+        },
+    };
+    Ok(Some((summary, maps, loads)))
 }
 
 /// The per-cell candidate lists over `maps`, timed; none without maps or --cell-list-beam.
@@ -335,6 +397,7 @@ fn index_table(plan: &Plan) -> Table {
             "cell backend maps (s)",
             "maps stages (s): chain / graphs / nearest",
             "maps cached load (s)",
+            "2D-position maps from the stored chain (s)",
             "maps search",
             "cell lists (s, mean landmarks per list)",
             THESIS_HARDWARE,
@@ -350,7 +413,10 @@ fn index_table(plan: &Plan) -> Table {
          evenly spaced voxels and cell centres (agreement given as voxels / cell centres). \
          Stages of the last run: the influence chain, the landmark graphs, the nearest \
          landmarks of voxels and cell centres. Cached load: the maps saved to the maps cache's \
-         file format and loaded back (the load alone is timed). \
+         file format and loaded back (the load alone is timed). 2D-position maps: the chain \
+         saved as `preprocess` stores it, loaded back with the landmark rows, and the voxels \
+         without a chain answered by brute force (what a level's first visit in 2D-position \
+         mode costs after `preprocess`; NaN where they are too many for brute force). \
          Cell lists: the cell-list backend's candidates per trilinear cell, the nearest \
          landmarks of a 3×3×3 lattice over it (built on the maps). \
          Median (min–max, runs) of up to {runs} runs.",

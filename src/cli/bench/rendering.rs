@@ -74,8 +74,8 @@ fn render_scale(
     let set = LandmarkSet::from_volume(volume, &level.original)?;
     let (hnsw_s, mut hnsw) = index::hnsw(scene, &set)?;
     let (maps_s, maps, maps_load) = match index::level_maps(scene, hierarchy, level)? {
-        Some((s, m, load)) => (Some(s), Some(m), load),
-        None => (None, None, 0.0),
+        Some((s, m, load)) => (Some(s), Some(m), Some(load)),
+        None => (None, None, None),
     };
     let lists = index::cell_lists(scene, level, maps.as_ref())?;
     out.index.push(
@@ -84,7 +84,8 @@ fn render_scale(
         maps_s
             .as_ref()
             .zip(maps.as_ref())
-            .map(|(s, m)| (s, m, maps_load)),
+            .zip(maps_load)
+            .map(|((s, m), load)| (s, m, load)),
         lists
             .as_ref()
             .map(|(s, l)| (s, l.cell_lists().expect("built by the factory"))),
