@@ -4,16 +4,17 @@
 //! first visit), then their cached load, each timed, with the max-influence landmarks of both
 //! compared voxel by voxel. Nothing is written to the cache but the full maps, as the product
 //! writes them.
-//! `cargo run --release --no-default-features --example position_maps_probe -- CACHE_DIR X Y Z
-//! LEVELS` (the phantom of X×Y×Z × 26, seed 1, min–max normalised, as `preprocess phantom
-//! --dims X,Y,Z --cache CACHE_DIR` built it; LEVELS like `3,2,1`).
+//! `cargo run --release --no-default-features --example position_maps_probe -- --cache DIR
+//! --levels 3,2,1 DATA...` with `preprocess`'s data arguments (`phantom --dims X,Y,Z`, or files
+//! with `--downsample`, `--mask`, ...), so that the volume is the one the hierarchy was built on.
+use clap::Parser;
+use hsne_volume::cli::DataArgs;
 use hsne_volume::dr::NoProgress;
 use hsne_volume::pipeline::hierarchy::Loaded;
 use hsne_volume::pipeline::load_or_build_maps;
 use hsne_volume::pipeline::maps::load_or_build_position_maps;
 use hsne_volume::pipeline::store::Store;
-use hsne_volume::volume::phantom::{generate, PhantomParams};
-use hsne_volume::volume::Normalisation;
+use std::path::PathBuf;
 use std::sync::Mutex;
 use std::time::Instant;
 
@@ -41,21 +42,22 @@ impl hsne_volume::dr::Progress for StageClock {
     }
 }
 
-fn main() {
-    let args: Vec<String> = std::env::args().skip(1).collect();
-    let dir = std::path::PathBuf::from(&args[0]);
-    let dims = [1, 2, 3].map(|i| args[i].parse::<usize>().expect("X Y Z"));
-    let levels: Vec<usize> = args[4].split(',').map(|s| s.parse().unwrap()).collect();
-    let mut volume = generate(&PhantomParams {
-        dims,
-        channels: 26,
-        seed: 1,
-    })
-    .expect("phantom");
-    volume.normalise(Normalisation::MinMax);
+#[derive(Parser)]
+struct Args {
+    #[command(flatten)]
+    data: DataArgs,
+    /// The cache folder `preprocess` wrote the hierarchy and its chains to.
+    #[arg(long)]
+    cache: PathBuf,
+    /// Levels, in the order visited, e.g. 3,2,1.
+    #[arg(long, value_delimiter = ',', default_value = "1")]
+    levels: Vec<usize>,
+}
+
+fn main() -> anyhow::Result<()> {
+    let args = Args::parse();
     // The one hierarchy in the folder, keyed as its name says.
-    let (path, key) = std::fs::read_dir(&dir)
-        .expect("the cache folder")
+    let (path, key) = std::fs::read_dir(&args.cache)?
         .filter_map(|e| {
             let path = e.ok()?.path();
             let name = path.file_name()?.to_str()?.to_string();
@@ -63,17 +65,20 @@ fn main() {
             Some((path.clone(), u64::from_str_radix(hex, 16).ok()?))
         })
         .next()
-        .expect("a hierarchy-KEY.hsne file in the folder");
-    let store = Store::new(Some(dir), false);
+        .ok_or_else(|| anyhow::anyhow!("no hierarchy-KEY.hsne file in the folder"))?;
     let clock = Instant::now();
-    let hierarchy = hsne_volume::dr::cache::load(&path, key).expect("a cached hierarchy");
+    let hierarchy = hsne_volume::dr::cache::load(&path, key)?;
+    let volume = args.data.load_for_hierarchy(hierarchy.knn.k)?;
     println!(
-        "{} voxels, hierarchy {} loaded in {:.1} s, {} threads",
+        "{} rows of {} grid voxels × {} channels, hierarchy {} loaded in {:.1} s, {} threads",
         volume.voxel_count(),
+        volume.grid_voxel_count(),
+        volume.channel_count(),
         path.display(),
         clock.elapsed().as_secs_f64(),
         rayon::current_num_threads()
     );
+    let store = Store::new(Some(args.cache.clone()), false);
     let loaded = Loaded {
         hierarchy,
         path,
@@ -83,14 +88,13 @@ fn main() {
         store,
     };
     let clock_of = StageClock(Mutex::new(None));
-    for level in levels {
+    for level in args.levels {
         println!(
             "level {level}: {} landmarks",
             loaded.hierarchy.levels[level - 1].len()
         );
         let clock = Instant::now();
-        let positions =
-            load_or_build_position_maps(&volume, &loaded, level, &clock_of).expect("position maps");
+        let positions = load_or_build_position_maps(&volume, &loaded, level, &clock_of)?;
         clock_of.end();
         let positions_s = clock.elapsed().as_secs_f64();
         println!(
@@ -98,7 +102,7 @@ fn main() {
             positions.scope, positions.fallback_voxels
         );
         let clock = Instant::now();
-        let full = load_or_build_maps(&volume, &loaded, level, &clock_of).expect("full maps");
+        let full = load_or_build_maps(&volume, &loaded, level, &clock_of)?;
         clock_of.end();
         let full_s = clock.elapsed().as_secs_f64();
         let t = full.seconds;
@@ -117,19 +121,19 @@ fn main() {
             full.max_influence.len()
         );
         let clock = Instant::now();
-        let again = load_or_build_maps(&volume, &loaded, level, &NoProgress).expect("cached");
+        let again = load_or_build_maps(&volume, &loaded, level, &NoProgress)?;
         println!(
             "  full maps cached load: {:.2} s (full: {})",
             clock.elapsed().as_secs_f64(),
             again.is_full()
         );
         let clock = Instant::now();
-        let stored = load_or_build_position_maps(&volume, &loaded, level, &NoProgress)
-            .expect("position maps");
+        let stored = load_or_build_position_maps(&volume, &loaded, level, &NoProgress)?;
         println!(
             "  2D-position mode's next visit: {:.2} s (the stored full maps: {})",
             clock.elapsed().as_secs_f64(),
             stored.is_full()
         );
     }
+    Ok(())
 }

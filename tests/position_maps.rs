@@ -180,3 +180,59 @@ fn maps_for_position_mode_refuse_the_searched_backends_and_the_cache() {
     assert!(hsne_volume::mapping::cache::save_maps(&positions, &params, 1, &path).is_err());
     assert!(!path.exists());
 }
+
+/// The files of `dir` whose names start with `prefix`.
+fn files(dir: &std::path::Path, prefix: &str) -> usize {
+    std::fs::read_dir(dir)
+        .unwrap()
+        .filter(|e| {
+            e.as_ref()
+                .unwrap()
+                .file_name()
+                .to_string_lossy()
+                .starts_with(prefix)
+        })
+        .count()
+}
+
+#[test]
+fn preprocess_stores_every_chain_unless_told_not_to_and_full_maps_when_asked() {
+    let run = |dir: &std::path::Path, extra: &[&str]| {
+        let cache = dir.to_str().unwrap();
+        let mut args = vec![
+            "preprocess",
+            "phantom",
+            "--dims",
+            "12,10,8",
+            "--channels",
+            "5",
+            "--levels",
+            "2",
+            "--no-embed",
+            "--json",
+            "--cache",
+            cache,
+        ];
+        args.extend_from_slice(extra);
+        common::json_stdout(&common::run(&args))
+    };
+    let plain = common::tempdir();
+    let json = run(plain.path(), &[]);
+    let levels = json["levels"].as_array().unwrap().len() - 1;
+    assert_eq!(json["chain"]["levels"].as_u64(), Some(levels as u64));
+    assert_eq!(json["chain"]["cached"].as_bool(), Some(false));
+    assert_eq!(files(plain.path(), "chain-level"), levels);
+    assert_eq!(files(plain.path(), "maps-level"), 0);
+    let again = run(plain.path(), &[]);
+    assert_eq!(again["chain"]["cached"].as_bool(), Some(true));
+
+    let none = common::tempdir();
+    let json = run(none.path(), &["--no-chain"]);
+    assert!(json["chain"].is_null());
+    assert_eq!(files(none.path(), "chain-level"), 0);
+
+    let full = common::tempdir();
+    let json = run(full.path(), &["--full-maps"]);
+    assert_eq!(json["full_maps"].as_array().unwrap().len(), levels);
+    assert_eq!(files(full.path(), "maps-level"), levels);
+}

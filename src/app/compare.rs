@@ -198,10 +198,10 @@ fn record(
     }
     if *renderer != target {
         *renderer = target;
-        levels.request(level);
+        levels.request_for(mode, level);
     }
     visible.0 = false;
-    if let LevelState::Failed(e) = levels.state(level) {
+    if let LevelState::Failed(e) = levels.state_for(mode, level) {
         request.message = Some(format!("comparison failed: level {level}: {e}"));
         request.configs.clear();
         request.next = 0;

@@ -196,7 +196,7 @@ fn finish_drill(
     });
     base.drilled = Some(d.level);
     renderer.level = d.level;
-    levels.request(d.level);
+    levels.request_for(renderer.mode, d.level);
 }
 
 /// Follows [`DrillBack`]: the view above comes back with its widgets; edits made in the

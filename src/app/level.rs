@@ -358,7 +358,8 @@ fn apply_renderer_intents(
     }
     for SetLevel(l) in level_requests.read() {
         next.level = *l;
-        levels.request(*l);
+        // Full-data mode builds the full maps at once, not the position scope first.
+        levels.request_for(next.mode, *l);
     }
     // Only a real change marks the resource changed.
     if next != *renderer {

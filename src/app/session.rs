@@ -113,7 +113,7 @@ fn start_restoring(
         level: first,
     };
     if count > 0 {
-        v.levels.request(first);
+        v.levels.request_for(v.renderer.mode, first);
         // Colours are carried from the TF's home level: it must be built too.
         if let Some(home) = s.tf.home.filter(|&h| (1..=count).contains(&h)) {
             v.levels.request(home);

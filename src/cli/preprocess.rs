@@ -174,6 +174,11 @@ pub struct PreprocessArgs {
     /// from the store and no level's first maps chain again.
     #[arg(long)]
     no_chain: bool,
+    /// Also build and cache every level's full maps (full-data mode's nearest landmarks and
+    /// search graph), so that no level waits for them when it is first shown in full-data
+    /// mode, `render` or `compare`.
+    #[arg(long)]
+    full_maps: bool,
     /// Worker threads (default: all cores). The result does not depend on it.
     #[arg(long)]
     threads: Option<usize>,
@@ -272,6 +277,16 @@ pub fn run(args: &PreprocessArgs) -> Result<()> {
                 .context("chaining the influence to every level")?,
         )
     };
+    let mut full_maps = Vec::new();
+    if args.full_maps {
+        for level in 1..=h.levels.len() {
+            let clock = std::time::Instant::now();
+            pipeline::load_or_build_maps(&volume, &loaded, level, &Bars::default())
+                .with_context(|| format!("building the level {level} maps"))?;
+            full_maps.push(serde_json::json!({
+                "level": level, "seconds": clock.elapsed().as_secs_f64() }));
+        }
+    }
     let mut embeddings = Vec::new();
     if !args.no_embed {
         for level in first..=h.levels.len() {
@@ -338,6 +353,7 @@ pub fn run(args: &PreprocessArgs) -> Result<()> {
                  "recall_sample": h.knn_report.recall_sample, "exact": h.knn_report.exact },
         "levels": levels,
         "chain": chained,
+        "full_maps": full_maps,
         "stopped": h.stopped.as_ref().map(|s| s.to_string()),
     });
     if args.json {
