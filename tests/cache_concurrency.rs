@@ -168,8 +168,14 @@ fn two_preprocess_runs_at_once_both_succeed_and_a_third_loads_their_cache() {
         assert!(!stderr.contains("warning"), "{stderr}");
         assert_eq!(c["cache_file"], a["cache_file"]);
         assert_eq!(levels_without_times(&c), levels_without_times(&a));
-        // Only the cache file itself is left: each writer renamed its own temporary file.
-        assert_eq!(names(dir.path()).len(), 1, "{:?}", names(dir.path()));
+        // Only the hierarchy and one chain per level are left: each writer renamed its own
+        // temporary files.
+        let left = names(dir.path());
+        let levels = a["levels"].as_array().unwrap().len() - 1;
+        let count = |prefix: &str| left.iter().filter(|n| n.starts_with(prefix)).count();
+        assert_eq!(count("hierarchy-"), 1, "{left:?}");
+        assert_eq!(count("chain-level"), levels, "{left:?}");
+        assert_eq!(left.len(), 1 + levels, "{left:?}");
     }
 }
 
@@ -273,6 +279,9 @@ fn a_writer_killed_mid_write_leaves_no_file_that_a_later_run_trusts() {
                 // The rename came first: the file under the final name is whole.
                 assert_eq!(std::fs::read(dir.path().join(&name)).unwrap(), whole);
                 cache::load(&dir.path().join(&name), key).expect("a whole file loads");
+            } else if name.starts_with("chain-level") && name.ends_with(".hsne") {
+                // The run finished before the kill and chained every level: the chains are
+                // written the same atomic way, and a later run checks them on load.
             } else if name.starts_with("checkpoint-") && name.ends_with(".hsck") {
                 // A stage finished before the kill (the kill may also have come while a
                 // stage's checkpoint was written): the later run below resumes from it and
