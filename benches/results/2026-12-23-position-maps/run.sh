@@ -11,8 +11,16 @@ $B/hsne-volume preprocess phantom --dims 64,64,64 --no-embed --cache "$C64" --js
 $P --cache "$C64" --levels 3,2,1 phantom --dims 64,64,64 > probe-64.txt
 $B/hsne-volume preprocess "$T1" "$GM" "$WM" --downsample 2 --mask auto --levels 3 --no-embed \
   --cache "$CM" --json > pre-mni152.json
-$P --cache "$CM" --levels 3,2,1 "$T1" "$GM" "$WM" --downsample 2 --mask auto > probe-mni152.txt
+HSNE_VOLUME_MEMORY_LIMIT=off $P --cache "$CM" --levels 3,2,1 "$T1" "$GM" "$WM" --downsample 2 --mask auto > probe-mni152.txt
 # Thesis size: the hierarchy (about 50 minutes), then the chain of every level.
 /usr/bin/time -v $B/hsne-volume preprocess phantom --dims 194,175,175 --no-embed --cache "$CT" \
   --json > pre-thesis.json 2> pre-thesis.time
-$P --cache "$CT" --levels 3,2,1 phantom --dims 194,175,175 > probe-thesis.txt
+# One run per level (each loads the hierarchy); the memory guard estimates a whole build even
+# for a cached hierarchy, so it is switched off for the probe. The level 2 and 1 runs were
+# stopped once their 2D-position line was printed.
+for L in 3 2 1; do
+  HSNE_VOLUME_MEMORY_LIMIT=off $P --cache "$CT" --levels $L phantom --dims 194,175,175 \
+    > probe-thesis-$L.txt
+done
+# probe-thesis-3-full.txt: the level 3 command run again to its end (full maps built, stored,
+# loaded back).
