@@ -57,13 +57,8 @@ struct Args {
 fn main() -> anyhow::Result<()> {
     let args = Args::parse();
     // The one hierarchy in the folder, keyed as its name says.
-    let (path, key) = std::fs::read_dir(&args.cache)?
-        .filter_map(|e| {
-            let path = e.ok()?.path();
-            let name = path.file_name()?.to_str()?.to_string();
-            let hex = name.strip_prefix("hierarchy-")?.strip_suffix(".hsne")?;
-            Some((path.clone(), u64::from_str_radix(hex, 16).ok()?))
-        })
+    let (path, key) = hsne_volume::dr::cache::hierarchies_in(&args.cache)?
+        .into_iter()
         .next()
         .ok_or_else(|| anyhow::anyhow!("no hierarchy-KEY.hsne file in the folder"))?;
     let clock = Instant::now();

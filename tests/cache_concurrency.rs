@@ -176,6 +176,13 @@ fn two_preprocess_runs_at_once_both_succeed_and_a_third_loads_their_cache() {
         assert_eq!(count("hierarchy-"), 1, "{left:?}");
         assert_eq!(count("chain-level"), levels, "{left:?}");
         assert_eq!(left.len(), 1 + levels, "{left:?}");
+        // The folder's one hierarchy, found by its name, with the key the name gives.
+        let file = PathBuf::from(a["cache_file"].as_str().unwrap());
+        let name = file.file_name().unwrap().to_str().unwrap();
+        assert_eq!(
+            cache::hierarchies_in(dir.path()).unwrap(),
+            vec![(file.clone(), key_of(name).unwrap())]
+        );
     }
 }
 

@@ -32,6 +32,15 @@ fn hierarchy_of(volume: &Volume) -> hsne_volume::dr::Hierarchy {
     .0
 }
 
+/// The searched maps' parameters with cell centres (which the product's default skips), so
+/// that their agreement is checked too.
+fn with_centres() -> hsne_volume::mapping::MapSearchParams {
+    hsne_volume::mapping::MapSearchParams {
+        cell_beam: hsne_volume::mapping::MAP_SEARCH_BEAM,
+        ..Default::default()
+    }
+}
+
 fn share_equal(a: &[u32], b: &[u32]) -> f64 {
     a.iter().zip(b).filter(|(x, y)| x == y).count() as f64 / a.len() as f64
 }
@@ -42,10 +51,17 @@ fn graph_searched_maps_agree_with_brute_force_and_say_how_well() {
     let landmarks = every_nth_voxel(volume.voxel_count(), 9);
     let exact = LevelMaps::build_with(&volume, &landmarks, None, 12, MapSearch::Exact, &NoProgress)
         .unwrap();
-    let graph = LevelMaps::build_with(&volume, &landmarks, None, 12, MapSearch::Graph, &NoProgress)
-        .unwrap();
+    let graph =
+        LevelMaps::build_searched(&volume, &landmarks, 12, with_centres(), &NoProgress).unwrap();
     assert_eq!(exact.search, MapSearch::Exact);
     assert!(exact.verification.is_none());
+    // By default the searched maps skip the cell centres and say so; the rest is the same.
+    let plain = LevelMaps::build_with(&volume, &landmarks, None, 12, MapSearch::Graph, &NoProgress)
+        .unwrap();
+    assert!(!plain.has_cell_centres() && exact.has_cell_centres());
+    assert_eq!(plain.verification.unwrap().cell_agreement, None);
+    assert_eq!(plain.nearest, graph.nearest);
+    assert_eq!(plain.search_graph, graph.search_graph);
     let check = graph.verification.expect("graph maps carry a verification");
     let voxels = share_equal(&graph.nearest, &exact.nearest);
     let cells = share_equal(&graph.cell_nearest, &exact.cell_nearest);
@@ -59,7 +75,7 @@ fn graph_searched_maps_agree_with_brute_force_and_say_how_well() {
         "{check:?} vs {voxels}"
     );
     assert!(
-        (check.cell_agreement - cells).abs() < 0.03,
+        (check.cell_agreement.expect("asked for cell centres") - cells).abs() < 0.03,
         "{check:?} vs {cells}"
     );
     assert!(check.graph_recall > 0.9, "{check:?}");
@@ -137,7 +153,10 @@ fn graph_search_of_a_hierarchy_level_uses_influence_and_handles_extremes() {
     let two_exact =
         LevelMaps::build_with(&flat, &[0, 40], None, 8, MapSearch::Exact, &NoProgress).unwrap();
     assert_eq!(two.nearest, two_exact.nearest);
-    assert_eq!(two.cell_nearest, two_exact.cell_nearest);
+    assert_eq!(two.search, MapSearch::Graph);
+    assert!(two.cell_nearest.is_empty() && two_exact.has_cell_centres());
+    let with = LevelMaps::build_searched(&flat, &[0, 40], 8, with_centres(), &NoProgress).unwrap();
+    assert_eq!(with.cell_nearest, two_exact.cell_nearest);
 }
 
 #[test]
@@ -199,7 +218,13 @@ fn map_and_cell_list_builds_report_every_voxel_to_their_progress() {
         let per_voxel = stages_named(&r, "per voxel");
         let per_cell = stages_named(&r, "per cell");
         assert_eq!(per_voxel, vec![(n, n)], "{search:?}");
-        assert_eq!(per_cell, vec![(n, n)], "{search:?}");
+        // Searched maps build no cell centres by default.
+        let cells = if search == MapSearch::Exact {
+            vec![(n, n)]
+        } else {
+            vec![]
+        };
+        assert_eq!(per_cell, cells, "{search:?}");
         if search == MapSearch::Graph {
             // The landmark graph's descent reports its own stages, and each refining pass
             // covers every voxel again.
@@ -241,7 +266,7 @@ fn map_and_cell_list_builds_report_every_voxel_to_their_progress() {
 #[test]
 fn maps_searched_on_the_transition_graph_agree_with_brute_force_on_any_thread_count() {
     use hsne_volume::dr::influence::{max_influence_landmarks, DEFAULT_THRESHOLD};
-    use hsne_volume::mapping::{GraphSource, MapSearchParams};
+    use hsne_volume::mapping::GraphSource;
     let dims = [22, 20, 18];
     let volume = phantom(dims, 26);
     let h = hierarchy_of(&volume);
@@ -274,7 +299,7 @@ fn maps_searched_on_the_transition_graph_agree_with_brute_force_on_any_thread_co
                         level,
                         Some(best.clone()),
                         8,
-                        MapSearchParams::default(),
+                        with_centres(),
                         source,
                         &NoProgress,
                     )
@@ -326,7 +351,7 @@ fn maps_searched_on_the_transition_graph_agree_with_brute_force_on_any_thread_co
 #[test]
 fn maps_from_the_voxels_knn_lists_agree_with_brute_force_on_any_thread_count() {
     use hsne_volume::dr::influence::{max_influence_landmarks, DEFAULT_THRESHOLD};
-    use hsne_volume::mapping::{lists_pay, two_hops_pay, GraphSource, MapSearchParams};
+    use hsne_volume::mapping::{lists_pay, two_hops_pay, GraphSource};
     let plain = phantom([22, 20, 18], 26);
     // Half the grid outside: the lists are over the foreground's rows.
     let inside: Vec<bool> = (0..plain.grid_voxel_count()).map(|v| v % 22 < 14).collect();
@@ -366,7 +391,7 @@ fn maps_from_the_voxels_knn_lists_agree_with_brute_force_on_any_thread_count() {
                             level,
                             Some(best.clone()),
                             8,
-                            MapSearchParams::default(),
+                            with_centres(),
                             source,
                             progress,
                         )
@@ -422,7 +447,7 @@ fn maps_from_the_voxels_knn_lists_agree_with_brute_force_on_any_thread_count() {
                             level,
                             Some(best.clone()),
                             8,
-                            MapSearchParams::default(),
+                            with_centres(),
                             GraphSource::VoxelLists,
                             &NoProgress,
                         )
@@ -461,7 +486,7 @@ impl Progress for Notes {
 #[test]
 fn a_lists_graph_that_recalls_too_little_is_replaced_by_nn_descent() {
     use hsne_volume::dr::influence::{max_influence_landmarks, DEFAULT_THRESHOLD};
-    use hsne_volume::mapping::{lists_pay, GraphSource, MapSearchParams};
+    use hsne_volume::mapping::{lists_pay, GraphSource};
     // Smooth, nearly one-dimensional attributes (the grid position, squeezed across x, as in
     // a smooth scan): a voxel's list spans so small a neighbourhood that the lists' answers
     // are right while their landmark graph misses the landmarks' other neighbours (MNI152,
@@ -505,7 +530,7 @@ fn a_lists_graph_that_recalls_too_little_is_replaced_by_nn_descent() {
             1,
             Some(best.clone()),
             8,
-            MapSearchParams::default(),
+            with_centres(),
             source,
             notes,
         )

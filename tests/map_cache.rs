@@ -265,3 +265,41 @@ fn a_coarse_level_leaves_the_chains_of_the_finer_levels_and_they_are_checked() {
     assert!(load_chain(&volume, l1, (1, t), key1, &path(1)).is_err());
     assert_ne!(chain_key(loaded.key, 1, t), chain_key(loaded.key, 2, t));
 }
+
+/// Searched maps without cell centres (the default past brute force's reach) round-trip as
+/// such, and the `cell` backend searches on them without the centre seed.
+#[test]
+fn maps_without_cell_centres_round_trip_and_serve_the_cell_backend() {
+    use hsne_volume::mapping::{every_nth_voxel, CellParams, MapSearch, NearestLandmark};
+    let volume = phantom();
+    let original = every_nth_voxel(volume.voxel_count(), 5);
+    let built =
+        LevelMaps::build_with(&volume, &original, None, 8, MapSearch::Graph, &NoProgress).unwrap();
+    assert!(!built.has_cell_centres());
+    let dir = common::tempdir();
+    let path = dir.path().join("maps.hsne");
+    let params = MapParams {
+        level: 1,
+        threshold: 0.5,
+        graph_k: 8,
+    };
+    save_maps(&built, &params, 7, &path).unwrap();
+    let loaded = load_maps(&volume, &original, &params, 7, &path).unwrap();
+    assert_same(&built, &loaded);
+    assert!(!loaded.has_cell_centres());
+    let check = loaded
+        .verification
+        .expect("searched maps carry their check");
+    assert_eq!(check.cell_agreement, None);
+    assert_eq!(check.sampled, built.verification.unwrap().sampled);
+    let cell = loaded.cell(CellParams::default()).unwrap();
+    assert_eq!(cell.cell_count(), None);
+    // At a voxel centre the sample is the voxel, whose listed answer the search starts from.
+    let grid = hsne_volume::mapping::SampleGrid::of(&volume);
+    let ctx = grid.context([3.0, 4.0, 5.0]).unwrap();
+    let mut q = vec![0.0f32; loaded.landmarks.stride()];
+    hsne_volume::mapping::interpolate(volume.attributes_slice(), 6, &ctx, &mut q);
+    let v = 3 + 12 * (4 + 12 * 5);
+    assert_eq!(cell.nearest(&q, &ctx), loaded.landmarks.nearest(&q).0);
+    assert_eq!(loaded.nearest[v], loaded.landmarks.nearest(&q).0);
+}

@@ -76,6 +76,22 @@ pub fn path_for(dir: &Path, key: u64) -> PathBuf {
     dir.join(format!("hierarchy-{key:016x}.hsne"))
 }
 
+/// The hierarchy files in `dir` and the keys their names give ([`path_for`]), in name order:
+/// what a probe or a person finds in a cache folder `preprocess` wrote.
+pub fn hierarchies_in(dir: &Path) -> std::io::Result<Vec<(PathBuf, u64)>> {
+    let mut found: Vec<(PathBuf, u64)> = std::fs::read_dir(dir)?
+        .filter_map(|e| {
+            let path = e.ok()?.path();
+            let name = path.file_name()?.to_str()?;
+            let hex = name.strip_prefix("hierarchy-")?.strip_suffix(".hsne")?;
+            let key = u64::from_str_radix(hex, 16).ok()?;
+            Some((path, key))
+        })
+        .collect();
+    found.sort();
+    Ok(found)
+}
+
 /// The cache key of the embedding of `level` (0 = the flat baseline) of the hierarchy cached
 /// under `hierarchy_key`, made with `params`.
 pub fn embedding_key(hierarchy_key: u64, level: usize, params: &TsneParams) -> u64 {

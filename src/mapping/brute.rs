@@ -24,17 +24,55 @@ pub(super) fn nearest_landmark_map_with(
     let d = landmarks.channels().max(1);
     let mut out = vec![0u32; attributes.len() / d];
     out.par_chunks_mut(MAP_CHUNK).enumerate().for_each_init(
-        || vec![0.0f32; landmarks.stride()],
-        |q, (chunk, answers)| {
-            for (i, a) in answers.iter_mut().enumerate() {
-                let v = chunk * MAP_CHUNK + i;
-                landmarks.pad_into(&attributes[v * d..(v + 1) * d], q);
-                *a = landmarks.nearest(q).0;
-            }
+        Vec::new,
+        |queries, (chunk, answers)| {
+            let rows = chunk * MAP_CHUNK..chunk * MAP_CHUNK + answers.len();
+            answers.copy_from_slice(&nearest_of_rows(attributes, landmarks, rows, queries));
             progress.advance(answers.len() as u64);
         },
     );
     out
+}
+
+/// The exact nearest landmark of each attribute row listed in `rows`, in parallel, reporting
+/// rows done to `progress`.
+pub(super) fn nearest_of_listed(
+    attributes: &[f32],
+    landmarks: &LandmarkSet,
+    rows: &[u32],
+    progress: &dyn Progress,
+) -> Vec<u32> {
+    rows.par_chunks(MAP_CHUNK)
+        .map_init(Vec::new, |queries, chunk| {
+            let found = nearest_of_rows(
+                attributes,
+                landmarks,
+                chunk.iter().map(|&r| r as usize),
+                queries,
+            );
+            progress.advance(chunk.len() as u64);
+            found
+        })
+        .flatten_iter()
+        .collect()
+}
+
+/// The exact nearest landmark of each attribute row of `rows` (N × channels block
+/// `attributes`), by [`LandmarkSet::nearest_in_batches`]; `queries` is scratch space.
+pub(super) fn nearest_of_rows(
+    attributes: &[f32],
+    landmarks: &LandmarkSet,
+    rows: impl IntoIterator<Item = usize>,
+    queries: &mut Vec<f32>,
+) -> Vec<u32> {
+    let (d, stride) = (landmarks.channels().max(1), landmarks.stride());
+    queries.clear();
+    for r in rows {
+        let at = queries.len();
+        queries.resize(at + stride, 0.0);
+        landmarks.pad_into(&attributes[r * d..(r + 1) * d], &mut queries[at..]);
+    }
+    landmarks.nearest_in_batches(queries)
 }
 
 /// The exact nearest landmark of the centre of every trilinear cell, indexed by the cell's
@@ -59,15 +97,23 @@ pub(super) fn cell_centre_map_with(
     let grid = SampleGrid::of(volume);
     let (attrs, d) = (volume.attributes_slice(), volume.channel_count());
     let mut out = vec![0u32; volume.grid_voxel_count()];
+    let stride = landmarks.stride();
     out.par_chunks_mut(MAP_CHUNK).enumerate().for_each_init(
-        || vec![0.0f32; landmarks.stride()],
-        |q, (chunk, answers)| {
-            for (i, a) in answers.iter_mut().enumerate() {
+        || (Vec::new(), Vec::new()),
+        |(queries, cells), (chunk, answers)| {
+            queries.clear();
+            cells.clear();
+            for i in 0..answers.len() {
                 let Some(ctx) = cell_centre_context(&grid, chunk * MAP_CHUNK + i) else {
                     continue;
                 };
-                interpolate(attrs, d, &ctx, q);
-                *a = landmarks.nearest(q).0;
+                let at = queries.len();
+                queries.resize(at + stride, 0.0);
+                interpolate(attrs, d, &ctx, &mut queries[at..]);
+                cells.push(i);
+            }
+            for (&i, id) in cells.iter().zip(landmarks.nearest_in_batches(queries)) {
+                answers[i] = id;
             }
             progress.advance(answers.len() as u64);
         },

@@ -21,7 +21,7 @@ use std::path::{Path, PathBuf};
 
 const MAPS_MAGIC: &[u8; 8] = b"HSNEMAP\0";
 /// Bumped whenever the maps' layout or how they are computed changes.
-const MAPS_VERSION: u32 = 6;
+const MAPS_VERSION: u32 = 7;
 
 /// The parameters a level's maps are built with, part of their key.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -115,6 +115,8 @@ pub fn load_maps(
     let l = landmarks.len();
     let rows = volume.voxel_count();
     let cells = volume.grid_voxel_count();
+    // Maps without cell centres store none.
+    let cells = if cell_nearest.is_empty() { 0 } else { cells };
     for (what, v, n) in [
         ("nearest landmarks", &nearest, rows),
         ("max-influence landmarks", &max_influence, rows),

@@ -160,6 +160,9 @@ fn diversify(landmarks: &LandmarkSet, l: usize, near: &[u32], k: usize) -> Vec<u
     kept
 }
 
+/// Rows [`nearest_gathered`] asks for ahead of the one it measures.
+const GATHER_PREFETCH: usize = 8;
+
 /// The `c` landmarks of `gathered` nearest to landmark `l` (not `l` itself), nearest first,
 /// ties by index; a short list repeats its last entry (`fallback` when it has none).
 pub(super) fn nearest_gathered(
@@ -173,10 +176,19 @@ pub(super) fn nearest_gathered(
     gathered.sort_unstable();
     gathered.dedup();
     let row = landmarks.row(l);
-    let mut ranked: Vec<(f32, u32)> = gathered
-        .into_iter()
-        .map(|m| (sq_dist(row, landmarks.row(m as usize)), m))
-        .collect();
+    // The gathered rows are scattered over the level (114 MB of rows at the thesis size's
+    // level 1), so each is asked for a few rows ahead of its distance: level 1's landmark
+    // graphs took 45.0 / 39.9 s with it against 51.9 / 55.5 s without, alternated.
+    for &m in gathered.iter().take(GATHER_PREFETCH) {
+        landmarks.prefetch_row(m as usize);
+    }
+    let mut ranked: Vec<(f32, u32)> = Vec::with_capacity(gathered.len());
+    for (i, &m) in gathered.iter().enumerate() {
+        if let Some(&ahead) = gathered.get(i + GATHER_PREFETCH) {
+            landmarks.prefetch_row(ahead as usize);
+        }
+        ranked.push((sq_dist(row, landmarks.row(m as usize)), m));
+    }
     ranked.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
     ranked.truncate(c);
     let mut out: Vec<u32> = ranked.into_iter().map(|e| e.1).collect();

@@ -17,11 +17,11 @@
 //! the nearest of those its listed voxels' lists hold ([`two_hops_pay`]); that is not exact
 //! even for exact lists, so these answers face the same sampled check.
 
-use super::brute::MAP_CHUNK;
+use super::brute::{nearest_of_listed, MAP_CHUNK};
 use super::graph::nearest_gathered;
 use super::{sq_dist, LandmarkSet};
 use crate::dr::knn::KnnGraph;
-use crate::dr::progress::Progress;
+use crate::dr::progress::{NoProgress, Progress};
 use crate::volume::{Foreground, Volume};
 use rayon::prelude::*;
 
@@ -74,22 +74,18 @@ const LISTS_CHECK_SAMPLE: usize = 1000;
 /// brute-force nearest landmark, among the sampled rows that have an answer (the others are
 /// searched); 0 when none has.
 pub(super) fn sampled_agreement(volume: &Volume, landmarks: &LandmarkSet, answers: &[u32]) -> f64 {
-    let (attrs, d) = (volume.attributes_slice(), volume.channel_count());
     let n = answers.len();
-    let sample: Vec<usize> = (0..n)
+    let sample: Vec<u32> = (0..n)
         .step_by(n.div_ceil(LISTS_CHECK_SAMPLE).max(1))
         .filter(|&v| answers[v] != NONE)
+        .map(|v| v as u32)
         .collect();
-    let same: usize = sample
-        .par_iter()
-        .map_init(
-            || vec![0.0f32; landmarks.stride()],
-            |q, &v| {
-                landmarks.pad_into(&attrs[v * d..(v + 1) * d], q);
-                (landmarks.nearest(q).0 == answers[v]) as usize
-            },
-        )
-        .sum();
+    let exact = nearest_of_listed(volume.attributes_slice(), landmarks, &sample, &NoProgress);
+    let same = sample
+        .iter()
+        .zip(&exact)
+        .filter(|(&v, &e)| answers[v as usize] == e)
+        .count();
     if sample.is_empty() {
         return 0.0;
     }
@@ -142,7 +138,8 @@ fn nearest_of(landmarks: &LandmarkSet, q: &[f32], candidates: impl Iterator<Item
 
 /// Per attribute row, the nearest of the landmark at that row and the landmarks its list
 /// holds; with `two_hops`, where those are none, the nearest of the landmarks its listed
-/// rows' lists hold ([`NONE`] where there is still none); and how many rows got none.
+/// rows' lists hold ([`NONE`] where there is still none); how many rows got none; and with
+/// `two_hops`, per row whether its answer came two hops deep (empty without).
 pub(super) fn listed_voxel_map(
     volume: &Volume,
     landmarks: &LandmarkSet,
@@ -150,7 +147,7 @@ pub(super) fn listed_voxel_map(
     at: &[u32],
     two_hops: bool,
     progress: &dyn Progress,
-) -> (Vec<u32>, usize) {
+) -> (Vec<u32>, usize, Vec<bool>) {
     let (attrs, d) = (volume.attributes_slice(), volume.channel_count());
     let list = |v: usize| &knn.neighbours[v * knn.k..(v + 1) * knn.k];
     // Per chunk of rows: their answers, and each row's listed landmarks (for two hops).
@@ -189,6 +186,11 @@ pub(super) fn listed_voxel_map(
         ids.extend(chunk_ids);
         ends.extend(chunk_ends.into_iter().map(|e| base + e));
     }
+    let deep: Vec<bool> = if two_hops {
+        out.iter().map(|&a| a == NONE).collect()
+    } else {
+        Vec::new()
+    };
     if two_hops {
         let listed_at = |u: usize| {
             let start = if u == 0 { 0 } else { ends[u - 1] as usize };
@@ -209,7 +211,7 @@ pub(super) fn listed_voxel_map(
         );
     }
     let missing = out.iter().filter(|&&a| a == NONE).count();
-    (out, missing)
+    (out, missing, deep)
 }
 
 /// One pass over every row: its answer becomes the nearest of its own and its (up to 26)

@@ -4,7 +4,8 @@
 //! ([`MapSearch`]).
 
 use super::brute::{
-    cell_centre_context, cell_centre_map_with, nearest_landmark_map_with, MAP_CHUNK,
+    cell_centre_context, cell_centre_map_with, nearest_landmark_map_with, nearest_of_listed,
+    MAP_CHUNK,
 };
 use super::cell::seeded_search;
 use super::graph::{nearest_gathered, LandmarkGraph};
@@ -80,23 +81,8 @@ fn exact_fallbacks(
         ),
         empty.len() as u64,
     );
-    let (attrs, d) = (volume.attributes_slice(), volume.channel_count());
-    let answers = empty
-        .par_chunks(MAP_CHUNK)
-        .flat_map_iter(|chunk| {
-            let mut q = vec![0.0f32; landmarks.stride()];
-            let answered: Vec<(u32, u32)> = chunk
-                .iter()
-                .map(|&r| {
-                    let at = r as usize * d;
-                    landmarks.pad_into(&attrs[at..at + d], &mut q);
-                    (r, landmarks.nearest(&q).0)
-                })
-                .collect();
-            progress.advance(chunk.len() as u64);
-            answered
-        })
-        .collect();
+    let found = nearest_of_listed(volume.attributes_slice(), landmarks, &empty, progress);
+    let answers = empty.into_iter().zip(found).collect();
     Some(answers)
 }
 
@@ -473,7 +459,7 @@ fn checked_listed_answers(
     at: &[u32],
     deep: bool,
     progress: &dyn Progress,
-) -> Option<(Vec<u32>, usize)> {
+) -> Option<ListedAnswers> {
     progress.stage(
         if deep {
             "nearest landmark per voxel from the kNN lists, two hops deep"
@@ -482,13 +468,17 @@ fn checked_listed_answers(
         },
         volume.voxel_count() as u64,
     );
-    let (answers, missing) = listed::listed_voxel_map(volume, landmarks, knn, at, deep, progress);
+    let answers = listed::listed_voxel_map(volume, landmarks, knn, at, deep, progress);
     if deep {
-        return Some((answers, missing));
+        return Some(answers);
     }
     progress.stage("checking the lists' answers against brute force", 0);
-    lists_agree(volume, landmarks, &answers, progress).then_some((answers, missing))
+    lists_agree(volume, landmarks, &answers.0, progress).then_some(answers)
 }
+
+/// The voxels' answers from their lists, how many rows got none, and per row whether its
+/// answer came two hops deep (empty when none did).
+type ListedAnswers = (Vec<u32>, usize, Vec<bool>);
 
 /// Whether `answers` agree with brute force on a sample of voxels as well as the search
 /// would ([`listed::LISTS_MIN_AGREEMENT`]); a note says so when they do not.
@@ -520,7 +510,7 @@ fn finish_listed_answers(
     landmarks: &LandmarkSet,
     wide: &LandmarkGraph,
     best_influence: Option<&[Option<u32>]>,
-    (mut nearest, missing): (Vec<u32>, usize),
+    (mut nearest, missing, two_hops): ListedAnswers,
     deep: Option<usize>,
     sp: MapSearchParams,
     progress: &dyn Progress,
@@ -528,7 +518,15 @@ fn finish_listed_answers(
     let n = volume.voxel_count() as u64;
     if let Some(beam) = deep {
         progress.stage("graph descent from the answers two hops deep", n);
-        descend_from_answers(volume, landmarks, wide, &mut nearest, beam, progress);
+        descend_from_answers(
+            volume,
+            landmarks,
+            wide,
+            &mut nearest,
+            &two_hops,
+            beam,
+            progress,
+        );
     }
     if missing > 0 {
         progress.stage(
@@ -666,9 +664,12 @@ fn searched_maps(
     // The corners' lists do not serve the cell centres: on the 64³ phantom's level 1 the
     // nearest of the corners' answers and listed landmarks was the centre's nearest for only
     // 20 % of centres (averaging eight noisy voxels lands far from each of them).
-    progress.stage("graph search: nearest landmark per cell", n);
-    let cell_nearest =
-        searched_cell_centre_map(volume, landmarks, &wide, &nearest, sp.cell_beam, progress);
+    let cell_nearest = if sp.cell_beam == 0 {
+        Vec::new()
+    } else {
+        progress.stage("graph search: nearest landmark per cell", n);
+        searched_cell_centre_map(volume, landmarks, &wide, &nearest, sp.cell_beam, progress)
+    };
     progress.stage("checking the maps against brute force", 0);
     let verification = verify(volume, landmarks, &nearest, &cell_nearest, recall);
     seconds.nearest += clock.elapsed().as_secs_f64();
@@ -752,14 +753,20 @@ fn deep_beam(knn: &KnnGraph, rows: usize, landmarks: usize) -> usize {
     }
 }
 
-/// Every answered row's answer becomes the best of a best-first search on `graph` with a list
-/// of `beam` seeded by it: an answer from the lists two hops deep is near the nearest
-/// landmark but not always it, and the graph leads on from there.
+/// Every answered row takes the best of a best-first search on `graph` seeded by its
+/// answer: an answer from the lists two hops deep is near the nearest landmark but not always
+/// it, and the graph leads on from there. The search keeps a list of `beam` for rows answered
+/// two hops deep (`two_hops[r]`; every row when `two_hops` is empty), and at most
+/// [`DEEP_BEAM`] for rows whose own list held a landmark, which is their nearest landmark
+/// wherever the list is exact. Keeping those answers without a search lost too much: at the
+/// thesis size's level 3 0.9975 of sampled voxels against 0.9985, at level 2 0.9975 against
+/// 0.999.
 fn descend_from_answers(
     volume: &Volume,
     landmarks: &LandmarkSet,
     graph: &LandmarkGraph,
     nearest: &mut [u32],
+    two_hops: &[bool],
     beam: usize,
     progress: &dyn Progress,
 ) {
@@ -768,10 +775,12 @@ fn descend_from_answers(
         || vec![0.0f32; landmarks.stride()],
         |q, (chunk, answers)| {
             for (i, a) in answers.iter_mut().enumerate() {
+                let v = chunk * MAP_CHUNK + i;
                 if *a != listed::NONE {
-                    let v = chunk * MAP_CHUNK + i;
+                    let deep = two_hops.get(v).copied().unwrap_or(true);
+                    let list = if deep { beam } else { beam.min(DEEP_BEAM) };
                     landmarks.pad_into(&attrs[v * d..(v + 1) * d], q);
-                    *a = seeded_search(landmarks, graph, q, [*a], beam).unwrap_or(*a);
+                    *a = seeded_search(landmarks, graph, q, [*a], list).unwrap_or(*a);
                 }
             }
             progress.advance(answers.len() as u64);
@@ -796,22 +805,19 @@ fn verify(
         .iter()
         .map(|&r| volume.voxel_of_row(r as usize) as u32)
         .collect();
-    let (exact_voxels, exact_cells): (Vec<u32>, Vec<u32>) = sample
-        .par_iter()
-        .zip(&cells)
-        .map_init(
-            || vec![0.0f32; landmarks.stride()],
-            |q, (&v, &cell)| {
-                let v = v as usize;
-                landmarks.pad_into(&attrs[v * d..(v + 1) * d], q);
-                let voxel = landmarks.nearest(q).0;
-                let ctx = cell_centre_context(&grid, cell as usize)
-                    .expect("a cell with an inside corner has a centre");
-                interpolate(attrs, d, &ctx, q);
-                (voxel, landmarks.nearest(q).0)
-            },
-        )
-        .unzip();
+    let exact_voxels = nearest_of_listed(attrs, landmarks, &sample, &NoProgress);
+    let exact_cells: Vec<u32> = if cell_nearest.is_empty() {
+        Vec::new()
+    } else {
+        let stride = landmarks.stride();
+        let mut queries = vec![0.0f32; cells.len() * stride];
+        for (&cell, q) in cells.iter().zip(queries.chunks_exact_mut(stride)) {
+            let ctx = cell_centre_context(&grid, cell as usize)
+                .expect("a cell with an inside corner has a centre");
+            interpolate(attrs, d, &ctx, q);
+        }
+        landmarks.nearest_of_many(&queries)
+    };
     let share = |at: &[u32], exact: &[u32], found: &[u32]| {
         let same = at
             .iter()
@@ -823,7 +829,8 @@ fn verify(
     MapVerification {
         sampled: sample.len(),
         voxel_agreement: share(&sample, &exact_voxels, nearest),
-        cell_agreement: share(&cells, &exact_cells, cell_nearest),
+        cell_agreement: (!cell_nearest.is_empty())
+            .then(|| share(&cells, &exact_cells, cell_nearest)),
         graph_recall,
     }
 }
@@ -860,8 +867,18 @@ pub const EXACT_MAP_PAIRS: f64 = 2.0e10;
 /// with the earlier 96-candidate landmark graph).
 pub const GRAPH_FROM_LANDMARKS: usize = 15_000;
 
-/// Entries of the search list of a voxel's first search and of a cell centre's search.
+/// Entries of the search list of a voxel's first search.
 pub const MAP_SEARCH_BEAM: usize = 16;
+
+/// Search list of a cell centre's search in graph-searched maps; 0 builds no cell centres.
+/// A centre is one more seed of the `cell` backend's search. At the thesis size the centres
+/// took 71.1 / 116.4 / 397.0 s of a level's first maps (levels 3 / 2 / 1), most of it, and
+/// gained little. On 20,000 random samples at lists of 8 / 16 / 24 the backend agreed with
+/// brute force on 0.9523 / 0.9848 / 0.9937 with them and 0.9458 / 0.9830 / 0.9929 without
+/// at level 3; at level 2 0.9016 / 0.9615 / 0.9820 and 0.8933 / 0.9586 / 0.9807
+/// (`examples/cell_seed_probe`, benches/results/2026-12-24-first-full-maps). A slightly
+/// longer list buys as much for nothing. Brute-force maps still give the exact centres.
+pub const MAP_CELL_CENTRE_BEAM: usize = 0;
 
 /// Entries of the search list in the refinement passes, which start from good seeds: on the
 /// 64³ phantom (`maps_probe`, 37,450 landmarks) a list of 4 gave the same answers on the
@@ -880,7 +897,8 @@ pub struct MapSearchParams {
     pub refine_beam: usize,
     /// Most refinement passes.
     pub refine_passes: usize,
-    /// Search list of a cell centre's search, seeded by its corners' answers.
+    /// Search list of a cell centre's search, seeded by its corners' answers; 0 builds no
+    /// cell centres ([`MAP_CELL_CENTRE_BEAM`]).
     pub cell_beam: usize,
 }
 
@@ -891,7 +909,7 @@ impl Default for MapSearchParams {
             first_beam: MAP_SEARCH_BEAM,
             refine_beam: MAP_REFINE_BEAM,
             refine_passes: MAP_REFINE_PASSES,
-            cell_beam: MAP_SEARCH_BEAM,
+            cell_beam: MAP_CELL_CENTRE_BEAM,
         }
     }
 }
@@ -918,8 +936,8 @@ pub struct MapVerification {
     pub sampled: usize,
     /// Share of the sampled voxels whose nearest landmark equals brute force's.
     pub voxel_agreement: f64,
-    /// The same for the cell centres.
-    pub cell_agreement: f64,
+    /// The same for the cell centres; `None` for maps without them.
+    pub cell_agreement: Option<f64>,
     /// Recall of the approximate landmark kNN graph the searches ran on.
     pub graph_recall: f64,
 }
@@ -982,7 +1000,8 @@ pub struct LevelMaps {
     pub landmarks: LandmarkSet,
     /// Nearest landmark (attribute space) of every voxel: exact, or searched ([`Self::search`]).
     pub nearest: Vec<u32>,
-    /// Nearest landmark of every trilinear cell's centre ([`cell_centre_map`]), likewise.
+    /// Nearest landmark of every trilinear cell's centre ([`cell_centre_map`]), likewise;
+    /// empty where the maps have none ([`Self::has_cell_centres`]).
     pub cell_nearest: Vec<u32>,
     /// Landmark kNN graph (`graph_k` neighbours; exact, or from the approximate graph).
     pub graph: LandmarkGraph,
@@ -1350,6 +1369,12 @@ impl LevelMaps {
         self.scope == MapScope::Full
     }
 
+    /// True when the maps hold every cell centre's nearest landmark (brute-force maps do;
+    /// graph-searched maps only with [`MapSearchParams::cell_beam`] above 0).
+    pub fn has_cell_centres(&self) -> bool {
+        !self.cell_nearest.is_empty()
+    }
+
     /// Sets the max-influence map (and the kept influence map) from `influence` and its
     /// per-voxel strongest landmarks `best` ([`InfluenceMap::max_influence`]).
     /// The rows no chain reached take their exact nearest landmark while they are few
@@ -1434,7 +1459,7 @@ impl LevelMaps {
         CellBackend::new(
             &self.landmarks,
             &self.nearest,
-            Some(&self.cell_nearest),
+            self.has_cell_centres().then_some(&self.cell_nearest[..]),
             &self.search_graph,
             params,
         )
@@ -1469,7 +1494,7 @@ mod tests {
         let unconnected = LandmarkGraph::from_parts(0, landmarks.len(), Vec::new()).unwrap();
         let finish = |answers: Vec<u32>, graph: &LandmarkGraph, deep: Option<usize>| {
             let sp = MapSearchParams::default();
-            let answers = (answers, 0);
+            let answers = (answers, 0, Vec::new());
             finish_listed_answers(
                 &volume,
                 &landmarks,

@@ -39,8 +39,8 @@ pub use hnsw::{HnswBackend, HnswParams};
 pub use maps::{
     chain_levels, every_nth_voxel, max_influence_map, GraphSource, LevelMaps, MapScope, MapSearch,
     MapSearchParams, MapSeconds, MapVerification, DEFAULT_GRAPH_K, DEFAULT_SEARCH_CANDIDATES,
-    DEFAULT_SEARCH_K, EXACT_MAP_PAIRS, FALLBACK_EXACT_PAIRS, GRAPH_FROM_LANDMARKS, MAP_REFINE_BEAM,
-    MAP_SEARCH_BEAM, MAP_SEARCH_K, MAP_VERIFY_SAMPLE,
+    DEFAULT_SEARCH_K, EXACT_MAP_PAIRS, FALLBACK_EXACT_PAIRS, GRAPH_FROM_LANDMARKS,
+    MAP_CELL_CENTRE_BEAM, MAP_REFINE_BEAM, MAP_SEARCH_BEAM, MAP_SEARCH_K, MAP_VERIFY_SAMPLE,
 };
 pub use positions::{voxel_positions, weighted_positions, PositionRule};
 pub use usearch::UsearchBackend;
@@ -122,6 +122,10 @@ fn block_distances(block: &[[f32; LANES]], q: &[f32]) -> [f32; LANES] {
 /// Row bytes above which searches prefetch candidate rows: a core's share of L2 is 1–2 MB,
 /// and below this the rows stay in cache, where batching only adds work.
 pub const PREFETCH_ABOVE_BYTES: usize = 1 << 20;
+
+/// Queries per scan of [`LandmarkSet::nearest_of_many`]: their rows (4 KB at 32 channels) stay
+/// in L1 while a block of landmarks is measured against each.
+pub const NEAREST_BATCH: usize = 32;
 
 /// The attribute rows of one level's landmarks.
 #[derive(Debug, Clone, PartialEq)]
@@ -283,6 +287,62 @@ impl LandmarkSet {
             best = (f32::INFINITY, 0);
         }
         (best.1, best.0)
+    }
+
+    /// [`Self::nearest`] of each padded query of `queries` (rows of [`Self::stride`]), the
+    /// same answers, in parallel. The landmarks are scanned once per batch of
+    /// [`NEAREST_BATCH`] queries rather than once per query: past the cache a scan is bound by
+    /// memory, and at the thesis size's level 1 (114 MB of landmark rows) the sampled checks
+    /// of the level maps streamed the rows once for each of their thousands of voxels.
+    pub fn nearest_of_many(&self, queries: &[f32]) -> Vec<u32> {
+        use rayon::prelude::*;
+        queries
+            .par_chunks(NEAREST_BATCH * self.stride)
+            .flat_map_iter(|batch| self.nearest_in_batches(batch))
+            .collect()
+    }
+
+    /// [`Self::nearest_of_many`] on the calling thread.
+    pub(crate) fn nearest_in_batches(&self, queries: &[f32]) -> Vec<u32> {
+        queries
+            .chunks(NEAREST_BATCH * self.stride)
+            .flat_map(|batch| {
+                #[cfg(target_arch = "x86_64")]
+                {
+                    if std::arch::is_x86_feature_detected!("avx2") {
+                        // SAFETY: the CPU supports AVX2, checked just above.
+                        return unsafe { self.nearest_of_batch_avx2(batch) };
+                    }
+                }
+                self.nearest_of_batch(batch)
+            })
+            .collect()
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn nearest_of_batch_avx2(&self, batch: &[f32]) -> Vec<u32> {
+        // As `nearest_avx2`: the same arithmetic for wider lanes.
+        self.nearest_of_batch(batch)
+    }
+
+    #[inline(always)]
+    fn nearest_of_batch(&self, batch: &[f32]) -> Vec<u32> {
+        let mut best = vec![(f32::INFINITY, u32::MAX); batch.len() / self.stride];
+        for (b, block) in self.blocks.chunks_exact(self.stride).enumerate() {
+            for (q, best) in batch.chunks_exact(self.stride).zip(best.iter_mut()) {
+                // Per query exactly `nearest_generic`'s scan, block by block.
+                let d = block_distances(block, q);
+                for (lane, &dl) in d.iter().enumerate() {
+                    if dl < best.0 {
+                        *best = (dl, (b * LANES + lane) as u32);
+                    }
+                }
+            }
+        }
+        best.into_iter()
+            .map(|(_, id)| if id == u32::MAX { 0 } else { id })
+            .collect()
     }
 
     /// The `k` nearest landmarks of padded `q` other than `exclude`, nearest first (ties:
@@ -661,5 +721,36 @@ mod tests {
         }
         assert!(LandmarkSet::new(&attrs, d, &[]).is_err());
         assert!(LandmarkSet::new(&attrs, d, &[n as u32]).is_err());
+    }
+
+    /// Batched brute force answers every query as one query at a time does: ties (duplicate
+    /// landmarks and queries), a partial last batch, non-finite queries, none at all.
+    #[test]
+    fn batched_brute_force_is_one_query_at_a_time() {
+        let d = 5;
+        let n = 3 * NEAREST_BATCH + 7;
+        let mut attrs: Vec<f32> = (0..n * d)
+            .map(|i| ((i * 7919 % 1000) as f32 / 997.0).cos())
+            .collect();
+        // Rows 1 and 2 repeat row 0, so landmarks 0, 1 and 2 tie.
+        let (first, rest) = attrs.split_at_mut(d);
+        rest[..d].copy_from_slice(first);
+        rest[d..2 * d].copy_from_slice(first);
+        let ids: Vec<u32> = (0..n as u32).step_by(3).chain([1, 2]).collect();
+        let set = LandmarkSet::new(&attrs, d, &ids).unwrap();
+        let mut queries = vec![0.0f32; n * set.stride()];
+        for (v, q) in queries.chunks_exact_mut(set.stride()).enumerate() {
+            set.pad_into(&attrs[v * d..(v + 1) * d], q);
+        }
+        queries[set.stride()] = f32::NAN;
+        queries[2 * set.stride() + 1] = f32::INFINITY;
+        let one: Vec<u32> = queries
+            .chunks_exact(set.stride())
+            .map(|q| set.nearest(q).0)
+            .collect();
+        assert_eq!(set.nearest_of_many(&queries), one);
+        assert_eq!(one[0], 0, "ties go to the lower index");
+        assert_eq!(one[1], 0, "a non-finite query takes the first landmark");
+        assert!(set.nearest_of_many(&[]).is_empty());
     }
 }

@@ -358,14 +358,17 @@ impl Upload {
             .flat_map(|l| set.row(l)[..set.channels()].iter().copied())
             .collect();
         // Per grid voxel: its row's nearest landmark (0 outside a mask, never read there) and
-        // its cell's.
+        // its cell's (0 and unread where the maps have no cell centres).
+        let centres = maps.has_cell_centres();
         let ids: Vec<[u32; 2]> = volume
             .scatter(&maps.nearest, 0)
             .iter()
-            .zip(&maps.cell_nearest)
-            .map(|(&n, &c)| [n, c])
+            .enumerate()
+            .map(|(v, &n)| [n, if centres { maps.cell_nearest[v] } else { 0 }])
             .collect();
-        let flags = u32::from(cell.uniform_shortcut) | (u32::from(cell.ray_candidate) << 1) | 4;
+        let flags = u32::from(cell.uniform_shortcut)
+            | (u32::from(cell.ray_candidate) << 1)
+            | (u32::from(centres) << 2);
         let attribute_texels =
             row_texels::row_texels(volume.attributes_slice(), volume.channel_count(), max_side)?;
         Ok(Self {

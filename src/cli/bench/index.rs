@@ -64,8 +64,11 @@ impl Index {
             maps.map_or("—".into(), |(_, m, _)| match &m.verification {
                 None => "exact".into(),
                 Some(v) => format!(
-                    "graph: {:.4} / {:.4} (landmark graph recall {:.3})",
-                    v.voxel_agreement, v.cell_agreement, v.graph_recall
+                    "graph: {:.4} / {} (landmark graph recall {:.3})",
+                    v.voxel_agreement,
+                    v.cell_agreement
+                        .map_or("no cell centres".into(), |c| format!("{c:.4}")),
+                    v.graph_recall
                 ),
             }),
             lists.map_or("—".into(), |(s, l)| {
