@@ -17,7 +17,10 @@ $E/cell_seed_probe --cache "$CT" --levels 3 --beams 8,16,24 $THESIS > cellseed-t
 $E/cell_seed_probe --cache "$CT" --levels 2 --beams 8,16,24 $THESIS > cellseed-thesis-2.txt
 $E/cell_seed_probe --cache "$C64" --levels 3,2,1 phantom --dims 64,64,64 > cellseed-64.txt
 $E/cell_seed_probe --cache "$CM" --levels 3,2,1 $MNI > cellseed-mni152.txt
-# First full maps per level without centres (then their cached load).
+# First full maps per level without centres (then their cached load). probe-thesis.txt is this
+# commit's code. probe-thesis-no-centres.txt, -batched-checks.txt, -prefetch.txt and
+# -3-mixed-lists.txt are the same command on the working tree as each step landed (see the
+# README's table), and the dropped-*.txt files name the probe-only switch each used.
 /usr/bin/time -v $E/position_maps_probe --cache "$CT" --levels 3,2,1 $THESIS > probe-thesis.txt 2>&1
 $E/position_maps_probe --cache "$C64" --levels 3,2,1 phantom --dims 64,64,64 > probe-64.txt
 $E/position_maps_probe --cache "$CM" --levels 3,2,1 $MNI > probe-mni152.txt
