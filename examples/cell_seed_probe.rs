@@ -15,9 +15,8 @@ use hsne_volume::mapping::{
     interpolate, seeded_search, CellBackend, CellContext, CellParams, LandmarkGraph, LandmarkSet,
     LevelMaps, NearestLandmark, SampleGrid,
 };
-use hsne_volume::pipeline::hierarchy::Loaded;
+use hsne_volume::pipeline::hierarchy::load_cached_in;
 use hsne_volume::pipeline::load_or_build_maps;
-use hsne_volume::pipeline::store::Store;
 use hsne_volume::volume::Volume;
 use rayon::prelude::*;
 use std::path::PathBuf;
@@ -106,12 +105,8 @@ fn corners_only(volume: &Volume, landmarks: &LandmarkSet, voxel_nearest: &[u32])
 
 fn main() -> anyhow::Result<()> {
     let args = Args::parse();
-    let (path, key) = hsne_volume::dr::cache::hierarchies_in(&args.cache)?
-        .into_iter()
-        .next()
-        .ok_or_else(|| anyhow::anyhow!("no hierarchy-KEY.hsne file in the folder"))?;
-    let hierarchy = hsne_volume::dr::cache::load(&path, key)?;
-    let volume = args.data.load_for_hierarchy(hierarchy.knn.k)?;
+    let loaded = load_cached_in(&args.cache)?;
+    let volume = args.data.load_for_hierarchy(loaded.hierarchy.knn.k)?;
     println!(
         "{} rows of {} grid voxels × {} channels, {} threads, {} random samples",
         volume.voxel_count(),
@@ -120,15 +115,6 @@ fn main() -> anyhow::Result<()> {
         rayon::current_num_threads(),
         args.samples
     );
-    let store = Store::new(Some(args.cache.clone()), false);
-    let loaded = Loaded {
-        hierarchy,
-        path,
-        built: None,
-        seconds: 0.0,
-        key,
-        store,
-    };
     let grid = SampleGrid::of(&volume);
     let dims = volume.dims();
     // Uniform points in the grid (a fixed LCG), kept where the volume has a sample.

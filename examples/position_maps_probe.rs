@@ -10,10 +10,9 @@
 use clap::Parser;
 use hsne_volume::cli::DataArgs;
 use hsne_volume::dr::NoProgress;
-use hsne_volume::pipeline::hierarchy::Loaded;
+use hsne_volume::pipeline::hierarchy::load_cached_in;
 use hsne_volume::pipeline::load_or_build_maps;
 use hsne_volume::pipeline::maps::load_or_build_position_maps;
-use hsne_volume::pipeline::store::Store;
 use std::path::PathBuf;
 use std::sync::Mutex;
 use std::time::Instant;
@@ -56,32 +55,17 @@ struct Args {
 
 fn main() -> anyhow::Result<()> {
     let args = Args::parse();
-    // The one hierarchy in the folder, keyed as its name says.
-    let (path, key) = hsne_volume::dr::cache::hierarchies_in(&args.cache)?
-        .into_iter()
-        .next()
-        .ok_or_else(|| anyhow::anyhow!("no hierarchy-KEY.hsne file in the folder"))?;
-    let clock = Instant::now();
-    let hierarchy = hsne_volume::dr::cache::load(&path, key)?;
-    let volume = args.data.load_for_hierarchy(hierarchy.knn.k)?;
+    let loaded = load_cached_in(&args.cache)?;
+    let volume = args.data.load_for_hierarchy(loaded.hierarchy.knn.k)?;
     println!(
         "{} rows of {} grid voxels × {} channels, hierarchy {} loaded in {:.1} s, {} threads",
         volume.voxel_count(),
         volume.grid_voxel_count(),
         volume.channel_count(),
-        path.display(),
-        clock.elapsed().as_secs_f64(),
+        loaded.path.display(),
+        loaded.seconds,
         rayon::current_num_threads()
     );
-    let store = Store::new(Some(args.cache.clone()), false);
-    let loaded = Loaded {
-        hierarchy,
-        path,
-        built: None,
-        seconds: 0.0,
-        key,
-        store,
-    };
     let clock_of = StageClock(Mutex::new(None));
     for level in args.levels {
         println!(

@@ -183,6 +183,8 @@ fn two_preprocess_runs_at_once_both_succeed_and_a_third_loads_their_cache() {
             cache::hierarchies_in(dir.path()).unwrap(),
             vec![(file.clone(), key_of(name).unwrap())]
         );
+        let loaded = hsne_volume::pipeline::hierarchy::load_cached_in(dir.path()).unwrap();
+        assert_eq!((&loaded.path, loaded.key), (&file, key_of(name).unwrap()));
     }
 }
 

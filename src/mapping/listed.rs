@@ -186,12 +186,9 @@ pub(super) fn listed_voxel_map(
         ids.extend(chunk_ids);
         ends.extend(chunk_ends.into_iter().map(|e| base + e));
     }
-    let deep: Vec<bool> = if two_hops {
-        out.iter().map(|&a| a == NONE).collect()
-    } else {
-        Vec::new()
-    };
+    let mut deep = Vec::new();
     if two_hops {
+        deep = out.iter().map(|&a| a == NONE).collect();
         let listed_at = |u: usize| {
             let start = if u == 0 { 0 } else { ends[u - 1] as usize };
             &ids[start..ends[u] as usize]

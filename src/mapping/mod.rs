@@ -119,6 +119,17 @@ fn block_distances(block: &[[f32; LANES]], q: &[f32]) -> [f32; LANES] {
     )
 }
 
+/// Offers block `b`'s eight distances `d` to `best` (distance, landmark). Lanes in index
+/// order with a strict comparison keep the lower index on ties.
+#[inline(always)]
+fn offer_block(best: &mut (f32, u32), b: usize, d: [f32; LANES]) {
+    for (lane, &dl) in d.iter().enumerate() {
+        if dl < best.0 {
+            *best = (dl, (b * LANES + lane) as u32);
+        }
+    }
+}
+
 /// Row bytes above which searches prefetch candidate rows: a core's share of L2 is 1–2 MB,
 /// and below this the rows stay in cache, where batching only adds work.
 pub const PREFETCH_ABOVE_BYTES: usize = 1 << 20;
@@ -273,13 +284,7 @@ impl LandmarkSet {
     fn nearest_generic(&self, q: &[f32]) -> (u32, f32) {
         let mut best = (f32::INFINITY, u32::MAX);
         for (b, block) in self.blocks.chunks_exact(self.stride).enumerate() {
-            let d = block_distances(block, q);
-            // Lanes in index order with a strict comparison keep the lower index on ties.
-            for (lane, &dl) in d.iter().enumerate() {
-                if dl < best.0 {
-                    best = (dl, (b * LANES + lane) as u32);
-                }
-            }
+            offer_block(&mut best, b, block_distances(block, q));
         }
         if best.1 == u32::MAX {
             // Only when every distance is NaN or +∞ (a non-finite query): any answer is as
@@ -332,14 +337,10 @@ impl LandmarkSet {
         for (b, block) in self.blocks.chunks_exact(self.stride).enumerate() {
             for (q, best) in batch.chunks_exact(self.stride).zip(best.iter_mut()) {
                 // Per query exactly `nearest_generic`'s scan, block by block.
-                let d = block_distances(block, q);
-                for (lane, &dl) in d.iter().enumerate() {
-                    if dl < best.0 {
-                        *best = (dl, (b * LANES + lane) as u32);
-                    }
-                }
+                offer_block(best, b, block_distances(block, q));
             }
         }
+        // As `nearest_generic`: a query with no finite distance takes the first landmark.
         best.into_iter()
             .map(|(_, id)| if id == u32::MAX { 0 } else { id })
             .collect()

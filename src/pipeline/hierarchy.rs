@@ -7,7 +7,7 @@ use crate::dr::hierarchy::build_hierarchy_with;
 use crate::dr::hierarchy::BuildSeconds;
 use crate::dr::{Hierarchy, HierarchyParams, Progress};
 use crate::volume::Volume;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 /// A hierarchy and where it came from.
@@ -24,6 +24,32 @@ pub struct Loaded {
     pub key: u64,
     /// The store it came from, where its embeddings go too.
     pub store: Store,
+}
+
+/// The hierarchy a cache folder holds (the first by name if several), as a [`Loaded`] of that
+/// folder's store: for probes and tools given a folder `preprocess` wrote, which load its
+/// volume themselves.
+pub fn load_cached_in(dir: &Path) -> Result<Loaded, PipelineError> {
+    let unavailable = |why: String| PipelineError::Unavailable(why);
+    let found = cache::hierarchies_in(dir)
+        .map_err(|e| unavailable(format!("reading the cache folder {}: {e}", dir.display())))?;
+    let Some((path, key)) = found.into_iter().next() else {
+        return Err(unavailable(format!(
+            "no hierarchy-KEY.hsne file in {}",
+            dir.display()
+        )));
+    };
+    let clock = Instant::now();
+    let hierarchy = cache::load(&path, key)
+        .map_err(|e| unavailable(format!("loading {}: {e}", path.display())))?;
+    Ok(Loaded {
+        hierarchy,
+        path,
+        built: None,
+        seconds: clock.elapsed().as_secs_f64(),
+        key,
+        store: Store::new(Some(dir.to_path_buf()), false),
+    })
 }
 
 /// The cache key of `volume`'s hierarchy under `params`.
