@@ -21,7 +21,7 @@ use std::path::{Path, PathBuf};
 
 const MAPS_MAGIC: &[u8; 8] = b"HSNEMAP\0";
 /// Bumped whenever the maps' layout or how they are computed changes.
-const MAPS_VERSION: u32 = 7;
+const MAPS_VERSION: u32 = 8;
 
 /// The parameters a level's maps are built with, part of their key.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]

@@ -69,6 +69,15 @@ impl LandmarkGraph {
         }
     }
 
+    /// A graph of `k` neighbours per landmark given as rows back to back (L × `k`).
+    pub(super) fn from_rows(k: usize, neighbours: Vec<u32>) -> Self {
+        Self {
+            k,
+            rows: neighbours.len().checked_div(k).unwrap_or(0),
+            neighbours,
+        }
+    }
+
     /// The plain graph (`k` nearest) and the diversified one (`search_k` of the candidates)
     /// from approximate candidate lists `candidates` (L × `c`, nearest first, self excluded),
     /// for levels too large for brute force.
@@ -138,7 +147,7 @@ impl LandmarkGraph {
 
 /// From `near` (landmark `l`'s nearest landmarks, nearest first) keep those not closer to an
 /// already kept one than to `l` itself, then fill the `k` slots with the nearest dropped ones.
-fn diversify(landmarks: &LandmarkSet, l: usize, near: &[u32], k: usize) -> Vec<u32> {
+pub(super) fn diversify(landmarks: &LandmarkSet, l: usize, near: &[u32], k: usize) -> Vec<u32> {
     let mut kept: Vec<u32> = Vec::with_capacity(k);
     let mut dropped: Vec<u32> = Vec::new();
     for &c in near {
@@ -189,7 +198,15 @@ pub(super) fn nearest_gathered(
         }
         ranked.push((sq_dist(row, landmarks.row(m as usize)), m));
     }
-    ranked.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+    let order = |a: &(f32, u32), b: &(f32, u32)| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1));
+    // The c first by (distance, index) are unique (the indices are distinct), so selecting
+    // them before sorting gives the same list as sorting everything: at the thesis size's
+    // level 1 a landmark gathers 464 distinct candidates for c = 128.
+    if ranked.len() > c && c > 0 {
+        ranked.select_nth_unstable_by(c - 1, order);
+        ranked.truncate(c);
+    }
+    ranked.sort_unstable_by(order);
     ranked.truncate(c);
     let mut out: Vec<u32> = ranked.into_iter().map(|e| e.1).collect();
     let last = out.last().copied().unwrap_or(fallback);

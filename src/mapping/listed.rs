@@ -18,12 +18,15 @@
 //! even for exact lists, so these answers face the same sampled check.
 
 use super::brute::{nearest_of_listed, MAP_CHUNK};
-use super::graph::nearest_gathered;
+use super::graph::{diversify, nearest_gathered};
 use super::{sq_dist, LandmarkSet};
 use crate::dr::knn::KnnGraph;
 use crate::dr::progress::{NoProgress, Progress};
 use crate::volume::{Foreground, Volume};
 use rayon::prelude::*;
+
+/// Rows whose listed landmarks [`listed_voxel_map`] asks for together before measuring them.
+const LISTED_GROUP: usize = 4;
 
 /// A row that holds no landmark, or whose list holds none.
 pub(super) const NONE: u32 = u32::MAX;
@@ -113,15 +116,39 @@ pub(super) fn listed_per_row(knn: &KnnGraph, rows: usize, landmarks: usize) -> f
 }
 
 /// The landmark at each attribute row (the lowest index where several share one), or
-/// [`NONE`].
-pub(super) fn landmark_at_rows(rows: usize, landmarks: &LandmarkSet) -> Vec<u32> {
+/// [`NONE`], with a bit per row saying whether it holds one.
+pub(super) struct LandmarkRows {
+    at: Vec<u32>,
+    /// Bit r of word r / 64: row r holds a landmark. The lists' lookups land anywhere in the
+    /// rows; the bits (0.7 MB at the thesis size) stay in a core's cache where the 24 MB of
+    /// `at` do not, and most rows of a list hold no landmark.
+    held: Vec<u64>,
+}
+
+impl LandmarkRows {
+    /// The landmark at row `r`, or [`NONE`].
+    #[inline(always)]
+    pub(super) fn get(&self, r: u32) -> u32 {
+        let r = r as usize;
+        if self.held[r >> 6] >> (r & 63) & 1 == 0 {
+            NONE
+        } else {
+            self.at[r]
+        }
+    }
+}
+
+/// The landmarks' rows among `rows` attribute rows.
+pub(super) fn landmark_at_rows(rows: usize, landmarks: &LandmarkSet) -> LandmarkRows {
     let mut at = vec![NONE; rows];
+    let mut held = vec![0u64; rows.div_ceil(64)];
     for (l, &v) in landmarks.original_voxel().iter().enumerate() {
         if at[v as usize] == NONE {
             at[v as usize] = l as u32;
+            held[v as usize >> 6] |= 1 << (v & 63);
         }
     }
-    at
+    LandmarkRows { at, held }
 }
 
 /// The landmark of `candidates` nearest to padded `q` by (distance, index), or [`NONE`].
@@ -144,7 +171,7 @@ pub(super) fn listed_voxel_map(
     volume: &Volume,
     landmarks: &LandmarkSet,
     knn: &KnnGraph,
-    at: &[u32],
+    at: &LandmarkRows,
     two_hops: bool,
     progress: &dyn Progress,
 ) -> (Vec<u32>, usize, Vec<bool>) {
@@ -155,22 +182,37 @@ pub(super) fn listed_voxel_map(
         .into_par_iter()
         .step_by(MAP_CHUNK)
         .map_init(
-            || vec![0.0f32; landmarks.stride()],
-            |q, start| {
+            || (vec![0.0f32; landmarks.stride()], Vec::new(), Vec::new()),
+            |(q, found, bounds), start| {
                 let end = (start + MAP_CHUNK).min(volume.voxel_count());
                 let (mut answers, mut ids, mut ends) = (Vec::new(), Vec::new(), Vec::new());
-                for v in start..end {
-                    landmarks.pad_into(&attrs[v * d..(v + 1) * d], q);
-                    let listed = std::iter::once(at[v])
-                        .chain(list(v).iter().map(|&u| at[u as usize]))
-                        .filter(|&l| l != NONE);
-                    if two_hops {
-                        let first = ids.len();
-                        ids.extend(listed);
-                        answers.push(nearest_of(landmarks, q, ids[first..].iter().copied()));
-                        ends.push(ids.len() as u32);
-                    } else {
-                        answers.push(nearest_of(landmarks, q, listed));
+                for group in (start..end).step_by(LISTED_GROUP) {
+                    let group = group..(group + LISTED_GROUP).min(end);
+                    found.clear();
+                    bounds.clear();
+                    for v in group.clone() {
+                        found.extend(
+                            std::iter::once(at.get(v as u32))
+                                .chain(list(v).iter().map(|&u| at.get(u)))
+                                .filter(|&l| l != NONE),
+                        );
+                        bounds.push(found.len());
+                    }
+                    // The listed landmarks' rows lie anywhere in the level: those of a few
+                    // rows are asked for before the first distance, so their loads overlap.
+                    for &l in found.iter() {
+                        landmarks.prefetch_row(l as usize);
+                    }
+                    let mut from = 0;
+                    for (v, &to) in group.zip(bounds.iter()) {
+                        let listed = &found[from..to];
+                        from = to;
+                        landmarks.pad_into(&attrs[v * d..(v + 1) * d], q);
+                        answers.push(nearest_of(landmarks, q, listed.iter().copied()));
+                        if two_hops {
+                            ids.extend_from_slice(listed);
+                            ends.push(ids.len() as u32);
+                        }
                     }
                 }
                 progress.advance((end - start) as u64);
@@ -194,14 +236,23 @@ pub(super) fn listed_voxel_map(
             &ids[start..ends[u] as usize]
         };
         out.par_chunks_mut(MAP_CHUNK).enumerate().for_each_init(
-            || vec![0.0f32; landmarks.stride()],
-            |q, (chunk, answers)| {
+            || (vec![0.0f32; landmarks.stride()], Vec::new()),
+            |(q, second), (chunk, answers)| {
                 for (i, a) in answers.iter_mut().enumerate() {
                     let v = chunk * MAP_CHUNK + i;
                     if *a == NONE {
+                        // Listed rows are alike, so their lists repeat landmarks: each is
+                        // measured once (the nearest by (distance, index) does not depend on
+                        // repeats or order), its row asked for before the first distance.
+                        second.clear();
+                        second.extend(list(v).iter().flat_map(|&u| listed_at(u as usize)));
+                        second.sort_unstable();
+                        second.dedup();
+                        for &l in second.iter() {
+                            landmarks.prefetch_row(l as usize);
+                        }
                         landmarks.pad_into(&attrs[v * d..(v + 1) * d], q);
-                        let second = list(v).iter().flat_map(|&u| listed_at(u as usize));
-                        *a = nearest_of(landmarks, q, second.copied());
+                        *a = nearest_of(landmarks, q, second.iter().copied());
                     }
                 }
             },
@@ -211,49 +262,52 @@ pub(super) fn listed_voxel_map(
     (out, missing, deep)
 }
 
-/// One pass over every row: its answer becomes the nearest of its own and its (up to 26)
+/// One pass over the rows: a row's answer becomes the nearest of its own and its (up to 26)
 /// grid neighbours' answers in `previous` (read only, so the pass does not depend on
-/// threads); rows answered [`NONE`] stay so only if every neighbour is too. Returns the new
-/// map and how many answers changed. A voxel whose list missed its nearest landmark usually
-/// has a grid neighbour whose list did not.
+/// threads); rows answered [`NONE`] stay so only if every neighbour is too. With `moved`
+/// (which rows the pass before changed), rows whose block holds no such row keep their
+/// answer: their candidates are those the pass before compared, so the result is the same as
+/// a pass over every row. Returns the new map and which answers changed. A voxel whose list
+/// missed its nearest landmark usually has a grid neighbour whose list did not.
 pub(super) fn polish_with_grid_neighbours(
     volume: &Volume,
     landmarks: &LandmarkSet,
     previous: &[u32],
+    moved: Option<&[bool]>,
     progress: &dyn Progress,
-) -> (Vec<u32>, usize) {
+) -> (Vec<u32>, Vec<bool>) {
     let (attrs, d) = (volume.attributes_slice(), volume.channel_count());
     let mut out = vec![NONE; previous.len()];
-    let changed = out
-        .par_chunks_mut(MAP_CHUNK)
+    let mut changed = vec![false; previous.len()];
+    out.par_chunks_mut(MAP_CHUNK)
+        .zip(changed.par_chunks_mut(MAP_CHUNK))
         .enumerate()
-        .map_init(
+        .for_each_init(
             || (vec![0.0f32; landmarks.stride()], Vec::with_capacity(27)),
-            |(q, seen), (chunk, answers)| {
-                let mut changed = 0;
-                for (r, a) in answers.iter_mut().enumerate() {
+            |(q, seen), (chunk, (answers, flags))| {
+                for (r, (a, flag)) in answers.iter_mut().zip(flags.iter_mut()).enumerate() {
                     let v = chunk * MAP_CHUNK + r;
                     seen.clear();
                     seen.push(previous[v]);
+                    let mut stirred = moved.is_none_or(|m| m[v]);
                     for_each_grid_neighbour(volume, v, |n| {
+                        stirred |= moved.is_some_and(|m| m[n]);
                         let l = previous[n];
                         if !seen.contains(&l) {
                             seen.push(l);
                         }
                     });
-                    *a = if seen.len() == 1 {
+                    *a = if seen.len() == 1 || !stirred {
                         previous[v]
                     } else {
                         landmarks.pad_into(&attrs[v * d..(v + 1) * d], q);
                         nearest_of(landmarks, q, seen.iter().copied())
                     };
-                    changed += (*a != previous[v]) as usize;
+                    *flag = *a != previous[v];
                 }
                 progress.advance(answers.len() as u64);
-                changed
             },
-        )
-        .sum();
+        );
     (out, changed)
 }
 
@@ -280,37 +334,56 @@ pub(super) fn for_each_grid_neighbour(volume: &Volume, v: usize, mut f: impl FnM
 
 /// Per landmark, `c` candidate neighbours (nearest first, ties by index, a short list
 /// repeating its last): the landmarks its voxel's list holds and those their voxels' lists
-/// hold (of its first [`LIST_JOIN_MEMBERS`] listed landmarks), ranked by distance.
+/// hold (of its first [`LIST_JOIN_MEMBERS`] listed landmarks), ranked by distance; and the
+/// `search_k` of them [`diversify`] keeps (rows of `search_k`, `search_k` ≤ `c`).
 pub(super) fn listed_candidates(
     landmarks: &LandmarkSet,
     knn: &KnnGraph,
-    at: &[u32],
+    at: &LandmarkRows,
     c: usize,
-) -> Vec<u32> {
+    search_k: usize,
+) -> (Vec<u32>, Vec<u32>) {
     let n = landmarks.len();
     let ov = landmarks.original_voxel();
     let list = |v: u32| &knn.neighbours[v as usize * knn.k..(v as usize + 1) * knn.k];
-    let lists: Vec<u32> = (0..n)
+    // Every landmark's own listed landmarks, once: a landmark gathers the lists of its first
+    // members, which are those members' own, so each voxel list is read and mapped through
+    // `at` once instead of once per landmark that joins it (scattered reads over the voxels'
+    // lists and `at`, about nine per landmark).
+    let first: Vec<Vec<u32>> = (0..n)
         .into_par_iter()
-        .flat_map_iter(|l| {
-            let first: Vec<u32> = list(ov[l])
+        .map(|l| {
+            list(ov[l])
                 .iter()
-                .map(|&u| at[u as usize])
+                .map(|&u| at.get(u))
                 .filter(|&m| m != NONE)
-                .collect();
-            let mut gathered = first.clone();
-            for &m in first.iter().take(LIST_JOIN_MEMBERS) {
-                gathered.extend(
-                    list(ov[m as usize])
-                        .iter()
-                        .map(|&w| at[w as usize])
-                        .filter(|&m| m != NONE),
-                );
-            }
-            nearest_gathered(landmarks, l, gathered, c, ((l + 1) % n.max(1)) as u32)
+                .collect()
         })
         .collect();
+    let mut lists = vec![0u32; n * c];
+    let mut diverse = vec![0u32; n * search_k];
     lists
+        .par_chunks_mut(c)
+        .zip(diverse.par_chunks_mut(search_k))
+        .enumerate()
+        .for_each(|(l, (row, kept))| {
+            let own = &first[l];
+            let mut gathered = own.clone();
+            for &m in own.iter().take(LIST_JOIN_MEMBERS) {
+                gathered.extend_from_slice(&first[m as usize]);
+            }
+            row.copy_from_slice(&nearest_gathered(
+                landmarks,
+                l,
+                gathered,
+                c,
+                ((l + 1) % n.max(1)) as u32,
+            ));
+            // Diversified here while the rows just ranked are still in cache: a second pass
+            // over the lists would fetch every candidate's row from memory again.
+            kept.copy_from_slice(&diversify(landmarks, l, row, search_k));
+        });
+    (lists, diverse)
 }
 
 #[cfg(test)]

@@ -14,6 +14,7 @@ use super::positions::{check_embedding, voxel_positions, weighted_positions, Pos
 use super::{
     interpolate, CellBackend, CellParams, ExactBackend, LandmarkSet, MappingError, SampleGrid,
 };
+use crate::dr::descent::DescentParams;
 use crate::dr::hsne::LandmarkLevel;
 use crate::dr::influence::{influence_map, max_influence_landmarks_in, InfluenceMap};
 use crate::dr::knn::{self, KnnGraph, KnnParams};
@@ -102,6 +103,10 @@ fn fill_max_influence(best: Vec<Option<u32>>, nearest: &[u32]) -> Result<Vec<u32
         .collect())
 }
 
+/// Landmarks from which their NN-descent starts from random-projection trees. Landmarks have
+/// no grid, so below the voxels' threshold the start would be random candidates only.
+const LANDMARK_TREES_FROM: usize = 0;
+
 /// The landmark graphs from an NN-descent over the landmarks' attributes ([`crate::dr::knn`],
 /// deterministic), and that graph's measured recall.
 fn approximate_graphs(
@@ -120,6 +125,10 @@ fn approximate_graphs(
         .collect();
     let params = KnnParams {
         k: DEFAULT_SEARCH_CANDIDATES.max(graph_k),
+        descent: DescentParams {
+            tree_from: LANDMARK_TREES_FROM,
+            ..DescentParams::default()
+        },
         ..KnnParams::default()
     };
     let (knn, report, _) = knn::build(&data, d, None, &params, progress);
@@ -201,12 +210,12 @@ fn transition_candidates(
 fn candidate_recall(landmarks: &LandmarkSet, lists: &[u32], c: usize) -> f64 {
     let n = landmarks.len();
     let sample = every_nth_voxel(n, n.div_ceil(GRAPH_RECALL_SAMPLE));
+    let exact = landmarks.k_nearest_of_landmarks(&sample, c);
     let found: usize = sample
-        .par_iter()
-        .map(|&l| {
-            let l = l as usize;
-            let exact = landmarks.k_nearest(landmarks.row(l), c, Some(l as u32));
-            let mine = &lists[l * c..(l + 1) * c];
+        .iter()
+        .zip(&exact)
+        .map(|(&l, exact)| {
+            let mine = &lists[l as usize * c..(l as usize + 1) * c];
             exact.iter().filter(|e| mine.contains(e)).count()
         })
         .sum();
@@ -284,14 +293,21 @@ fn graphs_of_candidates(
 fn listed_graphs(
     landmarks: &LandmarkSet,
     knn: &KnnGraph,
-    at: &[u32],
+    at: &listed::LandmarkRows,
     graph_k: usize,
     map_k: usize,
+    progress: &dyn Progress,
 ) -> (LandmarkGraph, LandmarkGraph, LandmarkGraph, f64) {
     let c = candidates_per_landmark(landmarks, graph_k);
-    let lists = listed::listed_candidates(landmarks, knn, at, c);
+    let search_k = DEFAULT_SEARCH_K.min(c);
+    progress.stage("landmark graphs from the voxels' kNN lists, diversified", 0);
+    let (lists, diverse) = listed::listed_candidates(landmarks, knn, at, c, search_k);
+    progress.stage("landmark graphs: their recall on a sample", 0);
     let recall = candidate_recall(landmarks, &lists, c);
-    graphs_of_candidates(landmarks, &lists, c, graph_k, map_k, recall)
+    let graph = LandmarkGraph::nearest_of(&lists, c, graph_k);
+    let wide = LandmarkGraph::nearest_of(&lists, c, map_k.min(c));
+    let search_graph = LandmarkGraph::from_rows(search_k, diverse);
+    (graph, search_graph, wide, recall)
 }
 
 /// Nearest landmark of every voxel by graph search. Each x-row of the grid is one sequential
@@ -456,7 +472,7 @@ fn checked_listed_answers(
     volume: &Volume,
     landmarks: &LandmarkSet,
     knn: &KnnGraph,
-    at: &[u32],
+    at: &listed::LandmarkRows,
     deep: bool,
     progress: &dyn Progress,
 ) -> Option<ListedAnswers> {
@@ -543,14 +559,21 @@ fn finish_listed_answers(
             progress,
         );
     }
+    let mut moved: Option<Vec<bool>> = None;
     for pass in 1..=sp.refine_passes {
         progress.stage(&format!("grid neighbours' answers, pass {pass}"), n);
-        let (next, changed) =
-            listed::polish_with_grid_neighbours(volume, landmarks, &nearest, progress);
+        let (next, changed) = listed::polish_with_grid_neighbours(
+            volume,
+            landmarks,
+            &nearest,
+            moved.as_deref(),
+            progress,
+        );
         nearest = next;
-        if changed == 0 {
+        if !changed.contains(&true) {
             break;
         }
+        moved = Some(changed);
     }
     if deep.is_some() {
         progress.stage("checking the answers two hops deep against brute force", 0);
@@ -602,8 +625,7 @@ fn searched_maps(
     let clock = Instant::now();
     let (graph, search_graph, wide, recall) = match (lists, &at, transition) {
         (Some(knn), Some(at), _) => {
-            progress.stage("landmark graphs from the voxels' kNN lists", 0);
-            let graphs = listed_graphs(landmarks, knn, at, graph_k, sp.graph_k);
+            let graphs = listed_graphs(landmarks, knn, at, graph_k, sp.graph_k, progress);
             if graphs.3 >= listed::LISTS_MIN_RECALL {
                 graphs
             } else {
@@ -1472,6 +1494,51 @@ mod tests {
     use crate::dr::NoProgress;
     use crate::mapping::brute::nearest_landmark_map;
     use crate::volume::phantom::{generate, PhantomParams};
+
+    /// A grid pass that skips the rows whose block the pass before left alone gives the maps
+    /// of a pass over every row, pass after pass.
+    #[test]
+    fn grid_passes_over_moved_blocks_equal_passes_over_every_row() {
+        let volume = generate(&PhantomParams {
+            dims: [11, 9, 7],
+            channels: 5,
+            seed: 4,
+        })
+        .unwrap();
+        let rows = volume.voxel_count() as u32;
+        let on: Vec<u32> = (0..rows).step_by(7).collect();
+        let (attrs, d) = (volume.attributes_slice(), volume.channel_count());
+        let landmarks = LandmarkSet::new(attrs, d, &on).unwrap();
+        // Every fifth answer wrong, some unanswered: several passes have work to do.
+        let start: Vec<u32> = nearest_landmark_map(attrs, &landmarks)
+            .iter()
+            .enumerate()
+            .map(|(v, &a)| match v % 5 {
+                0 => (a + 3) % landmarks.len() as u32,
+                1 if v % 3 == 0 => listed::NONE,
+                _ => a,
+            })
+            .collect();
+        let (mut full, mut skipping) = (start.clone(), start);
+        let mut moved: Option<Vec<bool>> = None;
+        let mut changed_any = false;
+        for pass in 0..4 {
+            let (all, all_changed) =
+                listed::polish_with_grid_neighbours(&volume, &landmarks, &full, None, &NoProgress);
+            let (some, some_changed) = listed::polish_with_grid_neighbours(
+                &volume,
+                &landmarks,
+                &skipping,
+                moved.as_deref(),
+                &NoProgress,
+            );
+            assert_eq!(all, some, "pass {pass}");
+            assert_eq!(all_changed, some_changed, "pass {pass}");
+            changed_any |= all_changed.contains(&true);
+            (full, skipping, moved) = (all, some, Some(some_changed));
+        }
+        assert!(changed_any, "the passes had answers to change");
+    }
 
     /// Answers two hops deep are kept only when, after their descent, they pass the sampled
     /// check: exact answers pass; wrong answers on a graph with no edges (so the descent cannot

@@ -349,26 +349,62 @@ impl LandmarkSet {
     /// The `k` nearest landmarks of padded `q` other than `exclude`, nearest first (ties:
     /// lower index), by the same scan.
     pub fn k_nearest(&self, q: &[f32], k: usize, exclude: Option<u32>) -> Vec<u32> {
-        let mut top: Vec<(f32, u32)> = Vec::with_capacity(k + 1);
         if k == 0 {
             return Vec::new();
         }
+        let mut top: Vec<(f32, u32)> = Vec::with_capacity(k + 1);
         for (b, block) in self.blocks.chunks_exact(self.stride).enumerate() {
-            let d = block_distances(block, q);
-            for (lane, &dl) in d.iter().enumerate() {
-                let id = (b * LANES + lane) as u32;
-                if id as usize >= self.len() || Some(id) == exclude {
-                    continue;
-                }
-                if top.len() == k && top.last().is_some_and(|&worst| (dl, id) >= worst) {
-                    continue;
-                }
-                let at = top.partition_point(|e| *e < (dl, id));
-                top.insert(at, (dl, id));
-                top.truncate(k);
-            }
+            self.offer_top(&mut top, k, b, block_distances(block, q), exclude);
         }
         top.into_iter().map(|e| e.1).collect()
+    }
+
+    /// [`Self::k_nearest`] of each landmark in `of` (itself excluded), scanning the
+    /// landmarks once per [`NEAREST_BATCH`] of them: the same answers for a fraction of the
+    /// memory traffic.
+    pub fn k_nearest_of_landmarks(&self, of: &[u32], k: usize) -> Vec<Vec<u32>> {
+        use rayon::prelude::*;
+        if k == 0 {
+            return vec![Vec::new(); of.len()];
+        }
+        of.par_chunks(NEAREST_BATCH)
+            .flat_map_iter(|batch| {
+                let mut tops: Vec<Vec<(f32, u32)>> =
+                    batch.iter().map(|_| Vec::with_capacity(k + 1)).collect();
+                for (b, block) in self.blocks.chunks_exact(self.stride).enumerate() {
+                    for (&l, top) in batch.iter().zip(tops.iter_mut()) {
+                        let d = block_distances(block, self.row(l as usize));
+                        self.offer_top(top, k, b, d, Some(l));
+                    }
+                }
+                tops.into_iter()
+                    .map(|top| top.into_iter().map(|e| e.1).collect::<Vec<u32>>())
+            })
+            .collect()
+    }
+
+    /// Offers block `b`'s distances `d` to `top` (at most `k`, sorted by (distance, index)).
+    #[inline(always)]
+    fn offer_top(
+        &self,
+        top: &mut Vec<(f32, u32)>,
+        k: usize,
+        b: usize,
+        d: [f32; LANES],
+        exclude: Option<u32>,
+    ) {
+        for (lane, &dl) in d.iter().enumerate() {
+            let id = (b * LANES + lane) as u32;
+            if id as usize >= self.len() || Some(id) == exclude {
+                continue;
+            }
+            if top.len() == k && top.last().is_some_and(|&worst| (dl, id) >= worst) {
+                continue;
+            }
+            let at = top.partition_point(|e| *e < (dl, id));
+            top.insert(at, (dl, id));
+            top.truncate(k);
+        }
     }
 }
 
@@ -753,5 +789,33 @@ mod tests {
         assert_eq!(one[0], 0, "ties go to the lower index");
         assert_eq!(one[1], 0, "a non-finite query takes the first landmark");
         assert!(set.nearest_of_many(&[]).is_empty());
+    }
+
+    #[test]
+    fn batched_k_nearest_is_one_landmark_at_a_time() {
+        let d = 3;
+        let n = 2 * NEAREST_BATCH + 5;
+        let mut attrs: Vec<f32> = (0..n * d)
+            .map(|i| ((i * 104_729 % 977) as f32 / 331.0).sin())
+            .collect();
+        // Row 1 repeats row 0: landmarks 0 and 1 tie for each other and for the rest.
+        let (first, rest) = attrs.split_at_mut(d);
+        rest[..d].copy_from_slice(first);
+        let ids: Vec<u32> = (0..n as u32).collect();
+        let set = LandmarkSet::new(&attrs, d, &ids).unwrap();
+        let of: Vec<u32> = (0..n as u32).rev().step_by(2).chain([0, 1]).collect();
+        for k in [0, 1, 7, n - 1, n + 3] {
+            let batched = set.k_nearest_of_landmarks(&of, k);
+            assert_eq!(batched.len(), of.len());
+            for (&l, got) in of.iter().zip(&batched) {
+                assert_eq!(
+                    *got,
+                    set.k_nearest(set.row(l as usize), k, Some(l)),
+                    "k {k}"
+                );
+                assert!(!got.contains(&l), "a landmark is not its own neighbour");
+            }
+        }
+        assert_eq!(set.k_nearest_of_landmarks(&[0], 1), vec![vec![1]]);
     }
 }
