@@ -320,7 +320,7 @@ fn a_level_with_one_landmark_or_none_stops_the_hierarchy_clearly() {
         .collect::<Vec<_>>()];
     rows.extend((1..n).map(|_| vec![(0u32, 1.0f32)]));
     let star = Csr::from_rows(rows, n as usize);
-    let levels = build_levels(&star, &HsneParams::default(), &NoProgress);
+    let levels = build_levels(star, &HsneParams::default(), &NoProgress);
     assert_eq!(levels.levels.len(), 1);
     assert_eq!(levels.levels[0].original_voxel, vec![0]);
     let reason = levels.stopped.expect("stops after one landmark");
@@ -331,7 +331,7 @@ fn a_level_with_one_landmark_or_none_stops_the_hierarchy_clearly() {
         (0..n).map(|i| vec![((i + 1) % n, 1.0f32)]).collect(),
         n as usize,
     );
-    let levels = build_levels(&cycle, &HsneParams::default(), &NoProgress);
+    let levels = build_levels(cycle, &HsneParams::default(), &NoProgress);
     assert!(levels.levels.is_empty());
     let reason = levels.stopped.expect("stops without landmarks");
     assert_eq!(reason, StopReason::NoLandmarks { scale: 1 });

@@ -5,8 +5,12 @@ mod common;
 
 use hsne_volume::dr::cache;
 use hsne_volume::dr::checkpoint::{Checkpoints, Stage};
-use hsne_volume::dr::hierarchy::build_hierarchy_with;
-use hsne_volume::dr::hsne::LevelSeconds;
+use hsne_volume::dr::hierarchy::{build_hierarchy_with, FinishedStages, StageStore};
+use hsne_volume::dr::hsne::{LandmarkLevel, LevelSeconds};
+use hsne_volume::dr::knn::{KnnGraph, KnnReport};
+use hsne_volume::dr::markov::CalibrationReport;
+use hsne_volume::dr::progress::Progress;
+use hsne_volume::dr::sparse::Csr;
 use hsne_volume::dr::{build_hierarchy, HierarchyParams, NoProgress};
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
@@ -216,4 +220,46 @@ fn damaged_or_stale_checkpoints_are_rebuilt_to_the_same_hierarchy() {
     checkpoints.clear(levels);
     other.clear(levels);
     assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 0);
+}
+
+/// Checkpoints whose kNN graph file is damaged while the levels are built, after the build
+/// let go of the graph in memory.
+struct LosesKnnDuringLevels(Checkpoints);
+
+impl StageStore for LosesKnnDuringLevels {
+    fn resume(&self, voxels: usize, progress: &dyn Progress) -> FinishedStages {
+        self.0.resume(voxels, progress)
+    }
+    fn keep_knn(&self, graph: &KnnGraph, report: &KnnReport, progress: &dyn Progress) -> bool {
+        self.0.keep_knn(graph, report, progress)
+    }
+    fn knn_back(&self, voxels: usize, progress: &dyn Progress) -> Option<(KnnGraph, KnnReport)> {
+        self.0.knn_back(voxels, progress)
+    }
+    fn keep_chain(&self, t0: &Csr, calibration: &CalibrationReport, progress: &dyn Progress) {
+        self.0.keep_chain(t0, calibration, progress)
+    }
+    fn keep_level(&self, scale: usize, level: &LandmarkLevel, progress: &dyn Progress) {
+        self.0.keep_level(scale, level, progress);
+        std::fs::write(self.0.path(Stage::KnnGraph), b"damaged").unwrap();
+    }
+}
+
+/// The kNN graph is let go while the levels are built and read back from its checkpoint
+/// after them; when that file is damaged meanwhile, the graph is built again: the hierarchy is
+/// the one built in memory either way.
+#[test]
+fn a_knn_graph_lost_during_the_levels_is_built_again() {
+    let (data, params) = data();
+    let (reference, _) = build_hierarchy(&data, 4, None, &params, &NoProgress).unwrap();
+    let dir = common::tempdir();
+    let store = LosesKnnDuringLevels(Checkpoints::new(dir.path(), 7, false));
+    let (rebuilt, seconds) =
+        build_hierarchy_with(&data, 4, None, &params, &store, &NoProgress).unwrap();
+    assert_eq!(rebuilt, reference);
+    assert!(seconds.knn > 0.0);
+    assert!(
+        store.0.knn_back(700, &NoProgress).is_none(),
+        "the file was damaged"
+    );
 }

@@ -266,8 +266,22 @@ impl StageStore for Checkpoints {
         }
     }
 
-    fn keep_knn(&self, graph: &KnnGraph, report: &KnnReport, progress: &dyn Progress) {
-        note_saved(progress, Stage::KnnGraph, self.save_knn(graph, report));
+    fn keep_knn(&self, graph: &KnnGraph, report: &KnnReport, progress: &dyn Progress) -> bool {
+        let saved = self.save_knn(graph, report);
+        let kept = saved.is_ok();
+        note_saved(progress, Stage::KnnGraph, saved);
+        kept
+    }
+
+    fn knn_back(&self, voxels: usize, progress: &dyn Progress) -> Option<(KnnGraph, KnnReport)> {
+        progress.stage(
+            "kNN graph: read back from its checkpoint after the levels",
+            0,
+        );
+        let back = self.load_knn(voxels);
+        progress.finish();
+        back.map_err(|e| progress.note(&format!("warning: the kNN graph checkpoint: {e}")))
+            .ok()
     }
 
     fn keep_chain(&self, t0: &Csr, calibration: &CalibrationReport, progress: &dyn Progress) {

@@ -451,10 +451,6 @@ fn rounds(
     let n = data.len() / d;
     let point = |i: usize| &data[i * d..(i + 1) * d];
     let mut fresh = vec![true; n * k];
-    // Rounds read one graph and write the other; the two swap.
-    let mut next_nbr = vec![0u32; n * k];
-    let mut next_dist = vec![0f32; n * k];
-    let mut next_fresh = vec![false; n * k];
     let mut rounds = 0;
     for round in 0..params.max_rounds {
         rounds = round + 1;
@@ -473,94 +469,88 @@ fn rounds(
         }
         let sample = params.sample.min(k);
         let (nbr_ref, dist_ref, fresh_ref) = (&nbr, &dist, &fresh);
-        let changed: usize = next_nbr
-            .par_chunks_mut(k)
-            .zip(next_dist.par_chunks_mut(k))
-            .zip(next_fresh.par_chunks_mut(k))
-            .enumerate()
+        // A round reads the graph as it was and gives each row the candidates that enter it
+        // (a prefix of its sorted better candidates); they are merged in once the round is
+        // over. Only those entries are held, not a second graph (4.8 GB at the thesis size,
+        // where a round changes a fraction of the entries).
+        let entering: Vec<Entering> = (0..n.div_ceil(ROUND_CHUNK))
+            .into_par_iter()
             .map_init(
                 || (SeenSet::new(), Vec::new(), Vec::new()),
-                |(seen, cand, scored), (p, ((out_nbr, out_dist), out_fresh))| {
-                    let own = &nbr_ref[p * k..(p + 1) * k];
-                    let own_dist = &dist_ref[p * k..(p + 1) * k];
-                    seen.clear();
-                    seen.insert(p as u32);
-                    for &q in own {
-                        seen.insert(q);
-                    }
-                    cand.clear();
-                    // A point of p's own leaf that is not in p's row never can be: the row
-                    // started as the exact k nearest of the leaf and only got better. Skipping
-                    // those (the bulk of the candidates in leaf order) saves their distances
-                    // and changes no result.
-                    let (lo, hi) = leaves.map_or((0, 0), |b| {
-                        let l = b.partition_point(|&x| x <= p) - 1;
-                        (b[l] as u32, b[l + 1] as u32)
-                    });
-                    let mut take = |q: usize, only_fresh: bool, cand: &mut Vec<u32>| {
-                        let row = &nbr_ref[q * k..q * k + sample];
-                        let fr = &fresh_ref[q * k..q * k + sample];
-                        for (&c, &f) in row.iter().zip(fr) {
-                            if (!only_fresh || f) && !(lo..hi).contains(&c) && seen.insert(c) {
-                                cand.push(c);
+                |(seen, cand, scored), chunk| {
+                    let rows = chunk * ROUND_CHUNK..((chunk + 1) * ROUND_CHUNK).min(n);
+                    let mut out = Entering {
+                        ends: Vec::with_capacity(rows.len()),
+                        entries: Vec::new(),
+                    };
+                    for p in rows {
+                        let own = &nbr_ref[p * k..(p + 1) * k];
+                        let own_dist = &dist_ref[p * k..(p + 1) * k];
+                        seen.clear();
+                        seen.insert(p as u32);
+                        for &q in own {
+                            seen.insert(q);
+                        }
+                        cand.clear();
+                        // A point of p's own leaf that is not in p's row never can be: the
+                        // row started as the exact k nearest of the leaf and only got better.
+                        // Skipping those (the bulk of the candidates in leaf order) saves
+                        // their distances and changes no result.
+                        let (lo, hi) = leaves.map_or((0, 0), |b| {
+                            let l = b.partition_point(|&x| x <= p) - 1;
+                            (b[l] as u32, b[l + 1] as u32)
+                        });
+                        let mut take = |q: usize, only_fresh: bool, cand: &mut Vec<u32>| {
+                            let row = &nbr_ref[q * k..q * k + sample];
+                            let fr = &fresh_ref[q * k..q * k + sample];
+                            for (&c, &f) in row.iter().zip(fr) {
+                                if (!only_fresh || f) && !(lo..hi).contains(&c) && seen.insert(c) {
+                                    cand.push(c);
+                                }
+                            }
+                        };
+                        for j in 0..params.expand.min(k) {
+                            take(own[j] as usize, !fresh_ref[p * k + j], cand);
+                        }
+                        for &q in &rev[p * params.reverse..(p + 1) * params.reverse] {
+                            if q == u32::MAX {
+                                break;
+                            }
+                            take(q as usize, true, cand);
+                        }
+                        // Only candidates that beat the current k-th neighbour can enter.
+                        let worst = (own_dist[k - 1], own[k - 1]);
+                        scored.clear();
+                        // Candidates lie anywhere in memory: ask for rows a few ahead so their
+                        // loads overlap with the distances being computed.
+                        const AHEAD: usize = 8;
+                        for &c in cand.iter().take(AHEAD) {
+                            prefetch(data, c as usize * d, d);
+                        }
+                        for (i, &c) in cand.iter().enumerate() {
+                            if let Some(&next) = cand.get(i + AHEAD) {
+                                prefetch(data, next as usize * d, d);
+                            }
+                            let e = (sq_dist(point(p), point(c as usize)), c);
+                            if cmp(&e, &worst).is_lt() {
+                                scored.push(e);
                             }
                         }
-                    };
-                    for j in 0..params.expand.min(k) {
-                        take(own[j] as usize, !fresh_ref[p * k + j], cand);
-                    }
-                    for &q in &rev[p * params.reverse..(p + 1) * params.reverse] {
-                        if q == u32::MAX {
-                            break;
-                        }
-                        take(q as usize, true, cand);
-                    }
-                    // Only candidates that beat the current k-th neighbour can enter the row.
-                    let worst = (own_dist[k - 1], own[k - 1]);
-                    scored.clear();
-                    // Candidates lie anywhere in memory: ask for rows a few ahead so their
-                    // loads overlap with the distances being computed.
-                    const AHEAD: usize = 8;
-                    for &c in cand.iter().take(AHEAD) {
-                        prefetch(data, c as usize * d, d);
-                    }
-                    for (i, &c) in cand.iter().enumerate() {
-                        if let Some(&next) = cand.get(i + AHEAD) {
-                            prefetch(data, next as usize * d, d);
-                        }
-                        let e = (sq_dist(point(p), point(c as usize)), c);
-                        if cmp(&e, &worst).is_lt() {
-                            scored.push(e);
+                        scored.sort_unstable_by(cmp);
+                        let entered = merged_row(own, own_dist, scored, k, |_, _, _| {});
+                        out.entries.extend_from_slice(&scored[..entered]);
+                        out.ends.push(out.entries.len() as u32);
+                        if p % 4096 == 0 {
+                            progress.advance(4096);
                         }
                     }
-                    scored.sort_unstable_by(cmp);
-                    // Merge the sorted candidates into the sorted row, keeping k.
-                    let (mut i, mut j, mut changed) = (0, 0, 0);
-                    for slot in 0..k {
-                        let take_new = j < scored.len()
-                            && (i >= k || cmp(&scored[j], &(own_dist[i], own[i])).is_lt());
-                        if take_new {
-                            (out_dist[slot], out_nbr[slot]) = scored[j];
-                            out_fresh[slot] = true;
-                            changed += 1;
-                            j += 1;
-                        } else {
-                            out_dist[slot] = own_dist[i];
-                            out_nbr[slot] = own[i];
-                            out_fresh[slot] = false;
-                            i += 1;
-                        }
-                    }
-                    if p % 4096 == 0 {
-                        progress.advance(4096);
-                    }
-                    changed
+                    out
                 },
             )
-            .sum();
-        std::mem::swap(&mut nbr, &mut next_nbr);
-        std::mem::swap(&mut dist, &mut next_dist);
-        std::mem::swap(&mut fresh, &mut next_fresh);
+            .collect();
+        let changed: usize = entering.iter().map(|e| e.entries.len()).sum();
+        drop(rev);
+        merge_entering(k, &mut nbr, &mut dist, &mut fresh, &entering);
         progress.finish();
         progress.message(&format!(
             "kNN graph: descent round {}: {changed} of {} entries changed",
@@ -572,6 +562,81 @@ fn rounds(
         }
     }
     (nbr, dist, rounds)
+}
+
+/// Merges what entered each row in a round into the graph; what a row kept is no longer
+/// fresh, what entered it is.
+fn merge_entering(
+    k: usize,
+    nbr: &mut [u32],
+    dist: &mut [f32],
+    fresh: &mut [bool],
+    entering: &[Entering],
+) {
+    nbr.par_chunks_mut(ROUND_CHUNK * k)
+        .zip(dist.par_chunks_mut(ROUND_CHUNK * k))
+        .zip(fresh.par_chunks_mut(ROUND_CHUNK * k))
+        .zip(entering.par_iter())
+        .for_each_init(
+            || (Vec::with_capacity(k), Vec::with_capacity(k)),
+            |(own, own_dist), (((nb, ds), fr), e)| {
+                let mut from = 0;
+                for (r, &end) in e.ends.iter().enumerate() {
+                    let new = &e.entries[from..end as usize];
+                    from = end as usize;
+                    let span = r * k..(r + 1) * k;
+                    // What a row keeps is no longer fresh; what entered it is.
+                    fr[span.clone()].fill(false);
+                    if new.is_empty() {
+                        continue;
+                    }
+                    own.clear();
+                    own.extend_from_slice(&nb[span.clone()]);
+                    own_dist.clear();
+                    own_dist.extend_from_slice(&ds[span.clone()]);
+                    let (nb, ds, fr) =
+                        (&mut nb[span.clone()], &mut ds[span.clone()], &mut fr[span]);
+                    merged_row(own, own_dist, new, k, |slot, entry, entered| {
+                        (ds[slot], nb[slot]) = entry;
+                        fr[slot] = entered;
+                    });
+                }
+            },
+        );
+}
+
+/// Rows per task of a descent round.
+const ROUND_CHUNK: usize = 4096;
+
+/// The candidates that enter each row of a chunk of rows in one round: row r's are
+/// `entries[ends[r - 1]..ends[r]]`, nearest first.
+struct Entering {
+    ends: Vec<u32>,
+    entries: Vec<(f32, u32)>,
+}
+
+/// Merges sorted candidates `new` into the sorted row (`own`, `own_dist`), keeping `k`:
+/// `slot(s, entry, entered)` for each slot, `entered` when a candidate took it. Returns how
+/// many candidates entered (a prefix of `new`).
+fn merged_row(
+    own: &[u32],
+    own_dist: &[f32],
+    new: &[(f32, u32)],
+    k: usize,
+    mut slot: impl FnMut(usize, (f32, u32), bool),
+) -> usize {
+    let (mut i, mut j) = (0, 0);
+    for s in 0..k {
+        let take_new = j < new.len() && (i >= k || cmp(&new[j], &(own_dist[i], own[i])).is_lt());
+        if take_new {
+            slot(s, new[j], true);
+            j += 1;
+        } else {
+            slot(s, (own_dist[i], own[i]), false);
+            i += 1;
+        }
+    }
+    j
 }
 
 #[cfg(test)]

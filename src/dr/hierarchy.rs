@@ -113,8 +113,10 @@ pub trait StageStore: Sync {
     /// The longest prefix of finished stages kept for a build over `voxels` (empty when there
     /// is none or resuming is off).
     fn resume(&self, voxels: usize, progress: &dyn Progress) -> FinishedStages;
-    /// Keeps the kNN graph.
-    fn keep_knn(&self, graph: &KnnGraph, report: &KnnReport, progress: &dyn Progress);
+    /// Keeps the kNN graph; true when [`Self::knn_back`] can give it back.
+    fn keep_knn(&self, graph: &KnnGraph, report: &KnnReport, progress: &dyn Progress) -> bool;
+    /// The kept kNN graph over `voxels`, read back (`None` when it cannot be).
+    fn knn_back(&self, voxels: usize, progress: &dyn Progress) -> Option<(KnnGraph, KnnReport)>;
     /// Keeps the scale-0 chain.
     fn keep_chain(&self, t0: &Csr, calibration: &CalibrationReport, progress: &dyn Progress);
     /// Keeps landmark level `scale` (1-based).
@@ -128,7 +130,12 @@ impl StageStore for NoStages {
     fn resume(&self, _: usize, _: &dyn Progress) -> FinishedStages {
         FinishedStages::default()
     }
-    fn keep_knn(&self, _: &KnnGraph, _: &KnnReport, _: &dyn Progress) {}
+    fn keep_knn(&self, _: &KnnGraph, _: &KnnReport, _: &dyn Progress) -> bool {
+        false
+    }
+    fn knn_back(&self, _: usize, _: &dyn Progress) -> Option<(KnnGraph, KnnReport)> {
+        None
+    }
     fn keep_chain(&self, _: &Csr, _: &CalibrationReport, _: &dyn Progress) {}
     fn keep_level(&self, _: usize, _: &LandmarkLevel, _: &dyn Progress) {}
 }
@@ -179,49 +186,71 @@ pub fn build_hierarchy_with(
     let resumed = stages.resume(voxels, progress);
 
     let mut seconds = BuildSeconds::default();
-    let (graph, knn_report) = match resumed.knn {
-        Some(found) => found,
+    let build_knn = |seconds: &mut BuildSeconds| {
+        let rescaled: Option<Vec<f32>> =
+            exact_rescale(attributes).map(|s| attributes.iter().map(|v| v * s).collect());
+        let data = rescaled.as_deref().unwrap_or(attributes);
+        let clock = Instant::now();
+        let (graph, report, knn_seconds) = knn::build(data, channels, grid, &params.knn, progress);
+        seconds.knn_stages = knn_seconds;
+        seconds.knn += clock.elapsed().as_secs_f64();
+        (graph, report)
+    };
+    let ((graph, knn_report), knn_kept) = match resumed.knn {
+        Some(found) => (found, true),
         None => {
-            let rescaled: Option<Vec<f32>> =
-                exact_rescale(attributes).map(|s| attributes.iter().map(|v| v * s).collect());
-            let data = rescaled.as_deref().unwrap_or(attributes);
-            let clock = Instant::now();
-            let (graph, report, knn_seconds) =
-                knn::build(data, channels, grid, &params.knn, progress);
-            seconds.knn_stages = knn_seconds;
-            seconds.knn = clock.elapsed().as_secs_f64();
-            stages.keep_knn(&graph, &report, progress);
-            (graph, report)
+            let (graph, report) = build_knn(&mut seconds);
+            let kept = stages.keep_knn(&graph, &report, progress);
+            ((graph, report), kept)
         }
     };
 
+    // The levels never read the kNN graph (the chain holds what they need), so a graph the
+    // store can give back is made into the chain in place and let go until the levels are
+    // built: 4.3 GB at the thesis size, a quarter of the build's former peak.
+    let mut held = Some((graph, knn_report));
     let (t0, calibration) = match resumed.chain {
         Some(FinishedChain::Chain(t0, calibration)) => (Some(t0), calibration),
         Some(FinishedChain::PastChain(calibration)) => (None, calibration),
         None => {
             let clock = Instant::now();
-            let perplexity = params.perplexity.unwrap_or((graph.k as f64 / 3.0).max(1.0));
+            let k = held.as_ref().map_or(0, |(graph, _)| graph.k);
+            let perplexity = params.perplexity.unwrap_or((k as f64 / 3.0).max(1.0));
             progress.stage("scale 0: Markov chain", 1);
-            let (t0, calibration) = markov::transition_matrix(&graph, perplexity)?;
+            let (t0, calibration) = match (knn_kept, held.take()) {
+                (true, Some((graph, _))) => {
+                    markov::transition_matrix_from_owned(graph, perplexity)?
+                }
+                (_, kept) => {
+                    held = kept;
+                    let (graph, _) = held.as_ref().expect("the graph is held until here");
+                    markov::transition_matrix(graph, perplexity)?
+                }
+            };
             progress.finish();
             seconds.markov_chain = clock.elapsed().as_secs_f64();
             stages.keep_chain(&t0, &calibration, progress);
             (Some(t0), calibration)
         }
     };
+    if knn_kept {
+        held = None;
+    }
 
     let mut finished =
         |scale: usize, level: &LandmarkLevel| stages.keep_level(scale, level, progress);
     // Resumed levels count with zero seconds, so the list still has one entry per level.
     seconds.levels = vec![LevelSeconds::default(); resumed.levels.len()];
-    let built = continue_levels(
-        t0.as_ref(),
-        resumed.levels,
-        &params.hsne,
-        progress,
-        &mut finished,
-    );
+    let built = continue_levels(t0, resumed.levels, &params.hsne, progress, &mut finished);
     seconds.levels.extend(built.seconds);
+    let (graph, knn_report) = match held {
+        Some(held) => held,
+        None => stages.knn_back(voxels, progress).unwrap_or_else(|| {
+            // Deterministic, so the same graph: only the time is lost.
+            progress.note("warning: the kNN graph could not be read back; building it again");
+            build_knn(&mut seconds)
+        }),
+    };
     Ok((
         Hierarchy {
             params: *params,

@@ -135,9 +135,13 @@ const STREAM_SELECTION: u64 = 0;
 const STREAM_INFLUENCE: u64 = 1;
 
 /// How many landmark-selection walks end on each point of a scale.
-fn walk_end_counts(t: &Csr, scale: usize, p: &HsneParams, progress: &dyn Progress) -> Vec<u32> {
-    let n = t.nrows();
-    let sampler = Sampler::new(t);
+fn walk_end_counts(
+    sampler: &Sampler,
+    scale: usize,
+    p: &HsneParams,
+    progress: &dyn Progress,
+) -> Vec<u32> {
+    let n = sampler.nrows();
     const CHUNK: usize = 4096;
     let counts = (0..n.div_ceil(CHUNK))
         .into_par_iter()
@@ -188,17 +192,19 @@ fn walk_end_counts(t: &Csr, scale: usize, p: &HsneParams, progress: &dyn Progres
 /// Area of influence of the landmarks on every point of the scale below, and the number of
 /// walks per point that reached no landmark.
 fn areas_of_influence(
-    t: &Csr,
+    sampler: &Sampler,
     landmark_of: &[u32],
     landmarks: usize,
     scale: usize,
     p: &HsneParams,
     progress: &dyn Progress,
 ) -> (Csr, Vec<u32>) {
-    let sampler = Sampler::new(t);
-    let per_point: Vec<(Vec<(u32, f32)>, u32)> = (0..t.nrows())
-        .into_par_iter()
-        .map(|d| {
+    let n = sampler.nrows();
+    Csr::from_row_fn(
+        n,
+        landmarks,
+        || (),
+        |_, d| {
             let mut hits: Vec<(u32, f32)> = Vec::new();
             let share = 1.0 / p.aoi_walks as f32;
             // Walks advance in lockstep (see walk_end_counts); `active` holds the walks still
@@ -239,14 +245,11 @@ fn areas_of_influence(
             });
             hits.shrink_to_fit();
             if d % 8192 == 0 {
-                progress.advance(8192.min(t.nrows() as u64));
+                progress.advance(8192.min(n as u64));
             }
             (hits, dropped)
-        })
-        .collect();
-    let dropped = per_point.iter().map(|r| r.1).collect();
-    let rows = per_point.into_iter().map(|r| r.0).collect();
-    (Csr::from_rows(rows, landmarks), dropped)
+        },
+    )
 }
 
 /// Tˢ[l][k] = Σ_d I(d,l)·I(d,k)·w(d) for l ≠ k, row-normalised, pruned at `prune`, normalised
@@ -254,17 +257,16 @@ fn areas_of_influence(
 /// the result does not depend on threads.
 fn next_transition(influence: &Csr, by_landmark: &Csr, weights: &[f32], prune: f32) -> Csr {
     let landmarks = influence.ncols;
-    let rows: Vec<Vec<(u32, f32)>> = (0..landmarks)
-        .into_par_iter()
-        .map_init(
-            || (vec![0f64; landmarks], Vec::<u32>::new()),
-            |(acc, touched), l| {
-                accumulate_product_row(l, (influence, by_landmark), weights, acc, touched);
-                finish_product_row(acc, touched, prune)
-            },
-        )
-        .collect();
-    Csr::from_rows(rows, landmarks)
+    Csr::from_row_fn(
+        landmarks,
+        landmarks,
+        || (vec![0f64; landmarks], Vec::<u32>::new()),
+        |(acc, touched), l| {
+            accumulate_product_row(l, (influence, by_landmark), weights, acc, touched);
+            (finish_product_row(acc, touched, prune), ())
+        },
+    )
+    .0
 }
 
 /// Adds row `l` of Iᵀ·diag(w)·I without its diagonal, over the points that `by_landmark`
@@ -335,16 +337,17 @@ pub fn finish_product_row_of(
 }
 
 /// Builds landmark levels 1.. on top of scale 0 (`t0`, every voxel of weight 1).
-pub fn build_levels(t0: &Csr, params: &HsneParams, progress: &dyn Progress) -> Levels {
+pub fn build_levels(t0: Csr, params: &HsneParams, progress: &dyn Progress) -> Levels {
     continue_levels(Some(t0), Vec::new(), params, progress, &mut |_, _| {})
 }
 
 /// [`build_levels`] after the levels `resumed` (1, 2, … as an earlier build made them, e.g.
 /// from its checkpoints): the walks of a scale draw only from (seed, scale, point, walk), so
 /// the levels built on are those an uninterrupted build makes. `t0` is needed only when
-/// nothing is resumed. `finished` sees each level built here as soon as it is whole.
+/// nothing is resumed, and is let go once level 1's walks are done (the walks take its values
+/// over as their cumulative sums). `finished` sees each level built here as soon as it is whole.
 pub fn continue_levels(
-    t0: Option<&Csr>,
+    mut t0: Option<Csr>,
     resumed: Vec<LandmarkLevel>,
     params: &HsneParams,
     progress: &dyn Progress,
@@ -352,7 +355,7 @@ pub fn continue_levels(
 ) -> Levels {
     let mut levels = resumed;
     let mut seconds: Vec<LevelSeconds> = Vec::new();
-    let t0_rows = t0.map_or(0, Csr::nrows);
+    let t0_rows = t0.as_ref().map_or(0, Csr::nrows);
     if levels.is_empty() && t0_rows < 2 {
         return Levels {
             levels,
@@ -371,19 +374,23 @@ pub fn continue_levels(
                 seconds,
             };
         }
-        let (t, weights, originals): (&Csr, &[f32], Option<&[u32]>) = match levels.last() {
+        let (sampler, weights, originals): (Sampler, &[f32], Option<&[u32]>) = match levels.last() {
             None => (
-                t0.expect("scale 0's chain when no level is resumed"),
+                Sampler::from_owned(t0.take().expect("scale 0's chain when no level is resumed")),
                 &ones,
                 None,
             ),
-            Some(l) => (&l.transition, &l.weights, Some(&l.original_voxel)),
+            Some(l) => (
+                Sampler::new(&l.transition),
+                &l.weights,
+                Some(&l.original_voxel),
+            ),
         };
-        let n = t.nrows();
+        let n = sampler.nrows();
         let clock = std::time::Instant::now();
         let mut times = LevelSeconds::default();
         progress.stage(&format!("level {scale}: landmark walks"), n as u64);
-        let counts = walk_end_counts(t, scale, params, progress);
+        let counts = walk_end_counts(&sampler, scale, params, progress);
         progress.finish();
         let chosen: Vec<u32> = (0..n as u32)
             .filter(|&i| counts[i as usize] > threshold)
@@ -401,8 +408,17 @@ pub fn continue_levels(
             landmark_of[i as usize] = l as u32;
         }
         progress.stage(&format!("level {scale}: influence walks"), n as u64);
-        let (influence, dropped) =
-            areas_of_influence(t, &landmark_of, chosen.len(), scale, params, progress);
+        let (influence, dropped) = areas_of_influence(
+            &sampler,
+            &landmark_of,
+            chosen.len(),
+            scale,
+            params,
+            progress,
+        );
+        // The walks are over: at scale 1 this lets go of the scale-0 chain before the next
+        // transition matrix, the build's largest, is made.
+        drop(sampler);
         progress.finish();
         times.influence_walks = clock.elapsed().as_secs_f64() - times.landmark_walks;
         let by_landmark = influence.transpose();

@@ -2,7 +2,7 @@
 //! Gaussian kernel over its k nearest neighbours, calibrated to a perplexity.
 
 use super::knn::KnnGraph;
-use super::sparse::Csr;
+use super::sparse::{canonical_row, Csr};
 use rayon::prelude::*;
 
 /// How the calibration of each row went.
@@ -128,9 +128,88 @@ pub fn transition_matrix(
     graph: &KnnGraph,
     perplexity: f64,
 ) -> Result<(Csr, CalibrationReport), CalibrationError> {
+    check_graph(graph, perplexity)?;
+    let k = graph.k;
+    let (t0, converged) = Csr::from_row_fn(
+        graph.n,
+        graph.n,
+        || vec![0f64; k],
+        |buf, i| {
+            let (nbrs, dist) = graph.row(i);
+            let w = &mut buf[..nbrs.len()];
+            let ok = calibrate_or_uniform(dist, perplexity, w);
+            let row = nbrs.iter().zip(w.iter()).map(|(&j, &p)| (j, p as f32));
+            (row.collect(), ok)
+        },
+    );
+    Ok((t0, report(&converged)))
+}
+
+/// [`transition_matrix`] of a graph needed for nothing else: each row's neighbours become the
+/// chain's columns and its distances the chain's values in place, so the two are never held
+/// at once (4.3 GB each at the thesis size). The same chain, bit for bit.
+pub fn transition_matrix_from_owned(
+    graph: KnnGraph,
+    perplexity: f64,
+) -> Result<(Csr, CalibrationReport), CalibrationError> {
+    check_graph(&graph, perplexity)?;
+    let KnnGraph {
+        n,
+        k,
+        mut neighbours,
+        sq_distances: mut vals,
+    } = graph;
+    if k == 0 {
+        let rows = vec![Vec::new(); n];
+        return Ok((Csr::from_rows(rows, n), report(&vec![true; n])));
+    }
+    // Each row calibrated, then sorted by column with repeats summed as `Csr::from_rows`
+    // does; `kept` is its length after that (k unless a neighbour repeats).
+    let rows: Vec<(bool, usize)> = neighbours
+        .par_chunks_mut(k)
+        .zip(vals.par_chunks_mut(k))
+        .map_init(
+            || vec![0f64; k],
+            |buf, (nbrs, dist)| {
+                let ok = calibrate_or_uniform(dist, perplexity, buf);
+                let row = nbrs.iter().zip(buf.iter()).map(|(&j, &p)| (j, p as f32));
+                let row = canonical_row(row.collect());
+                for (slot, &(j, p)) in row.iter().enumerate() {
+                    (nbrs[slot], dist[slot]) = (j, p);
+                }
+                (ok, row.len())
+            },
+        )
+        .collect();
+    let mut row_ptr = Vec::with_capacity(n + 1);
+    row_ptr.push(0);
+    let mut end = 0;
+    for (r, &(_, kept)) in rows.iter().enumerate() {
+        // Rows shrink only where a neighbour repeats: close the gaps they leave.
+        if end != r * k {
+            neighbours.copy_within(r * k..r * k + kept, end);
+            vals.copy_within(r * k..r * k + kept, end);
+        }
+        end += kept;
+        row_ptr.push(end);
+    }
+    neighbours.truncate(end);
+    vals.truncate(end);
+    let converged: Vec<bool> = rows.iter().map(|r| r.0).collect();
+    let t0 = Csr {
+        row_ptr,
+        cols: neighbours,
+        vals,
+        ncols: n,
+    };
+    Ok((t0, report(&converged)))
+}
+
+/// Refuses a perplexity outside [1, k] and, naming the first in index order (the same on any
+/// thread count), a squared distance that is not finite and non-negative.
+fn check_graph(graph: &KnnGraph, perplexity: f64) -> Result<(), CalibrationError> {
     let k = graph.k;
     check_perplexity(perplexity, k)?;
-    // The first bad distance in index order, so the error is the same on any thread count.
     if let Some(at) = graph
         .sq_distances
         .par_iter()
@@ -142,38 +221,28 @@ pub fn transition_matrix(
             value: graph.sq_distances[at],
         });
     }
-    let rows: Vec<(Vec<(u32, f32)>, bool)> = (0..graph.n)
-        .into_par_iter()
-        .map_init(
-            || vec![0f64; k],
-            |buf, i| {
-                let (nbrs, dist) = graph.row(i);
-                if nbrs.is_empty() {
-                    return Ok((Vec::new(), true));
-                }
-                let w = &mut buf[..nbrs.len()];
-                let ok = calibrate_row(dist, perplexity, w)?;
-                if !ok {
-                    w.iter_mut().for_each(|x| *x = 1.0 / nbrs.len() as f64);
-                }
-                let row = nbrs
-                    .iter()
-                    .zip(w.iter())
-                    .map(|(&j, &p)| (j, p as f32))
-                    .collect();
-                Ok((row, ok))
-            },
-        )
-        .collect::<Result<_, _>>()?;
-    let converged = rows.iter().filter(|r| r.1).count();
-    let report = CalibrationReport {
-        converged,
-        uniform_fallback: graph.n - converged,
-    };
-    Ok((
-        Csr::from_rows(rows.into_iter().map(|r| r.0).collect(), graph.n),
-        report,
-    ))
+    Ok(())
+}
+
+/// The calibrated weights of a row of checked distances into `w`, or uniform weights where
+/// the search did not converge; whether it did (an empty row counts as converged).
+fn calibrate_or_uniform(dist: &[f32], perplexity: f64, w: &mut [f64]) -> bool {
+    if dist.is_empty() {
+        return true;
+    }
+    let ok = calibrate_row(dist, perplexity, w).expect("distances checked before");
+    if !ok {
+        w.iter_mut().for_each(|x| *x = 1.0 / dist.len() as f64);
+    }
+    ok
+}
+
+fn report(converged: &[bool]) -> CalibrationReport {
+    let converged_rows = converged.iter().filter(|&&c| c).count();
+    CalibrationReport {
+        converged: converged_rows,
+        uniform_fallback: converged.len() - converged_rows,
+    }
 }
 
 #[cfg(test)]
@@ -196,6 +265,49 @@ mod tests {
             assert!((p.iter().sum::<f64>() - 1.0).abs() < 1e-9);
             assert!((entropy(&p) - 10f64.ln()).abs() < 1e-4, "scale {scale}");
         }
+    }
+
+    /// The chain made in the graph's own buffers is the one made beside it, bit for bit,
+    /// with repeated neighbours (rows shrink), rows at one distance (uniform fallback), no
+    /// neighbours at all, and bad distances refused alike.
+    #[test]
+    fn chain_from_an_owned_graph_is_the_chain_beside_it() {
+        let (n, k) = (9, 4);
+        let mut neighbours: Vec<u32> = (0..n * k).map(|i| ((i * 5 + 1) % n) as u32).collect();
+        let mut sq_distances: Vec<f32> = (0..n * k).map(|i| (i % k) as f32 * 0.7 + 0.1).collect();
+        neighbours[2 * k + 1] = neighbours[2 * k + 3];
+        neighbours[5 * k..6 * k].copy_from_slice(&[3, 3, 3, 1]);
+        sq_distances[7 * k..8 * k].fill(2.0);
+        let graph = KnnGraph {
+            n,
+            k,
+            neighbours,
+            sq_distances,
+        };
+        let beside = transition_matrix(&graph, 2.0).unwrap();
+        let owned = transition_matrix_from_owned(graph.clone(), 2.0).unwrap();
+        assert_eq!(owned, beside);
+        assert_eq!(owned.0.row(5).0, &[1, 3]);
+        assert_eq!(owned.1.uniform_fallback, 1);
+        let empty = KnnGraph {
+            n: 3,
+            k: 0,
+            neighbours: Vec::new(),
+            sq_distances: Vec::new(),
+        };
+        assert_eq!(
+            transition_matrix_from_owned(empty.clone(), 1.0).unwrap(),
+            transition_matrix(&empty, 1.0).unwrap()
+        );
+        let mut bad = graph;
+        bad.sq_distances[6] = f32::NAN;
+        // NaN is not equal to itself: the errors are compared by what they say.
+        assert_eq!(
+            transition_matrix_from_owned(bad.clone(), 2.0)
+                .unwrap_err()
+                .to_string(),
+            transition_matrix(&bad, 2.0).unwrap_err().to_string()
+        );
     }
 
     #[test]

@@ -15,24 +15,27 @@ pub struct Csr {
     pub ncols: usize,
 }
 
+/// Rows [`Csr::from_row_fn`] computes before appending them.
+pub const BUILD_CHUNK: usize = 1 << 14;
+
+/// Row entries sorted by column, repeated columns summed in that order.
+pub(crate) fn canonical_row(mut r: Vec<(u32, f32)>) -> Vec<(u32, f32)> {
+    r.sort_unstable_by_key(|e| e.0);
+    let mut out: Vec<(u32, f32)> = Vec::with_capacity(r.len());
+    for (c, v) in r {
+        match out.last_mut() {
+            Some(last) if last.0 == c => last.1 += v,
+            _ => out.push((c, v)),
+        }
+    }
+    out
+}
+
 impl Csr {
     /// Builds a matrix from per-row (column, value) lists; columns are sorted and duplicates
     /// summed so that the layout is canonical.
     pub fn from_rows(rows: Vec<Vec<(u32, f32)>>, ncols: usize) -> Self {
-        let rows: Vec<Vec<(u32, f32)>> = rows
-            .into_par_iter()
-            .map(|mut r| {
-                r.sort_unstable_by_key(|e| e.0);
-                let mut out: Vec<(u32, f32)> = Vec::with_capacity(r.len());
-                for (c, v) in r {
-                    match out.last_mut() {
-                        Some(last) if last.0 == c => last.1 += v,
-                        _ => out.push((c, v)),
-                    }
-                }
-                out
-            })
-            .collect();
+        let rows: Vec<Vec<(u32, f32)>> = rows.into_par_iter().map(canonical_row).collect();
         let mut row_ptr = Vec::with_capacity(rows.len() + 1);
         row_ptr.push(0);
         let nnz: usize = rows.iter().map(Vec::len).sum();
@@ -51,6 +54,53 @@ impl Csr {
             vals,
             ncols,
         }
+    }
+
+    /// The matrix whose row `r` is `row(state, r)` canonicalised as [`Self::from_rows`] does
+    /// (so the same matrix), with the second part of each answer collected per row. Rows are
+    /// computed in parallel [`BUILD_CHUNK`] at a time and appended as each chunk is done, so
+    /// the per-row lists of only one chunk are held beside the matrix, not of every row (at
+    /// the thesis size's level 1 those lists were as large as the matrix again).
+    pub fn from_row_fn<S, E: Send>(
+        nrows: usize,
+        ncols: usize,
+        init: impl Fn() -> S + Sync + Send,
+        row: impl Fn(&mut S, usize) -> (Vec<(u32, f32)>, E) + Sync + Send,
+    ) -> (Self, Vec<E>) {
+        let mut row_ptr = Vec::with_capacity(nrows + 1);
+        row_ptr.push(0);
+        let (mut cols, mut vals) = (Vec::new(), Vec::new());
+        let mut extra = Vec::with_capacity(nrows);
+        for start in (0..nrows).step_by(BUILD_CHUNK) {
+            let chunk: Vec<(Vec<(u32, f32)>, E)> = (start..(start + BUILD_CHUNK).min(nrows))
+                .into_par_iter()
+                .map_init(&init, |state, r| {
+                    let (entries, e) = row(state, r);
+                    (canonical_row(entries), e)
+                })
+                .collect();
+            let added: usize = chunk.iter().map(|c| c.0.len()).sum();
+            // Exact growth: doubling would reserve up to twice the final matrix.
+            cols.reserve_exact(added);
+            vals.reserve_exact(added);
+            for (entries, e) in chunk {
+                for (c, v) in entries {
+                    cols.push(c);
+                    vals.push(v);
+                }
+                row_ptr.push(cols.len());
+                extra.push(e);
+            }
+        }
+        (
+            Self {
+                row_ptr,
+                cols,
+                vals,
+                ncols,
+            },
+            extra,
+        )
     }
 
     /// Number of rows.
@@ -123,5 +173,31 @@ mod tests {
         assert_eq!(t.row(1), (&[2u32][..], &[3.0f32][..]));
         assert_eq!(t.row(2), (&[0u32][..], &[1.5f32][..]));
         assert_eq!(t.transpose(), m);
+    }
+
+    /// Rows computed chunk by chunk give the matrix of the same rows given whole, over more
+    /// than one chunk, with empty rows, repeated columns and the extra values in row order.
+    #[test]
+    fn rows_by_chunks_are_the_rows_given_whole() {
+        let nrows = 2 * BUILD_CHUNK + 37;
+        let entries = |r: usize| -> Vec<(u32, f32)> {
+            (0..r % 5)
+                .map(|i| (((r * 7 + (i * i) % 3) % 11) as u32, (r + i) as f32 * 0.25))
+                .collect()
+        };
+        let whole = Csr::from_rows((0..nrows).map(entries).collect(), 11);
+        let (chunked, extra) = Csr::from_row_fn(
+            nrows,
+            11,
+            || 0usize,
+            |calls, r| {
+                *calls += 1;
+                (entries(r), r as u32 * 2)
+            },
+        );
+        assert_eq!(chunked, whole);
+        assert_eq!(extra, (0..nrows as u32).map(|r| r * 2).collect::<Vec<_>>());
+        let (empty, none) = Csr::from_row_fn(0, 3, || (), |_, _| (Vec::new(), ()));
+        assert_eq!((empty.nrows(), empty.nnz(), none.len()), (0, 0, 0));
     }
 }

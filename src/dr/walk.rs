@@ -2,6 +2,7 @@
 //! every walk draws from its own generator, seeded by (seed, scale, start point, walk number).
 
 use super::sparse::Csr;
+use std::borrow::Cow;
 
 /// A small, fast, statistically sound generator (SplitMix64) for one walk.
 #[derive(Debug, Clone)]
@@ -38,28 +39,61 @@ impl WalkRng {
 
 /// A transition matrix prepared for sampling: each row's cumulative sums.
 pub struct Sampler<'a> {
-    matrix: &'a Csr,
+    row_ptr: Cow<'a, [usize]>,
+    cols: Cow<'a, [u32]>,
     /// Per-entry cumulative row sums (f32 halves the memory of the largest matrix, T⁰).
     cumulative: Vec<f32>,
+}
+
+/// Turns `vals` into each row's running sums (accumulated in f64, stored as f32).
+fn accumulate_rows(row_ptr: &[usize], vals: &mut [f32]) {
+    for span in row_ptr.windows(2) {
+        let mut acc = 0.0f64;
+        for v in &mut vals[span[0]..span[1]] {
+            acc += *v as f64;
+            *v = acc as f32;
+        }
+    }
 }
 
 impl<'a> Sampler<'a> {
     /// Precomputes the cumulative row sums of `matrix`.
     pub fn new(matrix: &'a Csr) -> Self {
-        let mut cumulative = Vec::with_capacity(matrix.nnz());
-        for r in 0..matrix.nrows() {
-            let mut acc = 0.0f64;
-            for &v in matrix.row(r).1 {
-                acc += v as f64;
-                cumulative.push(acc as f32);
-            }
+        let mut cumulative = matrix.vals.clone();
+        accumulate_rows(&matrix.row_ptr, &mut cumulative);
+        Self {
+            row_ptr: Cow::Borrowed(&matrix.row_ptr),
+            cols: Cow::Borrowed(&matrix.cols),
+            cumulative,
         }
-        Self { matrix, cumulative }
+    }
+
+    /// [`Self::new`] of a matrix needed only for its walks: its values become the cumulative
+    /// sums in place, so the two are never held at once (the scale-0 chain, 2.1 GB of values
+    /// at the thesis size).
+    pub fn from_owned(matrix: Csr) -> Sampler<'static> {
+        let Csr {
+            row_ptr,
+            cols,
+            mut vals,
+            ..
+        } = matrix;
+        accumulate_rows(&row_ptr, &mut vals);
+        Sampler {
+            row_ptr: Cow::Owned(row_ptr),
+            cols: Cow::Owned(cols),
+            cumulative: vals,
+        }
+    }
+
+    /// Number of rows (points walked from).
+    pub fn nrows(&self) -> usize {
+        self.row_ptr.len().saturating_sub(1)
     }
 
     /// One step from `from`; `None` when the row is empty (an isolated point).
     pub fn step(&self, from: usize, rng: &mut WalkRng) -> Option<usize> {
-        let span = self.matrix.row_ptr[from]..self.matrix.row_ptr[from + 1];
+        let span = self.row_ptr[from]..self.row_ptr[from + 1];
         if span.is_empty() {
             return None;
         }
@@ -67,7 +101,7 @@ impl<'a> Sampler<'a> {
         let total = *cum.last().expect("non-empty row");
         let u = (rng.next_f64() * total as f64) as f32;
         let k = cum.partition_point(|&c| c <= u).min(cum.len() - 1);
-        Some(self.matrix.cols[span.start + k] as usize)
+        Some(self.cols[span.start + k] as usize)
     }
 }
 
@@ -100,5 +134,35 @@ mod tests {
         assert!((hits as f64 / 20000.0 - 0.75).abs() < 0.02, "{hits}");
         assert_eq!(s.step(1, &mut rng), Some(0));
         assert_eq!(s.step(2, &mut rng), None);
+    }
+
+    /// A sampler that takes its matrix over walks exactly as one that borrows it.
+    #[test]
+    fn owned_and_borrowed_samplers_step_alike() {
+        let m = Csr::from_rows(
+            vec![
+                vec![(1, 0.1), (2, 0.2), (3, 0.7)],
+                vec![(0, 0.5), (3, 0.5)],
+                vec![],
+                vec![(0, 1e-7), (1, 1.0 - 1e-7)],
+            ],
+            4,
+        );
+        let borrowed = Sampler::new(&m);
+        let owned = Sampler::from_owned(m.clone());
+        assert_eq!(owned.nrows(), 4);
+        assert_eq!(owned.cumulative, borrowed.cumulative);
+        for from in 0..4 {
+            let (mut a, mut b) = (
+                WalkRng::new(3, 1, 0, from, 0),
+                WalkRng::new(3, 1, 0, from, 0),
+            );
+            for _ in 0..200 {
+                assert_eq!(
+                    owned.step(from as usize, &mut a),
+                    borrowed.step(from as usize, &mut b)
+                );
+            }
+        }
     }
 }

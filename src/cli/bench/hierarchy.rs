@@ -5,7 +5,8 @@ use super::util::{gib, secs};
 use super::Plan;
 use crate::cli::progress::Bars;
 use crate::dr::cache;
-use crate::dr::hierarchy::{build_hierarchy, BuildSeconds, Hierarchy, HierarchyParams};
+use crate::dr::checkpoint::Checkpoints;
+use crate::dr::hierarchy::{build_hierarchy_with, BuildSeconds, Hierarchy, HierarchyParams};
 use crate::dr::Progress;
 use crate::pipeline::hierarchy::hierarchy_key;
 use crate::pipeline::Loaded;
@@ -139,19 +140,31 @@ impl TimedBuild {
     }
 }
 
-pub(super) fn timed_build(volume: &Volume, params: &HierarchyParams) -> Result<TimedBuild> {
+/// A fresh build of `volume`'s hierarchy as `preprocess` makes it: its stages checkpointed
+/// (in a folder of their own under `scratch`, removed afterwards), which lets the build hold
+/// less while the levels are made.
+pub(super) fn timed_build(
+    volume: &Volume,
+    params: &HierarchyParams,
+    scratch: &Path,
+) -> Result<TimedBuild> {
+    let dir = scratch.join(format!("bench-checkpoints-{}", std::process::id()));
+    let checkpoints = Checkpoints::new(&dir, hierarchy_key(volume, params), false);
     let start_resident = memory::heap_bytes().or_else(memory::resident_bytes);
     let log = StageLog::new();
     let clock = Instant::now();
-    let (hierarchy, seconds) = build_hierarchy(
+    let built = build_hierarchy_with(
         volume.attributes_slice(),
         volume.channel_count(),
         Some(volume.dims()),
         params,
+        &checkpoints,
         &log,
-    )
-    .context("building the HSNE hierarchy")?;
+    );
     let total_seconds = clock.elapsed().as_secs_f64();
+    checkpoints.clear(params.hsne.scales);
+    let _ = std::fs::remove_dir(&dir);
+    let (hierarchy, seconds) = built.context("building the HSNE hierarchy")?;
     let mut group_peak: [Option<u64>; 4] = [None; 4];
     for r in log.records() {
         let g = group_of(&r.name);
@@ -231,7 +244,7 @@ fn build_or_load(
         Some(h) => (h, None),
         None => {
             eprintln!("bench: building the hierarchy of {voxels} voxels");
-            let mut build = timed_build(volume, &plan.params)?;
+            let mut build = timed_build(volume, &plan.params, &plan.args.hierarchy.store().dir)?;
             let h = build
                 .hierarchy
                 .take()

@@ -15,7 +15,7 @@ pub(super) fn builds(plan: &Plan) -> Result<Vec<TimedBuild>> {
     for &edge in &plan.scaling {
         eprintln!("bench: scaling: hierarchy of {edge}³");
         let v = phantom([edge; 3], args.channels, args.seed)?;
-        let mut b = timed_build(&v, &plan.params)?;
+        let mut b = timed_build(&v, &plan.params, &args.hierarchy.store().dir)?;
         b.hierarchy = None;
         builds.push(b);
     }
