@@ -208,6 +208,8 @@ pub fn build_hierarchy_with(
     // The levels never read the kNN graph (the chain holds what they need), so a graph the
     // store can give back is made into the chain in place and let go until the levels are
     // built: 4.3 GB at the thesis size, a quarter of the build's former peak.
+    // The report stays in memory: a graph read back brings its own through JSON.
+    let report = knn_report.clone();
     let mut held = Some((graph, knn_report));
     let (t0, calibration) = match resumed.chain {
         Some(FinishedChain::Chain(t0, calibration)) => (Some(t0), calibration),
@@ -243,7 +245,7 @@ pub fn build_hierarchy_with(
     seconds.levels = vec![LevelSeconds::default(); resumed.levels.len()];
     let built = continue_levels(t0, resumed.levels, &params.hsne, progress, &mut finished);
     seconds.levels.extend(built.seconds);
-    let (graph, knn_report) = match held {
+    let (graph, _) = match held {
         Some(held) => held,
         None => stages.knn_back(voxels, progress).unwrap_or_else(|| {
             // Deterministic, so the same graph: only the time is lost.
@@ -257,7 +259,7 @@ pub fn build_hierarchy_with(
             voxels,
             channels,
             knn: graph,
-            knn_report,
+            knn_report: report,
             calibration,
             levels: built.levels,
             stopped: built.stopped,
