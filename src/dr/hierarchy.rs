@@ -209,7 +209,7 @@ pub fn build_hierarchy_with(
     // store can give back is made into the chain in place and let go until the levels are
     // built: 4.3 GB at the thesis size, a quarter of the build's former peak.
     // The report stays in memory: a graph read back brings its own through JSON.
-    let report = knn_report.clone();
+    let report = knn_report;
     let mut held = Some((graph, knn_report));
     let (t0, calibration) = match resumed.chain {
         Some(FinishedChain::Chain(t0, calibration)) => (Some(t0), calibration),
