@@ -1,14 +1,19 @@
 //! The memory a hierarchy build needs at its peak, estimated from its size before it starts
 //! (issue 19: a build that cannot fit is refused at once instead of being killed an hour in).
 //!
-//! The peak is level 1's influence walks and next transition matrix, when the kNN graph, the
-//! scale-0 chain, level 1's influence matrix and its transpose are alive together: about
+//! The peak was level 1's influence walks and next transition matrix, when the kNN graph, the
+//! scale-0 chain, level 1's influence matrix and its transpose were alive together: about
 //! [`PEAK_PER_KNN_ENTRY`] bytes per kNN entry (n × k) besides the attributes. The coarser
 //! levels are a fraction of level 1 and never set the peak. Calibrated on the peaks measured
 //! by `bench` and `/usr/bin/time -v`: 17.19 GiB (heap) for the 194×175×175 × 26 phantom at
 //! k = 90 (estimate 18.7 GiB), 3.33 / 0.81 GiB (resident) for the MNI152 template at 2 mm,
 //! unmasked / masked, 1 channel, k = 90 (estimates 3.42 / 0.87 GiB): the estimate is 3–9 %
-//! above what was measured.
+//! above what was measured. Those peaks are of the code before 2026-12-24, whose stages
+//! held what the next no longer needed. The build now lets go of it and peaked at 9.34 GiB
+//! resident for the thesis size's chain, levels and save
+//! (`benches/results/2026-12-24-hierarchy-memory/`), so the estimate errs high. It refuses some
+//! builds that would fit, never one that would not, until it is calibrated again on fresh
+//! builds measured stage by stage.
 
 /// Bytes at the build's peak per kNN entry (neighbour index and distance are 8 bytes each
 /// in the graph; the chain, the influence rows and the descent's lists hold the rest).
