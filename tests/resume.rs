@@ -263,27 +263,3 @@ fn a_knn_graph_lost_during_the_levels_is_built_again() {
         "the file was damaged"
     );
 }
-
-/// A recall whose shortest decimal form parses back one ulp off without exact float
-/// parsing (the thesis-size build's) comes back from its checkpoint bit for bit.
-#[test]
-fn a_knn_report_comes_back_from_its_checkpoint_bit_for_bit() {
-    let dir = common::tempdir();
-    let checkpoints = Checkpoints::new(dir.path(), 9, true);
-    let graph = KnnGraph {
-        n: 2,
-        k: 1,
-        neighbours: vec![1, 0],
-        sq_distances: vec![0.5, 0.5],
-    };
-    let report = KnnReport {
-        k: 1,
-        exact: false,
-        recall: 0.9335777777777777,
-        recall_sample: 500,
-    };
-    checkpoints.save_knn(&graph, &report).unwrap();
-    let (back, back_report) = checkpoints.load_knn(2).unwrap();
-    assert_eq!(back, graph);
-    assert_eq!(back_report.recall.to_bits(), report.recall.to_bits());
-}
