@@ -25,3 +25,10 @@ ln /tmp/ckpt-save/checkpoint-*-knn.hsck /tmp/hN/
 /usr/bin/time -v $NEW preprocess phantom --dims 194,175,175 --no-embed --cache /tmp/hN --json \
   > /dev/null 2> resume-thesis-after.time
 cmp /tmp/hN/hierarchy-*.hsne /tmp/ckpt-save/hierarchy-*.hsne  # differs in the recall's last digit
+# MNI152 2009a T1 of nilearn 0.14.1's wheel, masked, before and after; files compared.
+for side in before after; do
+  B=$OLD; [ $side = after ] && B=$NEW
+  /usr/bin/time -v $B preprocess "$T1" --downsample 2 --mask auto --no-embed --cache /tmp/mni-$side \
+    --json > preprocess-mni152-$side.json 2> preprocess-mni152-$side.time
+done
+for f in /tmp/mni-before/*; do cmp "$f" /tmp/mni-after/"$(basename "$f")"; done
