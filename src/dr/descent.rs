@@ -257,23 +257,7 @@ fn tree_build(
     progress.advance(1);
     for tree in 1..params.trees {
         let leaves = rptree::leaves(&pdata, d, leaf_size, params.seed, tree as u64);
-        let mut pos = vec![0u32; n];
-        for (r, &p) in leaves.order.iter().enumerate() {
-            pos[p as usize] = r as u32;
-        }
-        let mut tn = vec![0u32; n * k];
-        let mut td = vec![0f32; n * k];
-        rptree::leaf_knn(&pdata, d, k, &leaves, &mut tn, &mut td);
-        drop(leaves);
-        merge_rows(k, &mut nbr, &mut dist, |p, cand| {
-            let r = pos[p] as usize * k;
-            cand.extend(
-                td[r..r + k]
-                    .iter()
-                    .copied()
-                    .zip(tn[r..r + k].iter().copied()),
-            );
-        });
+        rptree::merge_leaf_knn(&pdata, d, k, &leaves, &mut nbr, &mut dist);
         progress.advance(1);
     }
     progress.finish();
@@ -324,19 +308,16 @@ fn tree_build(
     for (new, &old) in perm.iter().enumerate() {
         inv[old as usize] = new as u32;
     }
-    let mut out_nbr = vec![0u32; n * k];
-    let mut out_dist = vec![0f32; n * k];
+    let (mut out_nbr, mut out_dist) = (pnbr, pdist);
+    permute_rows(k, &inv, &mut out_nbr, &mut out_dist);
     out_nbr
         .par_chunks_mut(k)
         .zip(out_dist.par_chunks_mut(k))
-        .enumerate()
-        .for_each_init(Vec::new, |row: &mut Vec<(f32, u32)>, (o, (nb, ds))| {
-            let r = inv[o] as usize * k;
+        .for_each_init(Vec::new, |row: &mut Vec<(f32, u32)>, (nb, ds)| {
             row.clear();
             row.extend(
-                pdist[r..r + k]
-                    .iter()
-                    .zip(&pnbr[r..r + k])
+                ds.iter()
+                    .zip(nb.iter())
                     .map(|(&dd, &q)| (dd, perm[q as usize])),
             );
             row.sort_unstable_by(cmp);
@@ -346,6 +327,35 @@ fn tree_build(
         });
     progress.finish();
     (out_nbr, out_dist, rounds)
+}
+
+/// Moves row `from[o]` of the n × k graph to row `o`, in place: a permutation is a set of
+/// cycles, and each is followed once with one row held aside, so no second graph is needed
+/// (4.3 GB at the thesis size).
+fn permute_rows(k: usize, from: &[u32], nbr: &mut [u32], dist: &mut [f32]) {
+    let n = from.len();
+    let mut done = vec![false; n];
+    let (mut held_nbr, mut held_dist) = (vec![0u32; k], vec![0f32; k]);
+    for start in 0..n {
+        if done[start] || from[start] as usize == start {
+            continue;
+        }
+        held_nbr.copy_from_slice(&nbr[start * k..(start + 1) * k]);
+        held_dist.copy_from_slice(&dist[start * k..(start + 1) * k]);
+        let mut at = start;
+        loop {
+            done[at] = true;
+            let src = from[at] as usize;
+            if src == start {
+                nbr[at * k..(at + 1) * k].copy_from_slice(&held_nbr);
+                dist[at * k..(at + 1) * k].copy_from_slice(&held_dist);
+                break;
+            }
+            nbr.copy_within(src * k..(src + 1) * k, at * k);
+            dist.copy_within(src * k..(src + 1) * k, at * k);
+            at = src;
+        }
+    }
 }
 
 /// The points one descent step has already seen: a small open-addressing hash set that is
@@ -730,6 +740,36 @@ mod tests {
                 unseeded
             );
         }
+    }
+
+    #[test]
+    fn rows_permute_in_place_as_gathered() {
+        let (n, k) = (500, 3);
+        let mut rng = WalkRng::new(11, 1, 0, 0, 0);
+        // A random permutation with fixed points and cycles of every length.
+        let mut from: Vec<u32> = (0..n as u32).collect();
+        for i in (1..n).rev() {
+            if rng.next_u64() % 5 != 0 {
+                from.swap(i, (rng.next_u64() % (i as u64 + 1)) as usize);
+            }
+        }
+        let nbr: Vec<u32> = (0..(n * k) as u32).collect();
+        let dist: Vec<f32> = nbr.iter().map(|&x| x as f32 * 0.5).collect();
+        let gather = |v: &[u32]| -> Vec<u32> {
+            from.iter()
+                .flat_map(|&f| v[f as usize * k..][..k].to_vec())
+                .collect()
+        };
+        let (want_nbr, want_dist) = (
+            gather(&nbr),
+            gather(&nbr)
+                .iter()
+                .map(|&x| x as f32 * 0.5)
+                .collect::<Vec<_>>(),
+        );
+        let (mut got_nbr, mut got_dist) = (nbr, dist);
+        permute_rows(k, &from, &mut got_nbr, &mut got_dist);
+        assert_eq!((got_nbr, got_dist), (want_nbr, want_dist));
     }
 
     #[test]

@@ -201,36 +201,115 @@ pub fn leaf_knn(
     jobs.into_par_iter().for_each_init(
         || (Vec::new(), Vec::new()),
         |(buf, row): &mut (Vec<f32>, Vec<(f32, u32)>), (members, nb, ds)| {
-            // Gather the leaf into one contiguous block: it then sits in L2 for all pairs.
-            buf.clear();
-            for &i in members {
-                buf.extend_from_slice(&data[i as usize * d..(i as usize + 1) * d]);
-            }
-            for (a, &i) in members.iter().enumerate() {
-                let x = &buf[a * d..(a + 1) * d];
-                row.clear();
-                row.extend(
-                    members
-                        .iter()
-                        .enumerate()
-                        .filter(|&(b, _)| b != a)
-                        .map(|(b, &j)| (sq_dist(x, &buf[b * d..(b + 1) * d]), j)),
-                );
-                if row.is_empty() {
-                    row.push((f32::INFINITY, i));
-                }
-                if k < row.len() {
-                    row.select_nth_unstable_by(k, cmp);
-                    row.truncate(k);
-                }
-                row.sort_unstable_by(cmp);
-                let last = *row.last().unwrap_or(&(f32::INFINITY, i));
+            leaf_rows(data, d, k, members, buf, row, |a, row| {
+                let last = *row.last().unwrap_or(&(f32::INFINITY, members[a]));
                 for s in 0..k {
                     (ds[a * k + s], nb[a * k + s]) = row.get(s).copied().unwrap_or(last);
                 }
-            }
+            });
         },
     );
+}
+
+/// The exact k nearest of each member of one leaf within the leaf, sorted by (distance,
+/// index): `emit(a, row)` for member `a` (a row shorter than k only in a leaf of k or fewer
+/// points; a leaf of one point gets (∞, itself)).
+fn leaf_rows(
+    data: &[f32],
+    d: usize,
+    k: usize,
+    members: &[u32],
+    buf: &mut Vec<f32>,
+    row: &mut Vec<(f32, u32)>,
+    mut emit: impl FnMut(usize, &[(f32, u32)]),
+) {
+    // Gather the leaf into one contiguous block: it then sits in L2 for all pairs.
+    buf.clear();
+    for &i in members {
+        buf.extend_from_slice(&data[i as usize * d..(i as usize + 1) * d]);
+    }
+    for (a, &i) in members.iter().enumerate() {
+        let x = &buf[a * d..(a + 1) * d];
+        row.clear();
+        row.extend(
+            members
+                .iter()
+                .enumerate()
+                .filter(|&(b, _)| b != a)
+                .map(|(b, &j)| (sq_dist(x, &buf[b * d..(b + 1) * d]), j)),
+        );
+        if row.is_empty() {
+            row.push((f32::INFINITY, i));
+        }
+        if k < row.len() {
+            row.select_nth_unstable_by(k, cmp);
+            row.truncate(k);
+        }
+        row.sort_unstable_by(cmp);
+        emit(a, row);
+    }
+}
+
+/// Leaves per batch of [`merge_leaf_knn`]: enough to keep every thread busy, few enough that
+/// a batch's merged rows stay a small fraction of the graph.
+const MERGE_BATCH: usize = 64;
+
+/// Merges each point's exact k nearest within its leaf of `leaves` into its sorted row of
+/// (`nbr`, `dist`), keeping the k nearest distinct entries: the same rows as [`leaf_knn`]
+/// into a second graph and [`merge_row`] of each row with it, without that second n × k
+/// graph (4.3 GB at the thesis size). Leaves are merged a batch at a time; the rows of a
+/// leaf belong to no other leaf, so the order of the batches does not matter.
+pub fn merge_leaf_knn(
+    data: &[f32],
+    d: usize,
+    k: usize,
+    leaves: &Leaves,
+    nbr: &mut [u32],
+    dist: &mut [f32],
+) {
+    let leaf_count = leaves.bounds.len().saturating_sub(1);
+    for first in (0..leaf_count).step_by(MERGE_BATCH) {
+        let last = (first + MERGE_BATCH).min(leaf_count);
+        let (nbr_ref, dist_ref) = (&*nbr, &*dist);
+        // Per leaf of the batch: its members' merged rows, k entries each.
+        let merged: Vec<Vec<(f32, u32)>> = (first..last)
+            .into_par_iter()
+            .map_init(
+                || (Vec::new(), Vec::new(), Vec::new(), Vec::new()),
+                |(buf, row, own, out), l| {
+                    let members = &leaves.order[leaves.bounds[l]..leaves.bounds[l + 1]];
+                    let mut rows = Vec::with_capacity(members.len() * k);
+                    leaf_rows(data, d, k, members, buf, row, |a, cand| {
+                        let span = members[a] as usize * k..(members[a] as usize + 1) * k;
+                        own.clear();
+                        own.extend(
+                            dist_ref[span.clone()]
+                                .iter()
+                                .copied()
+                                .zip(nbr_ref[span].iter().copied()),
+                        );
+                        merge_row(own, cand, k, out);
+                        // Slots the merge did not fill keep what they held.
+                        let filled = out.len().min(k);
+                        rows.extend_from_slice(&out[..filled]);
+                        rows.extend_from_slice(&own[filled..]);
+                    });
+                    rows
+                },
+            )
+            .collect();
+        for (l, rows) in (first..last).zip(&merged) {
+            let members = &leaves.order[leaves.bounds[l]..leaves.bounds[l + 1]];
+            for (&p, row) in members.iter().zip(rows.chunks_exact(k)) {
+                let span = p as usize * k..(p as usize + 1) * k;
+                for ((nb, ds), &(dd, q)) in
+                    nbr[span.clone()].iter_mut().zip(&mut dist[span]).zip(row)
+                {
+                    (*nb, *ds) = (q, dd);
+                }
+            }
+        }
+    }
 }
 
 /// Merges sorted candidates into a sorted row of k, dropping duplicates (the same index has
@@ -315,6 +394,42 @@ mod tests {
         truth.truncate(k);
         let got: Vec<(f32, u32)> = (0..k).map(|s| (ds[r * k + s], nb[r * k + s])).collect();
         assert_eq!(got, truth);
+    }
+
+    #[test]
+    fn leaf_merge_in_place_is_leaf_knn_then_merge_row() {
+        let (n, d, k) = (3000, 4, 12);
+        let data = points(n, d);
+        let first = leaves(&data, d, 256, 1, 0);
+        let own = Leaves {
+            order: first.order.clone(),
+            bounds: first.bounds.clone(),
+        };
+        let (mut nb, mut ds) = (vec![0u32; n * k], vec![0f32; n * k]);
+        leaf_knn(&data, d, k, &own, &mut nb, &mut ds);
+        // Rows of the first tree are in its leaf order; map them to point order.
+        let (mut nbr, mut dist) = (vec![0u32; n * k], vec![0f32; n * k]);
+        for (r, &p) in own.order.iter().enumerate() {
+            nbr[p as usize * k..][..k].copy_from_slice(&nb[r * k..][..k]);
+            dist[p as usize * k..][..k].copy_from_slice(&ds[r * k..][..k]);
+        }
+        let second = leaves(&data, d, 256, 1, 1);
+        let (mut tn, mut td) = (vec![0u32; n * k], vec![0f32; n * k]);
+        leaf_knn(&data, d, k, &second, &mut tn, &mut td);
+        let mut want = (nbr.clone(), dist.clone());
+        let mut out = Vec::new();
+        for (r, &p) in second.order.iter().enumerate() {
+            let p = p as usize;
+            let row: Vec<(f32, u32)> = (0..k).map(|s| (dist[p * k + s], nbr[p * k + s])).collect();
+            let cand: Vec<(f32, u32)> = (0..k).map(|s| (td[r * k + s], tn[r * k + s])).collect();
+            merge_row(&row, &cand, k, &mut out);
+            for (s, &(dd, q)) in out.iter().enumerate() {
+                (want.1[p * k + s], want.0[p * k + s]) = (dd, q);
+            }
+        }
+        assert_ne!(want.0, nbr, "the second tree changes rows");
+        merge_leaf_knn(&data, d, k, &second, &mut nbr, &mut dist);
+        assert_eq!((nbr, dist), want);
     }
 
     #[test]
