@@ -797,9 +797,13 @@ fn reseal(bytes: &mut [u8]) {
 /// What every hierarchy a load returns must satisfy: the indexing the rest of the crate does.
 fn check_hierarchy(h: &Hierarchy) -> Result<(), TestCaseError> {
     prop_assert_eq!(h.knn.n, h.voxels);
+    prop_assert_eq!(h.knn.neighbours.len(), h.knn.n * h.knn.k);
+    prop_assert!(
+        h.knn.sq_distances.is_empty(),
+        "a hierarchy holds no distances"
+    );
     for i in 0..h.knn.n {
-        let (nbrs, dists) = h.knn.row(i);
-        prop_assert_eq!(nbrs.len(), dists.len());
+        let nbrs = h.knn.neighbours_of(i);
         prop_assert!(nbrs.iter().all(|&j| (j as usize) < h.voxels));
     }
     for (s, level) in h.levels.iter().enumerate() {
@@ -1073,7 +1077,7 @@ fn regression_cache_neighbour_index_out_of_range() {
 fn regression_cache_inconsistent_shapes() {
     inconsistent_hierarchy_is_refused(|h| h.knn.n += 1);
     inconsistent_hierarchy_is_refused(|h| {
-        h.knn.sq_distances.pop();
+        h.knn.neighbours.pop();
     });
     inconsistent_hierarchy_is_refused(|h| h.levels[0].previous_index[0] = h.voxels as u32);
     inconsistent_hierarchy_is_refused(|h| h.levels[0].original_voxel[0] = u32::MAX);

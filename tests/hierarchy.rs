@@ -134,7 +134,8 @@ fn extremes_duplicates_constant_tiny_and_huge_values() {
     let same = vec![0.25f32; 300 * 4];
     let h = build(&same, 4, &small_params(1));
     assert_eq!(h.calibration.uniform_fallback, 300);
-    assert!(h.knn.sq_distances.iter().all(|&d| d == 0.0));
+    let graph = h.knn_with_distances(&same).unwrap();
+    assert!(graph.sq_distances.iter().all(|&d| d == 0.0));
     // Values near 1e30 and 1e-30 give the same hierarchy as the same data near 1.
     let v = phantom([10, 10, 8], 5);
     let base = build(v.attributes_slice(), 5, &small_params(2));
@@ -147,6 +148,40 @@ fn extremes_duplicates_constant_tiny_and_huge_values() {
     let mut bad = v.attributes_slice().to_vec();
     bad[3] = f32::NAN;
     assert!(build_hierarchy(&bad, 5, None, &small_params(2), &NoProgress).is_err());
+}
+
+/// The hierarchy keeps the kNN neighbours only; the distances it measures again are the
+/// build's, bit for bit, on every backend and through the rescaling of extreme values.
+#[test]
+fn knn_distances_measured_again_are_the_builds() {
+    use hsne_volume::dr::knn::{self, KnnBackend};
+    let v = phantom([14, 12, 10], 6);
+    for (backend, scale) in [
+        (KnnBackend::Hnsw, 1.0),
+        (KnnBackend::Exact, 1.0),
+        (KnnBackend::Descent, 1.0),
+        (KnnBackend::Descent, 2f32.powi(110)),
+    ] {
+        let mut p = small_params(4);
+        p.knn.backend = backend;
+        // The descent's tree path, which permutes the points and maps them back.
+        p.knn.descent.tree_from = 0;
+        p.knn.descent.leaf_size = 2 * (p.knn.k + 1);
+        let data: Vec<f32> = v.attributes_slice().iter().map(|x| x * scale).collect();
+        let h = build(&data, 6, &p);
+        assert!(
+            h.knn.sq_distances.is_empty(),
+            "the hierarchy holds no distances"
+        );
+        let measured = h.knn_with_distances(&data).unwrap();
+        // What the chain was made from: the graph of the (rescaled) attributes.
+        let rescale = if scale == 1.0 { 1.0 } else { 1.0 / scale };
+        let rescaled: Vec<f32> = data.iter().map(|x| x * rescale).collect();
+        let (want, _, _) = knn::build(&rescaled, 6, None, &p.knn, &NoProgress);
+        assert_eq!(measured, want, "{backend:?} at scale {scale}");
+        assert!(want.sq_distances.iter().any(|&d| d > 0.0));
+        assert!(h.knn_with_distances(&data[6..]).is_err());
+    }
 }
 
 /// Share of `a`'s level-1 landmarks (original voxels) that are landmarks of `b` too.

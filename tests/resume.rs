@@ -263,3 +263,29 @@ fn a_knn_graph_lost_during_the_levels_is_built_again() {
         "the file was damaged"
     );
 }
+
+/// A resumed build is the uninterrupted one down to the kNN report's recall, which JSON alone
+/// gives back one ulp off for some values.
+#[test]
+fn the_knn_checkpoint_keeps_the_recall_bit_for_bit() {
+    let dir = common::tempdir();
+    let checkpoints = Checkpoints::new(dir.path(), 7, true);
+    let graph = KnnGraph {
+        n: 3,
+        k: 1,
+        neighbours: vec![1, 0, 1],
+        sq_distances: vec![0.5, 0.5, 2.0],
+    };
+    for recall in [0.9335777777777776, 0.934, 1.0 / 3.0, f64::MIN_POSITIVE] {
+        let report = KnnReport {
+            k: 1,
+            exact: false,
+            recall,
+            recall_sample: 3,
+        };
+        checkpoints.save_knn(&graph, &report).unwrap();
+        let (back, back_report) = checkpoints.load_knn(3).unwrap();
+        assert_eq!(back, graph);
+        assert_eq!(back_report.recall.to_bits(), recall.to_bits(), "{recall}");
+    }
+}

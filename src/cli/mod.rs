@@ -381,7 +381,7 @@ fn export_level(
     }
     if let Some(dir) = &args.affinities {
         use crate::volume::npy::write;
-        let p = crate::dr::embedding::level_affinities(h, args.level)?;
+        let p = crate::dr::embedding::level_affinities(h, volume.attributes_slice(), args.level)?;
         let init = crate::dr::embedding::level_initialisation(
             h,
             volume.attributes_slice(),

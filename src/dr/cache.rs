@@ -269,15 +269,23 @@ pub(crate) fn put_knn(w: &mut impl Write, g: &KnnGraph) -> std::io::Result<()> {
     put_slice(w, &g.sq_distances)
 }
 
-/// Reads what [`put_knn`] wrote.
-pub(crate) fn get_knn(r: &mut impl Read, limit: u64) -> std::io::Result<KnnGraph> {
+/// Reads what [`put_knn`] wrote; with `distances` false, the distances are read past (and
+/// checksummed) but not kept, so only the neighbours take memory.
+pub(crate) fn get_knn(r: &mut impl Read, limit: u64, distances: bool) -> std::io::Result<KnnGraph> {
     let n = get_u64(r)? as usize;
     let k = get_u64(r)? as usize;
+    let neighbours = get_slice(r, limit)?;
+    let sq_distances = if distances {
+        get_slice(r, limit)?
+    } else {
+        skip_slice::<f32>(r, limit)?;
+        Vec::new()
+    };
     Ok(KnnGraph {
         n,
         k,
-        neighbours: get_slice(r, limit)?,
-        sq_distances: get_slice(r, limit)?,
+        neighbours,
+        sq_distances,
     })
 }
 
@@ -349,6 +357,23 @@ pub(crate) fn get_slice<T: bytemuck::Pod>(
     let mut v = vec![T::zeroed(); n as usize];
     r.read_exact(bytemuck::cast_slice_mut(&mut v))?;
     Ok(v)
+}
+
+/// Reads past what [`put_slice`] wrote without keeping it.
+fn skip_slice<T: bytemuck::Pod>(r: &mut impl Read, limit: u64) -> std::io::Result<()> {
+    let n = get_u64(r)?;
+    let bytes = n.checked_mul(std::mem::size_of::<T>() as u64);
+    let Some(bytes) = bytes.filter(|&b| b <= limit) else {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            format!("array of {n} elements does not fit in the file"),
+        ));
+    };
+    let skipped = std::io::copy(&mut r.take(bytes), &mut std::io::sink())?;
+    if skipped != bytes {
+        return Err(std::io::ErrorKind::UnexpectedEof.into());
+    }
+    Ok(())
 }
 
 pub(crate) fn get_csr(r: &mut impl Read, limit: u64) -> std::io::Result<Csr> {
@@ -457,7 +482,7 @@ pub(crate) fn read_file<T>(
 /// it; checking it on load means that a file with a valid checksum but other content is
 /// refused as corrupt instead of trusted (and panicking later).
 fn check_consistent(h: &Hierarchy) -> Result<(), String> {
-    check_knn(&h.knn, h.voxels)?;
+    check_knn(&h.knn, h.voxels, false)?;
     let mut below = h.voxels;
     for (i, l) in h.levels.iter().enumerate() {
         check_level(l, i + 1, below, h.voxels)?;
@@ -466,13 +491,15 @@ fn check_consistent(h: &Hierarchy) -> Result<(), String> {
     Ok(())
 }
 
-/// Whether `knn` is a graph over `voxels` points: n × k entries, every index in range.
-pub(crate) fn check_knn(knn: &KnnGraph, voxels: usize) -> Result<(), String> {
+/// Whether `knn` is a graph over `voxels` points: n × k entries (n × k distances too with
+/// `distances`, none without), every index in range.
+pub(crate) fn check_knn(knn: &KnnGraph, voxels: usize, distances: bool) -> Result<(), String> {
     if knn.n != voxels {
         return Err(format!("kNN graph of {} points for {voxels} voxels", knn.n));
     }
     let entries = knn.n.checked_mul(knn.k);
-    if entries != Some(knn.neighbours.len()) || entries != Some(knn.sq_distances.len()) {
+    let want_distances = if distances { entries } else { Some(0) };
+    if entries != Some(knn.neighbours.len()) || want_distances != Some(knn.sq_distances.len()) {
         return Err("kNN graph arrays do not hold n × k entries".into());
     }
     if knn.neighbours.iter().any(|&j| j as usize >= knn.n) {
@@ -525,7 +552,7 @@ fn read_hierarchy(path: &Path, key: u64) -> Result<Hierarchy, CacheError> {
         let params: HierarchyParams = get_json(r, len)?;
         let voxels = get_u64(r)? as usize;
         let channels = get_u64(r)? as usize;
-        let knn = get_knn(r, len)?;
+        let knn = get_knn(r, len, false)?;
         let knn_report: KnnReport = get_json(r, len)?;
         let calibration: CalibrationReport = get_json(r, len)?;
         let stopped: Option<StopReason> = get_json(r, len)?;

@@ -23,6 +23,18 @@ use std::path::{Path, PathBuf};
 
 const CHECKPOINT_MAGIC: &[u8; 8] = b"HSNECKP\0";
 
+/// The kNN report as its checkpoint keeps it: JSON does not give every f64 back bit for bit
+/// (0.9335777777777776 came back one ulp off), and a resumed hierarchy must be the
+/// uninterrupted one, so the recall's bits go beside it. Checkpoints written without them
+/// still load.
+#[derive(serde::Serialize, serde::Deserialize)]
+struct KeptReport {
+    #[serde(flatten)]
+    report: KnnReport,
+    #[serde(default)]
+    recall_bits: Option<u64>,
+}
+
 /// One build's checkpoint files: in `dir`, under the hierarchy key `key`.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Checkpoints {
@@ -120,18 +132,38 @@ impl Checkpoints {
     pub fn save_knn(&self, graph: &KnnGraph, report: &KnnReport) -> Result<(), CacheError> {
         self.write(Stage::KnnGraph, |w| {
             put_knn(w, graph)?;
-            put_json(w, report)
+            put_json(
+                w,
+                &KeptReport {
+                    report: *report,
+                    recall_bits: Some(report.recall.to_bits()),
+                },
+            )
         })
     }
 
     /// Loads the kNN graph stage, checked for `voxels` points with indices in range.
     pub fn load_knn(&self, voxels: usize) -> Result<(KnnGraph, KnnReport), CacheError> {
+        self.load_knn_with(voxels, true)
+    }
+
+    /// [`Self::load_knn`], keeping the distances only with `distances` (the chain needs them,
+    /// the finished hierarchy does not).
+    fn load_knn_with(
+        &self,
+        voxels: usize,
+        distances: bool,
+    ) -> Result<(KnnGraph, KnnReport), CacheError> {
         let (graph, report) = self.read(Stage::KnnGraph, |r, len| {
-            let graph = get_knn(r, len)?;
-            let report: KnnReport = get_json(r, len)?;
+            let graph = get_knn(r, len, distances)?;
+            let kept: KeptReport = get_json(r, len)?;
+            let mut report = kept.report;
+            if let Some(bits) = kept.recall_bits {
+                report.recall = f64::from_bits(bits);
+            }
             Ok((graph, report))
         })?;
-        check_knn(&graph, voxels).map_err(|why| self.corrupt(Stage::KnnGraph, why))?;
+        check_knn(&graph, voxels, distances).map_err(|why| self.corrupt(Stage::KnnGraph, why))?;
         Ok((graph, report))
     }
 
@@ -278,7 +310,7 @@ impl StageStore for Checkpoints {
             "kNN graph: read back from its checkpoint after the levels",
             0,
         );
-        let back = self.load_knn(voxels);
+        let back = self.load_knn_with(voxels, false);
         progress.finish();
         back.map_err(|e| progress.note(&format!("warning: the kNN graph checkpoint: {e}")))
             .ok()

@@ -68,15 +68,21 @@ impl<'a> LevelView<'a> {
 }
 
 /// P of `level`: the level's transition matrix symmetrised (METHOD.md section 3), or at level
-/// 0 the kNN graph's Gaussian rows at perplexity 30 (or k, when k < 30).
-pub fn level_affinities(hierarchy: &Hierarchy, level: usize) -> Result<Csr, TsneError> {
+/// 0 the kNN graph's Gaussian rows at perplexity 30 (or k, when k < 30), its distances
+/// measured from `voxel_attributes` (the attributes the hierarchy was built from).
+pub fn level_affinities(
+    hierarchy: &Hierarchy,
+    voxel_attributes: &[f32],
+    level: usize,
+) -> Result<Csr, TsneError> {
     LevelView::new(hierarchy, level).ok_or(TsneError::NoSuchLevel {
         level,
         levels: hierarchy.levels.len(),
     })?;
     Ok(if level == 0 {
         let k = hierarchy.knn.k as f64;
-        tsne::affinities_from_knn(&hierarchy.knn, FLAT_PERPLEXITY.min(k).max(1.0))?
+        let graph = hierarchy.knn_with_distances(voxel_attributes)?;
+        tsne::affinities_from_knn(&graph, FLAT_PERPLEXITY.min(k).max(1.0))?
     } else {
         tsne::affinities_from_transition(&hierarchy.levels[level - 1].transition)
     })
@@ -121,7 +127,7 @@ pub fn embed_level(
     params.validate()?;
     let clock = Instant::now();
     progress.stage(&format!("level {level}: affinities"), 1);
-    let p = level_affinities(hierarchy, level)?;
+    let p = level_affinities(hierarchy, voxel_attributes, level)?;
     let init = level_initialisation(hierarchy, voxel_attributes, level, params.seed)?;
     progress.finish();
     let affinities = clock.elapsed().as_secs_f64();

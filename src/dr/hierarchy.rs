@@ -1,10 +1,12 @@
 //! The whole hierarchy: kNN graph → scale-0 Markov chain → landmark levels.
 
+use super::distance::sq_dist;
 use super::hsne::{continue_levels, HsneParams, LandmarkLevel, LevelSeconds, StopReason};
 use super::knn::{self, KnnGraph, KnnParams, KnnReport, KnnSeconds};
 use super::markov::{self, CalibrationError, CalibrationReport};
 use super::progress::Progress;
 use super::sparse::Csr;
+use rayon::prelude::*;
 use std::time::Instant;
 
 /// Everything that determines a hierarchy besides the data.
@@ -39,6 +41,18 @@ pub enum HierarchyError {
     Calibration(#[from] CalibrationError),
 }
 
+/// Attributes that are not the hierarchy's voxels × channels.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+#[error("{values} attribute values given for a hierarchy of {voxels} voxels × {channels} channels")]
+pub struct AttributeShapeError {
+    /// Values given.
+    pub values: usize,
+    /// Voxels of the hierarchy.
+    pub voxels: usize,
+    /// Channels of the hierarchy.
+    pub channels: usize,
+}
+
 /// Seconds per stage of one build (not stored in the cache).
 #[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct BuildSeconds {
@@ -61,7 +75,10 @@ pub struct Hierarchy {
     pub voxels: usize,
     /// Attributes per voxel.
     pub channels: usize,
-    /// The kNN graph of all voxels (also the input of the flat t-SNE baseline).
+    /// The kNN graph of all voxels, neighbours only: its distances served the Markov chain,
+    /// and the one later use (the flat t-SNE baseline) measures them again
+    /// ([`Hierarchy::knn_with_distances`]), so the hierarchy does not hold them (2.1 GB at
+    /// the thesis size). `knn.sq_distances` is empty.
     pub knn: KnnGraph,
     /// Its recall.
     pub knn_report: KnnReport,
@@ -81,6 +98,44 @@ impl Hierarchy {
         } else {
             self.levels[scale - 1].len()
         }
+    }
+}
+
+impl Hierarchy {
+    /// The kNN graph with its squared distances measured again from `attributes` (the ones the
+    /// hierarchy was built from), bit for bit the ones the build found: every backend scores
+    /// its rows with [`knn::sq_dist`] on the same (rescaled) attributes, and a squared
+    /// difference does not depend on the order of its operands.
+    pub fn knn_with_distances(&self, attributes: &[f32]) -> Result<KnnGraph, AttributeShapeError> {
+        let d = self.channels;
+        if attributes.len() != self.voxels * d {
+            return Err(AttributeShapeError {
+                values: attributes.len(),
+                voxels: self.voxels,
+                channels: d,
+            });
+        }
+        let rescaled: Option<Vec<f32>> =
+            exact_rescale(attributes).map(|s| attributes.iter().map(|v| v * s).collect());
+        let data = rescaled.as_deref().unwrap_or(attributes);
+        let k = self.knn.k;
+        let mut sq_distances = vec![0f32; self.knn.neighbours.len()];
+        if k > 0 {
+            sq_distances
+                .par_chunks_mut(k)
+                .zip(self.knn.neighbours.par_chunks(k))
+                .enumerate()
+                .for_each(|(p, (ds, nb))| {
+                    let x = &data[p * d..(p + 1) * d];
+                    for (dd, &q) in ds.iter_mut().zip(nb) {
+                        *dd = sq_dist(x, &data[q as usize * d..(q as usize + 1) * d]);
+                    }
+                });
+        }
+        Ok(KnnGraph {
+            sq_distances,
+            ..self.knn.clone()
+        })
     }
 }
 
@@ -115,7 +170,8 @@ pub trait StageStore: Sync {
     fn resume(&self, voxels: usize, progress: &dyn Progress) -> FinishedStages;
     /// Keeps the kNN graph; true when [`Self::knn_back`] can give it back.
     fn keep_knn(&self, graph: &KnnGraph, report: &KnnReport, progress: &dyn Progress) -> bool;
-    /// The kept kNN graph over `voxels`, read back (`None` when it cannot be).
+    /// The kept kNN graph over `voxels`, read back without its distances (`None` when it
+    /// cannot be).
     fn knn_back(&self, voxels: usize, progress: &dyn Progress) -> Option<(KnnGraph, KnnReport)>;
     /// Keeps the scale-0 chain.
     fn keep_chain(&self, t0: &Csr, calibration: &CalibrationReport, progress: &dyn Progress);
@@ -196,7 +252,7 @@ pub fn build_hierarchy_with(
         seconds.knn += clock.elapsed().as_secs_f64();
         (graph, report)
     };
-    let ((graph, knn_report), knn_kept) = match resumed.knn {
+    let ((graph, report), knn_kept) = match resumed.knn {
         Some(found) => (found, true),
         None => {
             let (graph, report) = build_knn(&mut seconds);
@@ -207,37 +263,36 @@ pub fn build_hierarchy_with(
 
     // The levels never read the kNN graph (the chain holds what they need), so a graph the
     // store can give back is made into the chain in place and let go until the levels are
-    // built: 4.3 GB at the thesis size, a quarter of the build's former peak.
+    // built: 4.3 GB at the thesis size, a quarter of the build's former peak. A graph the store
+    // cannot keep stays, without the distances only the chain needed.
     // The report stays in memory: a graph read back brings its own through JSON.
-    let report = knn_report;
-    let mut held = Some((graph, knn_report));
-    let (t0, calibration) = match resumed.chain {
-        Some(FinishedChain::Chain(t0, calibration)) => (Some(t0), calibration),
-        Some(FinishedChain::PastChain(calibration)) => (None, calibration),
+    let keep = |graph: KnnGraph| {
+        (!knn_kept).then_some(KnnGraph {
+            sq_distances: Vec::new(),
+            ..graph
+        })
+    };
+    let (t0, calibration, held) = match resumed.chain {
+        Some(FinishedChain::Chain(t0, calibration)) => (Some(t0), calibration, keep(graph)),
+        Some(FinishedChain::PastChain(calibration)) => (None, calibration, keep(graph)),
         None => {
             let clock = Instant::now();
-            let k = held.as_ref().map_or(0, |(graph, _)| graph.k);
-            let perplexity = params.perplexity.unwrap_or((k as f64 / 3.0).max(1.0));
+            let perplexity = params.perplexity.unwrap_or((graph.k as f64 / 3.0).max(1.0));
             progress.stage("scale 0: Markov chain", 1);
-            let (t0, calibration) = match (knn_kept, held.take()) {
-                (true, Some((graph, _))) => {
-                    markov::transition_matrix_from_owned(graph, perplexity)?
-                }
-                (_, kept) => {
-                    held = kept;
-                    let (graph, _) = held.as_ref().expect("the graph is held until here");
-                    markov::transition_matrix(graph, perplexity)?
-                }
+            let ((t0, calibration), held) = if knn_kept {
+                (
+                    markov::transition_matrix_from_owned(graph, perplexity)?,
+                    None,
+                )
+            } else {
+                (markov::transition_matrix(&graph, perplexity)?, keep(graph))
             };
             progress.finish();
             seconds.markov_chain = clock.elapsed().as_secs_f64();
             stages.keep_chain(&t0, &calibration, progress);
-            (Some(t0), calibration)
+            (Some(t0), calibration, held)
         }
     };
-    if knn_kept {
-        held = None;
-    }
 
     let mut finished =
         |scale: usize, level: &LandmarkLevel| stages.keep_level(scale, level, progress);
@@ -245,14 +300,18 @@ pub fn build_hierarchy_with(
     seconds.levels = vec![LevelSeconds::default(); resumed.levels.len()];
     let built = continue_levels(t0, resumed.levels, &params.hsne, progress, &mut finished);
     seconds.levels.extend(built.seconds);
-    let (graph, _) = match held {
-        Some(held) => held,
-        None => stages.knn_back(voxels, progress).unwrap_or_else(|| {
-            // Deterministic, so the same graph: only the time is lost.
-            progress.note("warning: the kNN graph could not be read back; building it again");
-            build_knn(&mut seconds)
-        }),
+    let mut graph = match held {
+        Some(graph) => graph,
+        None => match stages.knn_back(voxels, progress) {
+            Some((graph, _)) => graph,
+            None => {
+                // Deterministic, so the same graph: only the time is lost.
+                progress.note("warning: the kNN graph could not be read back; building it again");
+                build_knn(&mut seconds).0
+            }
+        },
     };
+    graph.sq_distances = Vec::new();
     Ok((
         Hierarchy {
             params: *params,

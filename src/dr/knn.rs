@@ -73,12 +73,18 @@ pub struct KnnGraph {
     pub k: usize,
     /// n × k neighbour indices.
     pub neighbours: Vec<u32>,
-    /// n × k squared Euclidean distances, ascending per row.
+    /// n × k squared Euclidean distances, ascending per row; empty in a [`super::Hierarchy`]
+    /// (see [`super::Hierarchy::knn_with_distances`]).
     pub sq_distances: Vec<f32>,
 }
 
 impl KnnGraph {
-    /// Neighbours and squared distances of point `i`.
+    /// Neighbours of point `i`, nearest first.
+    pub fn neighbours_of(&self, i: usize) -> &[u32] {
+        &self.neighbours[i * self.k..(i + 1) * self.k]
+    }
+
+    /// Neighbours and squared distances of point `i` (a graph that holds its distances).
     pub fn row(&self, i: usize) -> (&[u32], &[f32]) {
         let span = i * self.k..(i + 1) * self.k;
         (&self.neighbours[span.clone()], &self.sq_distances[span])

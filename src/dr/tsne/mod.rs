@@ -191,6 +191,9 @@ pub enum TsneError {
         /// What it must be.
         rule: &'static str,
     },
+    /// The flat baseline's distances were asked of attributes of another shape.
+    #[error("the flat t-SNE distances: {0}")]
+    Attributes(#[from] crate::dr::hierarchy::AttributeShapeError),
     /// The flat baseline's affinities could not be calibrated.
     #[error("the flat t-SNE affinities: {0}")]
     Calibration(#[from] markov::CalibrationError),
