@@ -493,7 +493,25 @@ fn rounds(
                         ends: Vec::with_capacity(rows.len()),
                         entries: Vec::new(),
                     };
+                    let end = rows.end;
+                    // The rows that the next point expands lie anywhere in the graph: ask for
+                    // them while this point's candidates are measured.
+                    let ask = |p: usize| {
+                        if p >= end {
+                            return;
+                        }
+                        let expanded = nbr_ref[p * k..p * k + params.expand.min(k)].iter();
+                        let reverse = rev[p * params.reverse..(p + 1) * params.reverse].iter();
+                        for &q in expanded.chain(reverse.take_while(|&&q| q != u32::MAX)) {
+                            prefetch(nbr_ref, q as usize * k, sample);
+                            prefetch(fresh_ref, q as usize * k, sample);
+                        }
+                    };
+                    if let Some(first) = rows.clone().next() {
+                        ask(first);
+                    }
                     for p in rows {
+                        ask(p + 1);
                         let own = &nbr_ref[p * k..(p + 1) * k];
                         let own_dist = &dist_ref[p * k..(p + 1) * k];
                         seen.clear();
@@ -749,7 +767,7 @@ mod tests {
         // A random permutation with fixed points and cycles of every length.
         let mut from: Vec<u32> = (0..n as u32).collect();
         for i in (1..n).rev() {
-            if rng.next_u64() % 5 != 0 {
+            if !rng.next_u64().is_multiple_of(5) {
                 from.swap(i, (rng.next_u64() % (i as u64 + 1)) as usize);
             }
         }

@@ -5,6 +5,7 @@
 use super::progress::Progress;
 use super::sparse::Csr;
 use super::walk::{Sampler, WalkRng};
+use crate::volume::prefetch::prefetch;
 use rayon::prelude::*;
 
 /// Random-walk parameters of the hierarchy (METHOD.md section 2 defaults).
@@ -148,30 +149,26 @@ fn walk_end_counts(
         .fold(
             || vec![0u32; n],
             |mut counts, chunk| {
-                let mut at = vec![0usize; p.walks];
-                let mut rngs = Vec::with_capacity(p.walks);
+                let mut walks: Vec<(usize, WalkRng)> = Vec::with_capacity(p.walks);
+                let (mut slots, mut moved) = (Vec::new(), Vec::new());
                 for start in chunk * CHUNK..((chunk + 1) * CHUNK).min(n) {
-                    // All walks of a point advance in lockstep: their memory reads are
-                    // independent, so the CPU overlaps the cache misses.
-                    rngs.clear();
-                    rngs.extend((0..p.walks).map(|w| {
-                        WalkRng::new(
+                    // All walks of a point advance together: their memory reads are
+                    // independent, so their cache misses overlap (Sampler::step_all).
+                    walks.clear();
+                    walks.extend((0..p.walks).map(|w| {
+                        let rng = WalkRng::new(
                             p.seed,
                             STREAM_SELECTION,
                             scale as u64,
                             start as u64,
                             w as u64,
-                        )
+                        );
+                        (start, rng)
                     }));
-                    at.iter_mut().for_each(|a| *a = start);
                     for _ in 0..p.walk_length {
-                        for (a, rng) in at.iter_mut().zip(rngs.iter_mut()) {
-                            if let Some(next) = sampler.step(*a, rng) {
-                                *a = next;
-                            }
-                        }
+                        sampler.step_all(&mut walks, &mut slots, &mut moved);
                     }
-                    for &a in &at {
+                    for &(a, _) in &walks {
                         counts[a] += 1;
                     }
                 }
@@ -203,11 +200,11 @@ fn areas_of_influence(
     Csr::from_row_fn(
         n,
         landmarks,
-        || (),
-        |_, d| {
+        || (Vec::new(), Vec::new()),
+        |(slots, moved), d| {
             let mut hits: Vec<(u32, f32)> = Vec::new();
             let share = 1.0 / p.aoi_walks as f32;
-            // Walks advance in lockstep (see walk_end_counts); `active` holds the walks still
+            // Walks advance together (see walk_end_counts); `active` holds the walks still
             // looking for a landmark.
             let mut active: Vec<(usize, WalkRng)> = (0..p.aoi_walks)
                 .map(|w| {
@@ -220,17 +217,18 @@ fn areas_of_influence(
                 if active.is_empty() {
                     break;
                 }
-                active.retain_mut(|(at, rng)| match sampler.step(*at, rng) {
-                    None => false,
-                    Some(next) => {
-                        *at = next;
-                        if landmark_of[next] != u32::MAX {
-                            hits.push((landmark_of[next], share));
-                            false
-                        } else {
-                            true
+                sampler.step_all(&mut active, slots, moved);
+                let mut w = 0;
+                active.retain(|&(at, _)| {
+                    let keep = moved[w] && {
+                        let landmark = landmark_of[at];
+                        if landmark != u32::MAX {
+                            hits.push((landmark, share));
                         }
-                    }
+                        landmark == u32::MAX
+                    };
+                    w += 1;
+                    keep
                 });
             }
             let dropped = (p.aoi_walks - hits.len()) as u32;
@@ -282,7 +280,28 @@ pub fn accumulate_product_row(
     touched: &mut Vec<u32>,
 ) {
     let (points, i_l) = by_landmark.row(l);
-    for (&d, &idl) in points.iter().zip(i_l) {
+    // The points' influence rows lie anywhere in a matrix of gigabytes: ask for each row's
+    // bounds two lookahead distances early and its entries one early, so the loads overlap
+    // with the sums (which keep their order).
+    const AHEAD: usize = 8;
+    let ask = |i: usize| {
+        if let Some(&d) = points.get(i + 2 * AHEAD) {
+            prefetch(&influence.row_ptr, d as usize, 2);
+        }
+        if let Some(&d) = points.get(i + AHEAD) {
+            let (lo, hi) = (
+                influence.row_ptr[d as usize],
+                influence.row_ptr[d as usize + 1],
+            );
+            prefetch(&influence.cols, lo, hi - lo);
+            prefetch(&influence.vals, lo, hi - lo);
+        }
+    };
+    for i in 0..(2 * AHEAD).min(points.len()) {
+        prefetch(&influence.row_ptr, points[i] as usize, 2);
+    }
+    for (i, (&d, &idl)) in points.iter().zip(i_l).enumerate() {
+        ask(i);
         let (ks, iks) = influence.row(d as usize);
         let f = idl as f64 * weights[d as usize] as f64;
         for (&k, &idk) in ks.iter().zip(iks) {

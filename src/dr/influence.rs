@@ -206,7 +206,7 @@ fn chain_into(
                 // cache (at 128³ this took the chain to level 2 from 25.6 to 16.9 s).
                 if let Some(&&(following, _)) = passing.peek() {
                     let (ks, iks) = next.influence.row(following as usize);
-                    prefetch(bytemuck::cast_slice(ks), 0, ks.len());
+                    prefetch(ks, 0, ks.len());
                     prefetch(iks, 0, iks.len());
                 }
                 let (ks, iks) = next.influence.row(l as usize);

@@ -2,6 +2,7 @@
 //! every walk draws from its own generator, seeded by (seed, scale, start point, walk number).
 
 use super::sparse::Csr;
+use crate::volume::prefetch::prefetch;
 use std::borrow::Cow;
 
 /// A small, fast, statistically sound generator (SplitMix64) for one walk.
@@ -103,6 +104,51 @@ impl<'a> Sampler<'a> {
         let k = cum.partition_point(|&c| c <= u).min(cum.len() - 1);
         Some(self.cols[span.start + k] as usize)
     }
+
+    /// [`Self::step`] for every walk of `walks` (position, generator) at once: `moved[w]`
+    /// tells whether walk w stepped (false on an empty row, which draws nothing, as `step`
+    /// does). The same draws and the same steps as `step` walk by walk.
+    ///
+    /// A step reads three things that depend on each other (the row's bounds, its cumulative
+    /// sums, the chosen column), each a cache miss at the thesis size, while different walks'
+    /// reads do not. So the walks go through each read in turn, asking for what the next
+    /// pass needs: their misses overlap instead of following one another.
+    pub fn step_all(
+        &self,
+        walks: &mut [(usize, WalkRng)],
+        slots: &mut Vec<usize>,
+        moved: &mut Vec<bool>,
+    ) {
+        slots.clear();
+        moved.clear();
+        // Each row's bounds (asked for by the last pass of the step before); ask for its sums.
+        for (at, _) in walks.iter() {
+            let (lo, hi) = (self.row_ptr[*at], self.row_ptr[*at + 1]);
+            prefetch(&self.cumulative, lo, hi - lo);
+            slots.push(lo);
+            moved.push(hi > lo);
+        }
+        // The draw and the slot it picks; ask for that slot's column.
+        for (w, (at, rng)) in walks.iter_mut().enumerate() {
+            if !moved[w] {
+                continue;
+            }
+            let span = slots[w]..self.row_ptr[*at + 1];
+            let cum = &self.cumulative[span.clone()];
+            let total = *cum.last().expect("non-empty row");
+            let u = (rng.next_f64() * total as f64) as f32;
+            let k = cum.partition_point(|&c| c <= u).min(cum.len() - 1);
+            slots[w] = span.start + k;
+            prefetch(&self.cols, slots[w], 1);
+        }
+        // The step; ask for the bounds of the row the walk is now on.
+        for (w, (at, _)) in walks.iter_mut().enumerate() {
+            if moved[w] {
+                *at = self.cols[slots[w]] as usize;
+                prefetch(&self.row_ptr, *at, 2);
+            }
+        }
+    }
 }
 
 #[cfg(test)]
@@ -134,6 +180,45 @@ mod tests {
         assert!((hits as f64 / 20000.0 - 0.75).abs() < 0.02, "{hits}");
         assert_eq!(s.step(1, &mut rng), Some(0));
         assert_eq!(s.step(2, &mut rng), None);
+    }
+
+    /// Walks stepped together take the steps that each takes alone, empty rows included.
+    #[test]
+    fn walks_stepped_together_step_as_alone() {
+        let m = Csr::from_rows(
+            vec![
+                vec![(1, 0.1), (2, 0.2), (3, 0.7)],
+                vec![(0, 0.5), (3, 0.5)],
+                vec![],
+                vec![(0, 1e-7), (1, 1.0 - 1e-7), (2, 0.3)],
+            ],
+            4,
+        );
+        let s = Sampler::new(&m);
+        let mut together: Vec<(usize, WalkRng)> = (0..12)
+            .map(|w| (w % 4, WalkRng::new(5, 0, 0, w as u64, 0)))
+            .collect();
+        let mut alone = together.clone();
+        let (mut slots, mut moved) = (Vec::new(), Vec::new());
+        let mut stuck = 0;
+        for _ in 0..50 {
+            s.step_all(&mut together, &mut slots, &mut moved);
+            for (w, (at, rng)) in alone.iter_mut().enumerate() {
+                let step = s.step(*at, rng);
+                assert_eq!(moved[w], step.is_some());
+                stuck += usize::from(step.is_none());
+                if let Some(next) = step {
+                    *at = next;
+                }
+            }
+            let pos = |v: &[(usize, WalkRng)]| v.iter().map(|w| w.0).collect::<Vec<_>>();
+            assert_eq!(pos(&together), pos(&alone));
+        }
+        assert!(stuck > 0, "some walk reached the empty row");
+        // Their generators drew alike too.
+        for (a, b) in together.iter_mut().zip(&mut alone) {
+            assert_eq!(a.1.next_u64(), b.1.next_u64());
+        }
     }
 
     /// A sampler that takes its matrix over walks exactly as one that borrows it.

@@ -2,9 +2,9 @@
 //! neighbours of a search or a kNN descent): asked for ahead, their loads overlap.
 
 /// Hints the CPU to fetch the cache lines that hold `data[at..at + len]` (clamped to
-/// `data`). It changes no result.
+/// `data`). It changes no result. (Elements of 1, 2, 4 or 8 bytes never straddle a line.)
 #[inline(always)]
-pub(crate) fn prefetch(data: &[f32], at: usize, len: usize) {
+pub(crate) fn prefetch<T>(data: &[T], at: usize, len: usize) {
     #[cfg(target_arch = "x86_64")]
     {
         use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
@@ -45,7 +45,8 @@ mod tests {
         ] {
             prefetch(&data, at, len);
         }
-        prefetch(&[], 0, 4);
+        prefetch::<u32>(&[], 0, 4);
+        prefetch(&[1usize, 2, 3], 1, 2);
         assert_eq!(data, before);
     }
 }
