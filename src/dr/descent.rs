@@ -288,10 +288,16 @@ fn tree_build(
                     for qx in x.saturating_sub(2)..(x + 3).min(gx) {
                         let q = inv[qx + gx * (qy + gy * qz)] as usize;
                         if q != p {
-                            cand.push((sq_dist(point(p), point(q)), q as u32));
+                            prefetch(&pdata, q * d, d);
+                            cand.push((0.0, q as u32));
                         }
                     }
                 }
+            }
+            // Grid neighbours lie anywhere in the tree order: all are asked for above, then
+            // measured, so their loads overlap.
+            for e in cand.iter_mut() {
+                e.0 = sq_dist(point(p), point(e.1 as usize));
             }
             cand.sort_unstable_by(cmp);
         });
@@ -358,28 +364,27 @@ fn permute_rows(k: usize, from: &[u32], nbr: &mut [u32], dist: &mut [f32]) {
     }
 }
 
-/// The points one descent step has already seen: a small open-addressing hash set that is
-/// cleared by undoing its own insertions, so its cost does not grow with the input the way an
-/// n-sized mark array's cache misses do. Membership is all it answers, so results do not
-/// depend on it.
+/// The points one descent step has already seen: one bit per point, cleared by undoing its
+/// own insertions. At the thesis size the bits of 5.9 M points are 742 KB, within a core's
+/// L2; candidates in tree order are mostly near one another, so their words are too. (It
+/// replaced an open-addressing hash set whose probes were 15 % of a 64³ build.) Membership is
+/// all it answers, so results do not depend on it.
 struct SeenSet {
-    slots: Vec<u32>,
-    used: Vec<usize>,
+    words: Vec<u64>,
+    used: Vec<u32>,
 }
 
 impl SeenSet {
-    const EMPTY: u32 = u32::MAX;
-
-    fn new() -> Self {
+    fn new(n: usize) -> Self {
         Self {
-            slots: vec![Self::EMPTY; 1 << 12],
+            words: vec![0; n.div_ceil(64)],
             used: Vec::new(),
         }
     }
 
     fn clear(&mut self) {
-        for &s in &self.used {
-            self.slots[s] = Self::EMPTY;
+        for &w in &self.used {
+            self.words[w as usize] = 0;
         }
         self.used.clear();
     }
@@ -387,31 +392,16 @@ impl SeenSet {
     /// Inserts `x`; false when it was already there.
     #[inline]
     fn insert(&mut self, x: u32) -> bool {
-        if 2 * (self.used.len() + 1) > self.slots.len() {
-            self.grow();
+        let (w, bit) = ((x >> 6) as usize, 1u64 << (x & 63));
+        let word = &mut self.words[w];
+        if *word & bit != 0 {
+            return false;
         }
-        let mask = self.slots.len() - 1;
-        let mut s = (x.wrapping_mul(0x9E37_79B1) as usize) & mask;
-        loop {
-            match self.slots[s] {
-                Self::EMPTY => {
-                    self.slots[s] = x;
-                    self.used.push(s);
-                    return true;
-                }
-                y if y == x => return false,
-                _ => s = (s + 1) & mask,
-            }
+        if *word == 0 {
+            self.used.push(w as u32);
         }
-    }
-
-    fn grow(&mut self) {
-        let keys: Vec<u32> = self.used.iter().map(|&s| self.slots[s]).collect();
-        self.slots = vec![Self::EMPTY; self.slots.len() * 2];
-        self.used.clear();
-        for x in keys {
-            self.insert(x);
-        }
+        *word |= bit;
+        true
     }
 }
 
@@ -486,7 +476,7 @@ fn rounds(
         let entering: Vec<Entering> = (0..n.div_ceil(ROUND_CHUNK))
             .into_par_iter()
             .map_init(
-                || (SeenSet::new(), Vec::new(), Vec::new()),
+                || (SeenSet::new(n), Vec::new(), Vec::new()),
                 |(seen, cand, scored), chunk| {
                     let rows = chunk * ROUND_CHUNK..((chunk + 1) * ROUND_CHUNK).min(n);
                     let mut out = Entering {
