@@ -449,7 +449,6 @@ fn rounds(
     progress: &dyn Progress,
 ) -> (Vec<u32>, Vec<f32>, usize) {
     let n = data.len() / d;
-    let point = |i: usize| &data[i * d..(i + 1) * d];
     let mut fresh = vec![true; n * k];
     let mut rounds = 0;
     for round in 0..params.max_rounds {
@@ -539,36 +538,24 @@ fn rounds(
                         // Only candidates that beat the current k-th neighbour can enter.
                         let worst = (own_dist[k - 1], own[k - 1]);
                         scored.clear();
-                        // Candidates lie anywhere in memory: ask for rows a few ahead so their
-                        // loads overlap with the distances being computed.
-                        const AHEAD: usize = 8;
-                        for &c in cand.iter().take(AHEAD) {
-                            prefetch(data, c as usize * d, d);
-                        }
-                        for (i, &c) in cand.iter().enumerate() {
-                            if let Some(&next) = cand.get(i + AHEAD) {
-                                prefetch(data, next as usize * d, d);
-                            }
-                            let e = (sq_dist(point(p), point(c as usize)), c);
-                            if cmp(&e, &worst).is_lt() {
-                                scored.push(e);
-                            }
-                        }
+                        score_candidates(data, d, p, cand, worst, scored);
                         scored.sort_unstable_by(cmp);
                         let entered = merged_row(own, own_dist, scored, k, |_, _, _| {});
-                        out.entries.extend_from_slice(&scored[..entered]);
+                        out.entries.extend(scored[..entered].iter().map(|e| e.1));
                         out.ends.push(out.entries.len() as u32);
                         if p % 4096 == 0 {
                             progress.advance(4096);
                         }
                     }
+                    // Held until the round ends: not twice what entered.
+                    out.entries.shrink_to_fit();
                     out
                 },
             )
             .collect();
         let changed: usize = entering.iter().map(|e| e.entries.len()).sum();
         drop(rev);
-        merge_entering(k, &mut nbr, &mut dist, &mut fresh, &entering);
+        merge_entering((data, d), k, &mut nbr, &mut dist, &mut fresh, &entering);
         progress.finish();
         progress.message(&format!(
             "kNN graph: descent round {}: {changed} of {} entries changed",
@@ -582,9 +569,70 @@ fn rounds(
     (nbr, dist, rounds)
 }
 
+/// Appends to `scored` the candidates of point `p` nearer than `worst` (its row's k-th),
+/// with AVX2 where the CPU has it (the same lane-wise operations: the same bits).
+fn score_candidates(
+    data: &[f32],
+    d: usize,
+    p: usize,
+    cand: &[u32],
+    worst: (f32, u32),
+    scored: &mut Vec<(f32, u32)>,
+) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2, checked just above.
+            return unsafe { score_candidates_avx2(data, d, p, cand, worst, scored) };
+        }
+    }
+    score_candidates_generic(data, d, p, cand, worst, scored)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn score_candidates_avx2(
+    data: &[f32],
+    d: usize,
+    p: usize,
+    cand: &[u32],
+    worst: (f32, u32),
+    scored: &mut Vec<(f32, u32)>,
+) {
+    score_candidates_generic(data, d, p, cand, worst, scored)
+}
+
+#[inline(always)]
+fn score_candidates_generic(
+    data: &[f32],
+    d: usize,
+    p: usize,
+    cand: &[u32],
+    worst: (f32, u32),
+    scored: &mut Vec<(f32, u32)>,
+) {
+    let point = |i: usize| &data[i * d..(i + 1) * d];
+    // Candidates lie anywhere in memory: ask for rows a few ahead so their loads overlap
+    // with the distances being computed.
+    const AHEAD: usize = 8;
+    for &c in cand.iter().take(AHEAD) {
+        prefetch(data, c as usize * d, d);
+    }
+    for (i, &c) in cand.iter().enumerate() {
+        if let Some(&next) = cand.get(i + AHEAD) {
+            prefetch(data, next as usize * d, d);
+        }
+        let e = (sq_dist(point(p), point(c as usize)), c);
+        if cmp(&e, &worst).is_lt() {
+            scored.push(e);
+        }
+    }
+}
+
 /// Merges what entered each row in a round into the graph; what a row kept is no longer
 /// fresh, what entered it is.
 fn merge_entering(
+    (data, d): (&[f32], usize),
     k: usize,
     nbr: &mut [u32],
     dist: &mut [f32],
@@ -595,19 +643,30 @@ fn merge_entering(
         .zip(dist.par_chunks_mut(ROUND_CHUNK * k))
         .zip(fresh.par_chunks_mut(ROUND_CHUNK * k))
         .zip(entering.par_iter())
+        .enumerate()
         .for_each_init(
-            || (Vec::with_capacity(k), Vec::with_capacity(k)),
-            |(own, own_dist), (((nb, ds), fr), e)| {
+            || (Vec::with_capacity(k), Vec::with_capacity(k), Vec::new()),
+            |(own, own_dist, new), (chunk, (((nb, ds), fr), e))| {
                 let mut from = 0;
                 for (r, &end) in e.ends.iter().enumerate() {
-                    let new = &e.entries[from..end as usize];
+                    let entered = &e.entries[from..end as usize];
                     from = end as usize;
                     let span = r * k..(r + 1) * k;
                     // What a row keeps is no longer fresh; what entered it is.
                     fr[span.clone()].fill(false);
-                    if new.is_empty() {
+                    if entered.is_empty() {
                         continue;
                     }
+                    // The distances again, the same bits as when they were scored, so still
+                    // in (distance, index) order.
+                    let p = chunk * ROUND_CHUNK + r;
+                    let x = &data[p * d..(p + 1) * d];
+                    new.clear();
+                    new.extend(
+                        entered
+                            .iter()
+                            .map(|&c| (sq_dist(x, &data[c as usize * d..(c as usize + 1) * d]), c)),
+                    );
                     own.clear();
                     own.extend_from_slice(&nb[span.clone()]);
                     own_dist.clear();
@@ -627,10 +686,12 @@ fn merge_entering(
 const ROUND_CHUNK: usize = 4096;
 
 /// The candidates that enter each row of a chunk of rows in one round: row r's are
-/// `entries[ends[r - 1]..ends[r]]`, nearest first.
+/// `entries[ends[r - 1]..ends[r]]`, nearest first. Indices only: the distances are measured
+/// again when they are merged, which halves what a round holds (in round 1 at the thesis
+/// size about three fifths of the graph's entries enter).
 struct Entering {
     ends: Vec<u32>,
-    entries: Vec<(f32, u32)>,
+    entries: Vec<u32>,
 }
 
 /// Merges sorted candidates `new` into the sorted row (`own`, `own_dist`), keeping `k`:

@@ -2,7 +2,7 @@
 
 /// Squared Euclidean distance, summed in a fixed order in 8 lanes (vectorises, and gives the
 /// same bits everywhere).
-#[inline]
+#[inline(always)]
 pub fn sq_dist(a: &[f32], b: &[f32]) -> f32 {
     // Fixed-size chunks let the compiler drop the bounds checks and keep the eight lanes in
     // vector registers; this is most of the descent's time.

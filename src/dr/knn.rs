@@ -123,21 +123,61 @@ fn point(data: &[f32], d: usize, i: usize) -> &[f32] {
 
 /// The exact k nearest neighbours of point `i`, sorted by (distance, index).
 fn exact_row(data: &[f32], d: usize, n: usize, k: usize, i: usize) -> Vec<(f32, u32)> {
-    let x = point(data, d, i);
-    let mut all: Vec<(f32, u32)> = (0..n)
-        .filter(|&j| j != i)
-        .map(|j| (sq_dist(x, point(data, d, j)), j as u32))
-        .collect();
+    let mut all = Vec::new();
+    exact_row_in(data, d, n, k, i, &mut all);
+    // The row is kept: give back the n − k entries it no longer needs (at N = 4096 the
+    // retained capacity was 134 MB, 40× the graph itself).
+    all.shrink_to_fit();
+    all
+}
+
+/// [`exact_row`] into `all`, whose capacity is reused: the recall check's rows are scratch,
+/// and a fresh n-entry buffer per row (47 MB at the thesis size) cost its page faults.
+fn exact_row_in(data: &[f32], d: usize, n: usize, k: usize, i: usize, all: &mut Vec<(f32, u32)>) {
+    all.clear();
+    all_distances(data, d, n, i, all);
     let by = |a: &(f32, u32), b: &(f32, u32)| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1));
     if k < all.len() {
         all.select_nth_unstable_by(k, by);
         all.truncate(k);
     }
     all.sort_unstable_by(by);
-    // The row is kept: give back the n − k entries it no longer needs (at N = 4096 the
-    // retained capacity was 134 MB, 40× the graph itself).
-    all.shrink_to_fit();
-    all
+}
+
+/// (distance, index) from point `i` to every other point, with AVX2 where the CPU has it
+/// (the same lane-wise operations: the same bits).
+fn all_distances(data: &[f32], d: usize, n: usize, i: usize, all: &mut Vec<(f32, u32)>) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2, checked just above.
+            return unsafe { all_distances_avx2(data, d, n, i, all) };
+        }
+    }
+    all_distances_generic(data, d, n, i, all)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn all_distances_avx2(
+    data: &[f32],
+    d: usize,
+    n: usize,
+    i: usize,
+    all: &mut Vec<(f32, u32)>,
+) {
+    all_distances_generic(data, d, n, i, all)
+}
+
+#[inline(always)]
+fn all_distances_generic(data: &[f32], d: usize, n: usize, i: usize, all: &mut Vec<(f32, u32)>) {
+    let x = point(data, d, i);
+    all.reserve(n);
+    for j in 0..n {
+        if j != i {
+            all.push((sq_dist(x, point(data, d, j)), j as u32));
+        }
+    }
 }
 
 /// Builds the kNN graph of `n` points of `d` attributes (`data` is n × d, row-major). `grid`
@@ -322,10 +362,10 @@ pub fn measure_recall(
     progress.stage("kNN recall (exact search on a sample)", sample as u64);
     let found: usize = (0..sample)
         .into_par_iter()
-        .map(|s| {
+        .map_init(Vec::new, |truth, s| {
             // Evenly spaced, offset by half a stride: deterministic and spread over the grid.
             let i = ((s as u128 * 2 + 1) * n as u128 / (2 * sample as u128)) as usize;
-            let truth = exact_row(data, d, n, graph.k, i);
+            exact_row_in(data, d, n, graph.k, i, truth);
             // Ties at the k-th distance make several answers correct: count by distance.
             let kth = truth.last().map_or(0.0, |t| t.0);
             let (_, dist) = graph.row(i);

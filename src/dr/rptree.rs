@@ -229,15 +229,8 @@ fn leaf_rows(
         buf.extend_from_slice(&data[i as usize * d..(i as usize + 1) * d]);
     }
     for (a, &i) in members.iter().enumerate() {
-        let x = &buf[a * d..(a + 1) * d];
         row.clear();
-        row.extend(
-            members
-                .iter()
-                .enumerate()
-                .filter(|&(b, _)| b != a)
-                .map(|(b, &j)| (sq_dist(x, &buf[b * d..(b + 1) * d]), j)),
-        );
+        leaf_distances(buf, d, a, members, row);
         if row.is_empty() {
             row.push((f32::INFINITY, i));
         }
@@ -247,6 +240,49 @@ fn leaf_rows(
         }
         row.sort_unstable_by(cmp);
         emit(a, row);
+    }
+}
+
+/// Appends (distance, index) from member `a` of a gathered leaf to every other member: the
+/// leaves' all-pairs distances, compute-bound in L2, so with AVX2 where the CPU has it (the
+/// same lane-wise operations in wider registers: the same bits).
+fn leaf_distances(buf: &[f32], d: usize, a: usize, members: &[u32], row: &mut Vec<(f32, u32)>) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2, checked just above.
+            return unsafe { leaf_distances_avx2(buf, d, a, members, row) };
+        }
+    }
+    leaf_distances_generic(buf, d, a, members, row)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn leaf_distances_avx2(
+    buf: &[f32],
+    d: usize,
+    a: usize,
+    members: &[u32],
+    row: &mut Vec<(f32, u32)>,
+) {
+    leaf_distances_generic(buf, d, a, members, row)
+}
+
+#[inline(always)]
+fn leaf_distances_generic(
+    buf: &[f32],
+    d: usize,
+    a: usize,
+    members: &[u32],
+    row: &mut Vec<(f32, u32)>,
+) {
+    let x = &buf[a * d..(a + 1) * d];
+    row.reserve(members.len());
+    for (b, &j) in members.iter().enumerate() {
+        if b != a {
+            row.push((sq_dist(x, &buf[b * d..(b + 1) * d]), j));
+        }
     }
 }
 
