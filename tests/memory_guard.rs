@@ -29,10 +29,10 @@ fn an_oversized_phantom_is_refused_before_it_is_generated() {
             args.extend(["--out", &image]);
         }
         let (out, took) = run_with_limit("8", &args);
-        common::assert_clean_failure(&out, "needs about 679.2 GiB at its peak");
+        common::assert_clean_failure(&out, "needs about 338.0 GiB at its peak");
         let stderr = String::from_utf8_lossy(&out.stderr);
         for fits in [
-            "--downsample 5",
+            "--downsample 4",
             "--mask auto, otsu or FILE",
             "8.0 GiB is available",
         ] {
@@ -40,9 +40,9 @@ fn an_oversized_phantom_is_refused_before_it_is_generated() {
         }
         assert!(took < Duration::from_secs(20), "{command} took {took:?}");
     }
-    // Under the machine's own memory (no override) it is refused too: nowhere near 679 GiB.
+    // Under the machine's own memory (no override) it is refused too: nowhere near 338 GiB.
     let out = common::run(&["preprocess", "--dims", "600,600,600", "--cache", cache]);
-    common::assert_clean_failure(&out, "needs about 679.2 GiB");
+    common::assert_clean_failure(&out, "needs about 338.0 GiB");
 }
 
 #[test]
@@ -54,7 +54,7 @@ fn a_file_volume_is_checked_before_its_build_and_suggests_a_smaller_k() {
     common::write_nifti(&path, dims, &values);
     let cache = dir.path().join("cache");
     let (file, cache) = (path.to_str().unwrap(), cache.to_str().unwrap());
-    // 8,000 voxels × 1 attribute at k = 90: about 87 MiB; 0.07 GiB fits k = 40 or so.
+    // 8,000 voxels × 1 attribute at k = 90: about 75 MiB; 0.07 GiB fits k = 60 or so.
     let (out, _) = run_with_limit(
         "0.07",
         &["preprocess", file, "--no-embed", "--cache", cache],

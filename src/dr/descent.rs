@@ -842,6 +842,21 @@ mod tests {
     }
 
     #[test]
+    fn candidates_score_as_the_portable_loop_on_this_cpu() {
+        let (n, d) = (2000, 26);
+        let mut rng = WalkRng::new(9, 1, 0, 0, 0);
+        let data: Vec<f32> = (0..n * d).map(|_| rng.next_f64() as f32).collect();
+        let cand: Vec<u32> = (0..n as u32).filter(|c| c % 3 != 0).collect();
+        let worst = (3.0, 17);
+        let (mut fast, mut plain) = (Vec::new(), Vec::new());
+        score_candidates(&data, d, 3, &cand, worst, &mut fast);
+        score_candidates_generic(&data, d, 3, &cand, worst, &mut plain);
+        assert!(!fast.is_empty() && fast.len() < cand.len());
+        let bits = |v: &[(f32, u32)]| v.iter().map(|e| (e.0.to_bits(), e.1)).collect::<Vec<_>>();
+        assert_eq!(bits(&fast), bits(&plain));
+    }
+
+    #[test]
     fn sq_dist_keeps_the_bits_of_the_plain_loop() {
         let mut rng = WalkRng::new(3, 7, 0, 0, 0);
         for d in [1usize, 3, 8, 13, 26, 40] {

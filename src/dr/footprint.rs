@@ -1,39 +1,48 @@
 //! The memory a hierarchy build needs at its peak, estimated from its size before it starts
 //! (issue 19: a build that cannot fit is refused at once instead of being killed an hour in).
 //!
-//! The peak was level 1's influence walks and next transition matrix, when the kNN graph, the
-//! scale-0 chain, level 1's influence matrix and its transpose were alive together: about
-//! [`PEAK_PER_KNN_ENTRY`] bytes per kNN entry (n × k) besides the attributes. The coarser
-//! levels are a fraction of level 1 and never set the peak. Calibrated on the peaks measured
-//! by `bench` and `/usr/bin/time -v`: 17.19 GiB (heap) for the 194×175×175 × 26 phantom at
-//! k = 90 (estimate 18.7 GiB), 3.33 / 0.81 GiB (resident) for the MNI152 template at 2 mm,
-//! unmasked / masked, 1 channel, k = 90 (estimates 3.42 / 0.87 GiB): the estimate is 3–9 %
-//! above what was measured. Those peaks are of the code before 2026-12-24, whose stages
-//! held what the next no longer needed. The build now lets go of it and peaked at 9.34 GiB
-//! resident for the thesis size's chain, levels and save
-//! (`benches/results/2026-12-24-hierarchy-memory/`), so the estimate errs high. It refuses some
-//! builds that would fit, never one that would not, until it is calibrated again on fresh
-//! builds measured stage by stage.
+//! The build lets go of what the next stage does not need (`benches/results/
+//! 2026-12-24-hierarchy-time-memory/`), so its peak is where two large things must live
+//! together: level 1's influence walks and next transition matrix (the scale-0 chain as the
+//! walks' cumulative sums, 8 bytes per kNN entry, beside level 1's influence matrix and its
+//! transpose), with the first descent round just below it (the graph, its fresh flags and the
+//! indices of the candidates entering about three fifths of its rows). Both are about
+//! [`PEAK_PER_KNN_ENTRY`] bytes per kNN entry (n × k) besides the attributes, counted twice
+//! (the descent works on a copy in tree order). Calibrated on the heap peak that `bench`
+//! measured for the 194×175×175 × 26 phantom at k = 90, 7.93 GiB (estimate 9.36 GiB), and the
+//! resident peaks (`/usr/bin/time -v`) of the MNI152 2009a T1 at 2 mm, 1 channel, k = 90:
+//! 1.55 GiB unmasked (1,100,385 voxels; estimate 1.58) and 0.36 GiB with `--mask auto`
+//! (244,049 voxels; estimate 0.40). The share of landmarks differs between volumes (15 % of
+//! the phantom's voxels at level 1, 6 % of the unmasked template's, 29 % of the masked one's),
+//! and so does what level 1 holds per entry (13–16 bytes); the constant covers the most
+//! measured, so the estimate is 2–18 % above each build.
 
-/// Bytes at the build's peak per kNN entry (neighbour index and distance are 8 bytes each
-/// in the graph; the chain, the influence rows and the descent's lists hold the rest).
-pub const PEAK_PER_KNN_ENTRY: f64 = 36.0;
+/// Bytes at the build's peak per kNN entry (the chain's column and cumulative sum are 8; the
+/// influence rows and their transpose hold the rest).
+pub const PEAK_PER_KNN_ENTRY: f64 = 16.0;
 /// Bytes per voxel besides the kNN entries and attributes (per-voxel arrays of the walks).
 pub const PEAK_PER_VOXEL: f64 = 32.0;
 /// Allocations that do not grow with the data.
 pub const PEAK_FIXED: f64 = 64.0 * 1024.0 * 1024.0;
+
+/// Bytes per attribute value: the attributes and the descent's copy of them in tree order.
+const BYTES_PER_ATTRIBUTE: f64 = 8.0;
 
 /// Estimated peak bytes of building the hierarchy of `voxels` × `channels` attributes with `k`
 /// neighbours per voxel (at most `voxels − 1` are used), the attributes included.
 pub fn build_peak_bytes(voxels: usize, channels: usize, k: usize) -> f64 {
     let k = k.min(voxels.saturating_sub(1)) as f64;
     let n = voxels as f64;
-    n * channels as f64 * 4.0 + n * k * PEAK_PER_KNN_ENTRY + n * PEAK_PER_VOXEL + PEAK_FIXED
+    n * channels as f64 * BYTES_PER_ATTRIBUTE
+        + n * k * PEAK_PER_KNN_ENTRY
+        + n * PEAK_PER_VOXEL
+        + PEAK_FIXED
 }
 
 /// The most voxels whose build fits in `budget` bytes with `channels` and `k`.
 pub fn voxels_within(budget: f64, channels: usize, k: usize) -> usize {
-    let per_voxel = channels as f64 * 4.0 + k as f64 * PEAK_PER_KNN_ENTRY + PEAK_PER_VOXEL;
+    let per_voxel =
+        channels as f64 * BYTES_PER_ATTRIBUTE + k as f64 * PEAK_PER_KNN_ENTRY + PEAK_PER_VOXEL;
     ((budget - PEAK_FIXED).max(0.0) / per_voxel) as usize
 }
 
@@ -41,7 +50,7 @@ pub fn voxels_within(budget: f64, channels: usize, k: usize) -> usize {
 /// no neighbours would fit).
 pub fn k_within(budget: f64, voxels: usize, channels: usize) -> usize {
     let n = voxels.max(1) as f64;
-    let rest = budget - PEAK_FIXED - n * (channels as f64 * 4.0 + PEAK_PER_VOXEL);
+    let rest = budget - PEAK_FIXED - n * (channels as f64 * BYTES_PER_ATTRIBUTE + PEAK_PER_VOXEL);
     (rest.max(0.0) / (n * PEAK_PER_KNN_ENTRY)) as usize
 }
 
@@ -54,14 +63,15 @@ mod tests {
     #[test]
     fn matches_the_measured_peaks_from_above() {
         // (voxels, channels, measured GiB) of the builds the constants were taken from.
+        // Heap for the phantom (bench), resident for the template (1,625,300 and 378,180 kB).
         for (n, d, measured) in [
-            (5_941_250, 26, 17.19),
-            (1_100_385, 1, 3.33),
-            (265_258, 1, 0.81),
+            (5_941_250, 26, 7.93),
+            (1_100_385, 1, 1_625_300.0 / 1024.0 / 1024.0),
+            (244_049, 1, 378_180.0 / 1024.0 / 1024.0),
         ] {
             let estimate = build_peak_bytes(n, d, 90) / GIB;
             assert!(
-                estimate >= measured && estimate <= measured * 1.12,
+                estimate >= measured && estimate <= measured * 1.2,
                 "{n} voxels: estimate {estimate:.2} GiB, measured {measured}"
             );
         }

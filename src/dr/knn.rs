@@ -382,6 +382,24 @@ mod tests {
     use super::*;
     use crate::dr::progress::NoProgress;
 
+    #[test]
+    fn exact_distances_are_the_portable_ones_on_this_cpu() {
+        let (n, d) = (1500, 13);
+        let data: Vec<f32> = (0..n * d)
+            .map(|i| ((i * 7919) % 1000) as f32 * 1e-3)
+            .collect();
+        let (mut fast, mut plain) = (Vec::new(), Vec::new());
+        all_distances(&data, d, n, 11, &mut fast);
+        all_distances_generic(&data, d, n, 11, &mut plain);
+        assert_eq!(fast.len(), n - 1);
+        let bits = |v: &[(f32, u32)]| v.iter().map(|e| (e.0.to_bits(), e.1)).collect::<Vec<_>>();
+        assert_eq!(bits(&fast), bits(&plain));
+        // A reused buffer gives the row a fresh one gives.
+        let mut reused = vec![(0.5, 3); 7];
+        exact_row_in(&data, d, n, 20, 11, &mut reused);
+        assert_eq!(reused, exact_row(&data, d, n, 20, 11));
+    }
+
     /// Builds the graph on a pool of `threads` threads.
     fn build_on(
         threads: usize,

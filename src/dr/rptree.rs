@@ -469,6 +469,22 @@ mod tests {
     }
 
     #[test]
+    fn leaf_distances_are_the_portable_ones_on_this_cpu() {
+        let (m, d) = (300, 26);
+        let buf = points(m, d);
+        let members: Vec<u32> = (0..m as u32).map(|i| i * 7).collect();
+        for a in [0, 5, m - 1] {
+            let (mut fast, mut plain) = (Vec::new(), Vec::new());
+            leaf_distances(&buf, d, a, &members, &mut fast);
+            leaf_distances_generic(&buf, d, a, &members, &mut plain);
+            assert_eq!(fast.len(), m - 1);
+            let bits =
+                |v: &[(f32, u32)]| v.iter().map(|e| (e.0.to_bits(), e.1)).collect::<Vec<_>>();
+            assert_eq!(bits(&fast), bits(&plain));
+        }
+    }
+
+    #[test]
     fn merge_drops_duplicates_and_keeps_order() {
         let row = [(1.0, 3), (2.0, 5), (4.0, 1)];
         let cand = [(1.0, 3), (1.5, 9), (4.0, 1), (5.0, 2)];
