@@ -297,8 +297,8 @@ pub fn accumulate_product_row(
             prefetch(&influence.vals, lo, hi - lo);
         }
     };
-    for i in 0..(2 * AHEAD).min(points.len()) {
-        prefetch(&influence.row_ptr, points[i] as usize, 2);
+    for &d in points.iter().take(2 * AHEAD) {
+        prefetch(&influence.row_ptr, d as usize, 2);
     }
     for (i, (&d, &idl)) in points.iter().zip(i_l).enumerate() {
         ask(i);
