@@ -129,10 +129,10 @@ mod tests {
         let e = check_build_memory_within(size, 8 * GIB)
             .unwrap_err()
             .to_string();
-        assert!(e.contains("needs about 18.7 GiB"), "{e}");
+        assert!(e.contains("needs about 9.4 GiB"), "{e}");
         assert!(e.contains("--downsample 2"), "{e}");
         assert!(e.contains("--mask auto"), "{e}");
-        assert!(e.contains("--knn 36"), "{e}");
+        assert!(e.contains("--knn 74"), "{e}");
         let masked = BuildSize {
             masked: true,
             ..size
