@@ -226,13 +226,9 @@ fn resume(checkpoints: &Checkpoints, voxels: usize, progress: &dyn Progress) -> 
         }
     };
     let mut found = FinishedStages::default();
-    match checkpoints.load_knn(voxels) {
-        Ok(knn) => found.knn = Some(knn),
-        Err(e) => {
-            usable(Stage::KnnGraph, e);
-            return found;
-        }
-    }
+    // The later stages are looked at first, the kNN graph last: with a chain or a level to
+    // resume from, the graph is only checked and kept for the end, so its distances are not
+    // read in beside the chain (4.3 GB each at the thesis size).
     let mut below = voxels;
     for scale in 1.. {
         let level = checkpoints.load_level(scale).and_then(|level| {
@@ -267,6 +263,14 @@ fn resume(checkpoints: &Checkpoints, voxels: usize, progress: &dyn Progress) -> 
         match chain {
             Ok((t0, c)) => found.chain = Some(FinishedChain::Chain(t0, c)),
             Err(e) => usable(Stage::MarkovChain, e),
+        }
+    }
+    match checkpoints.load_knn_with(voxels, found.chain.is_none()) {
+        Ok(knn) => found.knn = Some(knn),
+        Err(e) => {
+            // Every later stage needs the graph before it.
+            usable(Stage::KnnGraph, e);
+            return FinishedStages::default();
         }
     }
     let mut names = vec![Stage::KnnGraph.to_string()];

@@ -115,9 +115,7 @@ impl Hierarchy {
                 channels: d,
             });
         }
-        let rescaled: Option<Vec<f32>> =
-            exact_rescale(attributes).map(|s| attributes.iter().map(|v| v * s).collect());
-        let data = rescaled.as_deref().unwrap_or(attributes);
+        let data = rescaled(attributes);
         let k = self.knn.k;
         let mut sq_distances = vec![0f32; self.knn.neighbours.len()];
         if k > 0 {
@@ -148,6 +146,14 @@ fn exact_rescale(values: &[f32]) -> Option<f32> {
         return None;
     }
     Some(2f32.powi(-(max.log2().round() as i32)))
+}
+
+/// `attributes` as the kNN graph measures them: scaled by [`exact_rescale`] where that applies.
+fn rescaled(attributes: &[f32]) -> std::borrow::Cow<'_, [f32]> {
+    match exact_rescale(attributes) {
+        Some(s) => attributes.iter().map(|v| v * s).collect(),
+        None => std::borrow::Cow::Borrowed(attributes),
+    }
 }
 
 /// Builds the hierarchy of `attributes` (N × `channels`, voxel-major, normalised as wanted);
@@ -243,11 +249,9 @@ pub fn build_hierarchy_with(
 
     let mut seconds = BuildSeconds::default();
     let build_knn = |seconds: &mut BuildSeconds| {
-        let rescaled: Option<Vec<f32>> =
-            exact_rescale(attributes).map(|s| attributes.iter().map(|v| v * s).collect());
-        let data = rescaled.as_deref().unwrap_or(attributes);
+        let data = rescaled(attributes);
         let clock = Instant::now();
-        let (graph, report, knn_seconds) = knn::build(data, channels, grid, &params.knn, progress);
+        let (graph, report, knn_seconds) = knn::build(&data, channels, grid, &params.knn, progress);
         seconds.knn_stages = knn_seconds;
         seconds.knn += clock.elapsed().as_secs_f64();
         (graph, report)
@@ -300,18 +304,20 @@ pub fn build_hierarchy_with(
     seconds.levels = vec![LevelSeconds::default(); resumed.levels.len()];
     let built = continue_levels(t0, resumed.levels, &params.hsne, progress, &mut finished);
     seconds.levels.extend(built.seconds);
-    let mut graph = match held {
+    let graph = match held {
         Some(graph) => graph,
         None => match stages.knn_back(voxels, progress) {
             Some((graph, _)) => graph,
             None => {
                 // Deterministic, so the same graph: only the time is lost.
                 progress.note("warning: the kNN graph could not be read back; building it again");
-                build_knn(&mut seconds).0
+                KnnGraph {
+                    sq_distances: Vec::new(),
+                    ..build_knn(&mut seconds).0
+                }
             }
         },
     };
-    graph.sq_distances = Vec::new();
     Ok((
         Hierarchy {
             params: *params,

@@ -98,11 +98,15 @@ impl<'a> Sampler<'a> {
         if span.is_empty() {
             return None;
         }
+        Some(self.cols[self.draw(span, rng)] as usize)
+    }
+
+    /// The entry a step along the non-empty row `span` takes: one draw of `rng`.
+    fn draw(&self, span: std::ops::Range<usize>, rng: &mut WalkRng) -> usize {
         let cum = &self.cumulative[span.clone()];
         let total = *cum.last().expect("non-empty row");
         let u = (rng.next_f64() * total as f64) as f32;
-        let k = cum.partition_point(|&c| c <= u).min(cum.len() - 1);
-        Some(self.cols[span.start + k] as usize)
+        span.start + cum.partition_point(|&c| c <= u).min(cum.len() - 1)
     }
 
     /// [`Self::step`] for every walk of `walks` (position, generator) at once: `moved[w]`
@@ -133,12 +137,7 @@ impl<'a> Sampler<'a> {
             if !moved[w] {
                 continue;
             }
-            let span = slots[w]..self.row_ptr[*at + 1];
-            let cum = &self.cumulative[span.clone()];
-            let total = *cum.last().expect("non-empty row");
-            let u = (rng.next_f64() * total as f64) as f32;
-            let k = cum.partition_point(|&c| c <= u).min(cum.len() - 1);
-            slots[w] = span.start + k;
+            slots[w] = self.draw(slots[w]..self.row_ptr[*at + 1], rng);
             prefetch(&self.cols, slots[w], 1);
         }
         // The step; ask for the bounds of the row the walk is now on.
