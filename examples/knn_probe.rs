@@ -1,6 +1,6 @@
 //! Times the kNN graph's stages on the phantom and prints its recall: a probe for tuning the
 //! NN-descent schedule. `cargo run --release --no-default-features --example knn_probe --
-//! X Y Z [trees] [expand] [sample] [rounds] [leaf]`
+//! X Y Z [trees] [expand] [sample] [rounds] [leaf] [reverse] [recall sample]`
 use hsne_volume::dr::knn::{build, KnnParams};
 use hsne_volume::dr::progress::Progress;
 use hsne_volume::volume::phantom::{generate, PhantomParams};
@@ -28,6 +28,8 @@ fn main() {
     params.descent.sample = get(5, params.descent.sample);
     params.descent.max_rounds = get(6, params.descent.max_rounds);
     params.descent.leaf_size = get(7, params.descent.leaf_size);
+    params.descent.reverse = get(8, params.descent.reverse);
+    params.recall_sample = get(9, params.recall_sample);
     let mut v = generate(&PhantomParams {
         dims: [get(0, 64), get(1, 64), get(2, 64)],
         ..Default::default()
@@ -43,7 +45,7 @@ fn main() {
         &Timed(clock),
     );
     eprintln!(
-        "{} voxels: {:.1} s, recall {:.3} ({:?})",
+        "{} voxels: {:.1} s, recall {:.4} ({:?})",
         v.voxel_count(),
         clock.elapsed().as_secs_f64(),
         report.recall,
