@@ -21,3 +21,4 @@ done > knn-sweep-128-a.log
 for cfg in "8 10 90 12 1024 10" "8 15 90 12 512 15"; do
   echo "== $cfg"; $P 128 128 128 $cfg 3000 2>&1
 done > knn-sweep-128-b.log
+{ echo "== 8 12 90 12 1024 12"; $P 128 128 128 8 12 90 12 1024 12 3000 2>&1; } > knn-sweep-128-c.log
