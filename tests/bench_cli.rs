@@ -243,8 +243,9 @@ fn bad_benchmark_options_fail_cleanly() {
     );
 }
 
-#[test]
-fn flat_index_measures_the_baseline_without_its_embedding() {
+/// The tiny benchmark of the flat scale alone with `--flat MODE`: its temporary folder (kept
+/// alive by the caller) and report folder. The flat baseline is never embedded in these modes.
+fn flat_scale_only(mode: &str) -> (common::TempDir, std::path::PathBuf) {
     let dir = common::tempdir();
     let out = dir.path().join("report");
     let cache = dir.path().join("cache");
@@ -253,7 +254,7 @@ fn flat_index_measures_the_baseline_without_its_embedding() {
         "--size",
         "tiny",
         "--flat",
-        "index",
+        mode,
         "--scales",
         "0",
         "--scaling",
@@ -266,6 +267,12 @@ fn flat_index_measures_the_baseline_without_its_embedding() {
     let stderr = String::from_utf8_lossy(&run.stderr);
     assert!(run.status.success(), "{stderr}");
     assert!(!stderr.contains("embedding scale 0"), "{stderr}");
+    (dir, out)
+}
+
+#[test]
+fn flat_index_measures_the_baseline_without_its_embedding() {
+    let (_dir, out) = flat_scale_only("index");
 
     let e = csv(&out, "embeddings");
     let flat = e.iter().find(|r| r[0].starts_with("0 ")).expect("flat row");
@@ -285,4 +292,40 @@ fn flat_index_measures_the_baseline_without_its_embedding() {
     let report = std::fs::read_to_string(out.join("report.md")).unwrap();
     assert!(!out.join("trade.png").exists() && !report.contains("(trade.png)"));
     assert!(report.contains("(frames.png)"));
+}
+
+#[test]
+fn flat_graph_searches_the_baseline_over_the_knn_graph_without_an_index() {
+    let (_dir, out) = flat_scale_only("graph");
+
+    // No HNSW index; the maps are the kNN graph's.
+    let i = csv(&out, "index");
+    assert_eq!(i.len(), 2, "only the flat scale: {i:?}");
+    assert!(i[1][column(&i, "HNSW over the points (s)")].contains("not built"));
+    assert!(i[1][column(&i, "maps search")].contains("kNN graph"));
+    let f = csv(&out, "frames");
+    let backend = column(&f, "backend");
+    assert!(f.len() > 1);
+    assert!(f[1..]
+        .iter()
+        .all(|r| r[0] == "flat t-SNE"
+            && (r[backend] == "exact" || r[backend].starts_with("cell beam"))));
+    assert!(f[1..].iter().any(|r| r[backend].starts_with("cell beam")));
+    // Brute force over every voxel is the reference; the graph search comes close to it.
+    let t = csv(&out, "trade");
+    let (b, agree) = (
+        column(&t, "backend"),
+        column(&t, "sample agreement vs exact"),
+    );
+    let share = |name: &str| {
+        let row = t[1..]
+            .iter()
+            .find(|r| r[0] == "flat t-SNE" && r[b] == name)
+            .unwrap_or_else(|| panic!("no {name} row in {t:?}"));
+        number(&row[agree])
+    };
+    assert_eq!(share("exact"), 1.0);
+    let searched = share("cell beam 8");
+    assert!((0.9..=1.0).contains(&searched), "cell beam 8: {searched}");
+    assert!(out.join("trade.png").exists());
 }

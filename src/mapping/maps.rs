@@ -1378,6 +1378,51 @@ impl LevelMaps {
         Ok(answered.then_some(maps))
     }
 
+    /// The maps of the flat baseline, where every voxel is a landmark: each voxel is its own
+    /// nearest and max-influence landmark, and both graphs are the first neighbours of the
+    /// voxels' kNN graph `knn` (which the hierarchy already holds), so the cell backend
+    /// searches it from a sample's corner voxels without an index built for it. Over 5.9 M
+    /// voxels an HNSW index is hours on two cores.
+    ///
+    /// A voxel is its own nearest up to ties: a duplicate voxel of lower index is as near,
+    /// and brute force, which breaks ties by index, names that one instead.
+    pub fn flat(volume: &Volume, knn: &KnnGraph, graph_k: usize) -> Result<Self, MappingError> {
+        let n = volume.voxel_count();
+        if knn.n != n || knn.neighbours.len() != n * knn.k {
+            return Err(MappingError::LengthMismatch {
+                what: "kNN graph rows vs voxels",
+                expected: n,
+                found: knn.n,
+            });
+        }
+        let clock = Instant::now();
+        let every: Vec<u32> = (0..n as u32).collect();
+        let landmarks = LandmarkSet::from_volume(volume, &every)?;
+        let nearest_s = clock.elapsed().as_secs_f64();
+        let clock = Instant::now();
+        let graph = LandmarkGraph::nearest_of(&knn.neighbours, knn.k, graph_k);
+        let search_graph = LandmarkGraph::nearest_of(&knn.neighbours, knn.k, DEFAULT_SEARCH_K);
+        let graph_s = clock.elapsed().as_secs_f64();
+        Ok(Self {
+            landmarks,
+            nearest: every.clone(),
+            cell_nearest: Vec::new(),
+            graph,
+            search_graph,
+            max_influence: every,
+            fallback_voxels: 0,
+            influence: None,
+            seconds: MapSeconds {
+                nearest: nearest_s,
+                graph: graph_s,
+                influence: 0.0,
+            },
+            search: MapSearch::Exact,
+            verification: None,
+            scope: MapScope::Full,
+        })
+    }
+
     /// An error unless every map is built: what the searched backends need.
     pub fn check_full(&self) -> Result<(), MappingError> {
         match self.scope {
@@ -1497,6 +1542,49 @@ mod tests {
 
     /// A grid pass that skips the rows whose block the pass before left alone gives the maps
     /// of a pass over every row, pass after pass.
+    #[test]
+    fn flat_maps_name_every_voxel_its_own_landmark_and_search_the_knn_graph() {
+        let volume = generate(&PhantomParams {
+            dims: [9, 8, 7],
+            channels: 4,
+            seed: 2,
+        })
+        .unwrap();
+        let n = volume.voxel_count();
+        let (knn, _, _) = knn::build(
+            volume.attributes_slice(),
+            volume.channel_count(),
+            Some(volume.dims()),
+            &KnnParams {
+                k: 20,
+                ..KnnParams::default()
+            },
+            &NoProgress,
+        );
+        let maps = LevelMaps::flat(&volume, &knn, 8).unwrap();
+        let every: Vec<u32> = (0..n as u32).collect();
+        assert_eq!((&maps.nearest, &maps.max_influence), (&every, &every));
+        assert_eq!(maps.landmarks.len(), n);
+        assert_eq!(
+            maps.graph.neighbours(5),
+            &knn.neighbours[5 * 20..5 * 20 + 8]
+        );
+        assert_eq!(
+            maps.search_graph.k(),
+            20,
+            "the search graph keeps what the kNN graph has"
+        );
+        assert!(maps.cell(CellParams::default()).is_ok());
+        // A graph of another volume is refused.
+        let mut short = knn.clone();
+        short.n -= 1;
+        short.neighbours.truncate(short.n * short.k);
+        assert!(matches!(
+            LevelMaps::flat(&volume, &short, 8),
+            Err(MappingError::LengthMismatch { .. })
+        ));
+    }
+
     #[test]
     fn grid_passes_over_moved_blocks_equal_passes_over_every_row() {
         let volume = generate(&PhantomParams {

@@ -35,7 +35,7 @@ pub(super) fn section(
               this run, or 'cached' when an earlier run's embedding was loaded."
         .into();
     let mut embeddings: Embeddings = vec![None; levels + 1];
-    let flat_embedding = flat && args.flat != FlatArg::Index;
+    let flat_embedding = flat && matches!(args.flat, FlatArg::On | FlatArg::Auto);
     for scale in (if flat_embedding { 0 } else { 1 })..=levels {
         if !embed {
             break;
@@ -74,7 +74,7 @@ pub(super) fn section(
             voxels.to_string(),
             "1".into(),
             if flat {
-                "not run (--flat index: its index and frames only)".into()
+                "not run (--flat index or graph: its frames only)".into()
             } else {
                 "not run (--flat off, or auto above 300,000 voxels)".into()
             },

@@ -3,7 +3,7 @@
 
 use super::scene::{Level, Scene};
 use super::util::{opt, repeat, timed};
-use super::{thesis_index_seconds, Chart, Plan, THESIS_HARDWARE};
+use super::{thesis_index_seconds, Chart, FlatArg, Plan, THESIS_HARDWARE};
 use crate::cli::progress::Bars;
 use crate::dr::hierarchy::Hierarchy;
 use crate::dr::influence::DEFAULT_THRESHOLD;
@@ -37,7 +37,7 @@ impl Index {
     pub(super) fn push(
         &mut self,
         level: &Level,
-        hnsw: &Summary,
+        hnsw: Option<&Summary>,
         maps: Option<(&Summary, &LevelMaps, MapLoads)>,
         lists: Option<(&Summary, &CellLists)>,
     ) {
@@ -45,7 +45,9 @@ impl Index {
         self.table.push(vec![
             name.clone(),
             level.points.to_string(),
-            hnsw.describe(3, ""),
+            hnsw.map_or("— (not built: --flat graph)".into(), |s| {
+                s.describe(3, "")
+            }),
             maps.map_or(
                 "— (the flat baseline has no landmark maps)".into(),
                 |(s, _, _)| s.describe(3, ""),
@@ -54,14 +56,18 @@ impl Index {
                 let t = m.seconds;
                 format!("{:.1} / {:.1} / {:.1}", t.influence, t.graph, t.nearest)
             }),
-            maps.map_or("—".into(), |(_, _, load)| format!("{:.2}", load.cached)),
+            maps.map_or("—".into(), |(_, _, load)| {
+                opt(load.cached, |s| format!("{s:.2}"))
+            }),
             maps.map_or("—".into(), |(_, m, load)| {
-                format!(
-                    "{:.2} ({} voxels without a chain)",
-                    load.positions, m.fallback_voxels
-                )
+                opt(load.positions, |s| {
+                    format!("{s:.2} ({} voxels without a chain)", m.fallback_voxels)
+                })
             }),
             maps.map_or("—".into(), |(_, m, _)| match &m.verification {
+                None if level.scale == 0 => {
+                    "every voxel its own landmark; graphs from the voxels' kNN graph".into()
+                }
                 None => "exact".into(),
                 Some(v) => format!(
                     "graph: {:.4} / {} (landmark graph recall {:.3})",
@@ -76,7 +82,9 @@ impl Index {
             }),
             opt(thesis_index_seconds(level.scale), |s| format!("{s:.1}")),
         ]);
-        self.bars.push((format!("{name} HNSW"), hnsw.median));
+        if let Some(s) = hnsw {
+            self.bars.push((format!("{name} HNSW"), s.median));
+        }
         if let Some((s, _, _)) = maps {
             self.bars.push((format!("{name} cell maps"), s.median));
         }
@@ -125,11 +133,12 @@ pub(super) fn hnsw<'s>(
 /// What loading a level's maps takes once something is stored.
 #[derive(Debug, Clone, Copy)]
 pub(super) struct MapLoads {
-    /// The full maps from their cache file.
-    pub cached: f64,
+    /// The full maps from their cache file (none for the flat baseline's, never cached).
+    pub cached: Option<f64>,
     /// 2D-position mode's maps from the stored chain ([`LevelMaps::positions_only`]), as a
-    /// level's first visit in that mode after `preprocess` builds them.
-    pub positions: f64,
+    /// level's first visit in that mode after `preprocess` builds them; none where there is
+    /// no chain (the flat baseline) or too many voxels without one.
+    pub positions: Option<f64>,
 }
 
 /// The level's maps for the cell backends, timed, and the seconds their cached copy and the
@@ -140,10 +149,27 @@ pub(super) fn level_maps(
     hierarchy: &Hierarchy,
     level: &Level,
 ) -> Result<Option<(Summary, LevelMaps, MapLoads)>> {
-    if level.scale == 0 {
-        return Ok(None);
-    }
     let plan = scene.plan;
+    if level.scale == 0 {
+        if plan.args.flat != FlatArg::Graph {
+            return Ok(None);
+        }
+        eprintln!("bench: {}: maps from the voxels' kNN graph", level.name);
+        let (summary, maps) = repeat(plan.runs, plan.args.repeat_below_seconds, || {
+            timed(|| {
+                Ok(LevelMaps::flat(
+                    scene.volume,
+                    &hierarchy.knn,
+                    DEFAULT_GRAPH_K,
+                )?)
+            })
+        })?;
+        let loads = MapLoads {
+            cached: None,
+            positions: None,
+        };
+        return Ok(Some((summary, maps, loads)));
+    }
     let (summary, (maps, best)) = repeat(plan.runs, plan.args.repeat_below_seconds, || {
         timed(|| {
             // What LevelMaps::for_level_with does without a kept influence map (the trade
@@ -215,13 +241,9 @@ pub(super) fn level_maps(
         level.name
     );
     let loads = MapLoads {
-        cached: cached_load_s,
+        cached: Some(cached_load_s),
         // Too many voxels without a chain for brute force: position mode builds the full maps.
-        positions: if positions.is_some() {
-            positions_s
-        } else {
-            f64::NAN
-        },
+        positions: positions.is_some().then_some(positions_s),
     };
     Ok(Some((summary, maps, loads)))
 }
@@ -234,7 +256,8 @@ pub(super) fn cell_lists<'m>(
 ) -> Result<Option<(Summary, PreparedBackend<'m>)>> {
     let plan = scene.plan;
     let m = match maps {
-        Some(m) if !plan.cell_list_beams.is_empty() => m,
+        // Over every voxel of the flat baseline the lists would take longer than its frames.
+        Some(m) if !plan.cell_list_beams.is_empty() && level.scale > 0 => m,
         _ => return Ok(None),
     };
     eprintln!("bench: {}: per-cell candidate lists", level.name);
@@ -419,7 +442,7 @@ fn index_table(plan: &Plan) -> Table {
          file format and loaded back (the load alone is timed). 2D-position maps: the chain \
          saved as `preprocess` stores it, loaded back with the landmark rows, and the voxels \
          without a chain answered by brute force (what a level's first visit in 2D-position \
-         mode costs after `preprocess`; NaN where they are too many for brute force). \
+         mode costs after `preprocess`; — where they are too many for brute force). \
          Cell lists: the cell-list backend's candidates per trilinear cell, the nearest \
          landmarks of a 3×3×3 lattice over it (built on the maps). \
          Median (min–max, runs) of up to {runs} runs.",

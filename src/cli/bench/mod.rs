@@ -82,6 +82,10 @@ pub enum FlatArg {
     /// Its HNSW index and full-data frames only, without its t-SNE (which takes hours at
     /// millions of voxels): no position-mode row for it.
     Index,
+    /// Its full-data frames only, searched by the cell backend over the hierarchy's kNN graph
+    /// of the voxels from each sample's corner voxels: no HNSW index (hours over millions of
+    /// voxels on few cores) and no t-SNE.
+    Graph,
     /// Never.
     Off,
 }
@@ -315,7 +319,7 @@ impl<'a> Plan<'a> {
     fn flat_baseline(&self, voxels: usize, levels: usize) -> Result<bool> {
         let args = self.args;
         let flat = match args.flat {
-            FlatArg::On | FlatArg::Index => true,
+            FlatArg::On | FlatArg::Index | FlatArg::Graph => true,
             FlatArg::Off => false,
             FlatArg::Auto => voxels <= 300_000,
         };
@@ -326,8 +330,8 @@ impl<'a> Plan<'a> {
             .find(|&&s| s > levels || s == 0 && !flat)
         {
             bail!(
-                "--scales {bad}: this run renders {} (0 = the flat baseline, with --flat on or \
-                 index, or auto up to 300,000 voxels)",
+                "--scales {bad}: this run renders {} (0 = the flat baseline, with --flat on, \
+                 index or graph, or auto up to 300,000 voxels)",
                 if flat {
                     format!("scales 0 to {levels}")
                 } else {

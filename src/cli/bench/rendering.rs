@@ -7,7 +7,7 @@ use super::index::{self, Backends, Index, Views};
 use super::scene::{Level, Scene};
 use super::trade::Trade;
 use super::util::{opt, scale_name, time_frame};
-use super::{thesis_frame_seconds, Chart, Plan, THESIS_HARDWARE};
+use super::{thesis_frame_seconds, Chart, FlatArg, Plan, THESIS_HARDWARE};
 use crate::dr::hierarchy::Hierarchy;
 use crate::mapping::{LandmarkSet, PositionRule};
 use crate::pipeline::backend::PreparedBackend;
@@ -71,8 +71,13 @@ fn render_scale(
         "bench: {}: index construction ({} points)",
         level.name, level.points
     );
-    let set = LandmarkSet::from_volume(volume, &level.original)?;
-    let (hnsw_s, mut hnsw) = index::hnsw(scene, &set)?;
+    // `--flat graph` searches the flat baseline over the hierarchy's kNN graph instead.
+    let set = if level.scale == 0 && plan.args.flat == FlatArg::Graph {
+        None
+    } else {
+        Some(LandmarkSet::from_volume(volume, &level.original)?)
+    };
+    let mut hnsw = set.as_ref().map(|s| index::hnsw(scene, s)).transpose()?;
     let (maps_s, maps, maps_load) = match index::level_maps(scene, hierarchy, level)? {
         Some((s, m, load)) => (Some(s), Some(m), Some(load)),
         None => (None, None, None),
@@ -80,7 +85,7 @@ fn render_scale(
     let lists = index::cell_lists(scene, level, maps.as_ref())?;
     out.index.push(
         level,
-        &hnsw_s,
+        hnsw.as_ref().map(|(s, _)| s),
         maps_s
             .as_ref()
             .zip(maps.as_ref())
@@ -101,11 +106,12 @@ fn render_scale(
 
     // Empty TF: every configuration that can run, timed.
     let empty_colours = vec![[0.0f32; 4]; level.points];
+    let mut hnsw = hnsw.as_mut().map(|(_, h)| h);
     let empty_raster = out.empty_frames(
         scene,
         level,
         &backends,
-        &mut hnsw,
+        hnsw.as_deref_mut(),
         &empty_colours,
         positions,
     )?;
@@ -118,8 +124,7 @@ fn render_scale(
         positions.zip(empty_raster.as_ref()),
     )?;
     // The trade, with the labels TF.
-    out.trade
-        .measure(scene, level, &backends, &mut hnsw, positions)
+    out.trade.measure(scene, level, &backends, hnsw, positions)
 }
 
 /// The section's tables and chart data, filled scale by scale.
@@ -129,6 +134,9 @@ struct Output {
     headline: Table,
     trade: Trade,
     frame_bars: Vec<(String, f64)>,
+    /// The backend whose bar stands for full-data mode in the chart on a scale without an
+    /// HNSW index (`--flat graph`): the first approximate one.
+    bar_backend: Option<String>,
 }
 
 impl Output {
@@ -139,6 +147,7 @@ impl Output {
             headline: headline_table(plan),
             trade: Trade::new(plan),
             frame_bars: Vec::new(),
+            bar_backend: None,
         }
     }
 
@@ -149,7 +158,7 @@ impl Output {
         scene: &Scene,
         level: &Level,
         backends: &Backends,
-        hnsw: &mut PreparedBackend,
+        hnsw: Option<&mut PreparedBackend>,
         empty_colours: &[Rgba],
         positions: Option<&[[f32; 2]]>,
     ) -> Result<Option<TfRaster>> {
@@ -161,17 +170,23 @@ impl Output {
                 })?;
             }
         }
+        self.bar_backend = match hnsw {
+            Some(_) => None,
+            None => backends.approximate().first().map(|(l, _)| l.to_string()),
+        };
         for (label, nn) in backends.approximate() {
             self.frame_row(scene, level, "full", label, &|| {
                 scene.full(nn, empty_colours, settings)
             })?;
         }
-        for &ef in &scene.plan.args.ef {
-            hnsw.set_ef(ef);
-            let backend = hnsw.nearest()?;
-            self.frame_row(scene, level, "full", &format!("hnsw ef {ef}"), &|| {
-                scene.full(&*backend, empty_colours, settings)
-            })?;
+        if let Some(hnsw) = hnsw {
+            for &ef in &scene.plan.args.ef {
+                hnsw.set_ef(ef);
+                let backend = hnsw.nearest()?;
+                self.frame_row(scene, level, "full", &format!("hnsw ef {ef}"), &|| {
+                    scene.full(&*backend, empty_colours, settings)
+                })?;
+            }
         }
         let empty_raster = positions
             .map(|_| {
@@ -225,6 +240,9 @@ impl Output {
         ]);
         if mode == "full" && backend == format!("hnsw ef {}", args.ef[0]) || mode == "position" {
             self.frame_bars.push((format!("{name} {mode}"), s.median));
+        } else if mode == "full" && self.bar_backend.as_deref() == Some(backend) {
+            self.frame_bars
+                .push((format!("{name} {mode} ({backend})"), s.median));
         }
         Ok(())
     }
@@ -304,7 +322,7 @@ impl Output {
         chart::bars(
             &args.out.join("frames.png"),
             &format!(
-                "Frame time per scale (empty TF; full = hnsw ef {})",
+                "Frame time per scale (empty TF; full = hnsw ef {}, or the backend named)",
                 args.ef[0]
             ),
             "seconds",

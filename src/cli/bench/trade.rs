@@ -73,7 +73,7 @@ impl Trade {
         scene: &Scene,
         level: &Level,
         backends: &Backends,
-        hnsw: &mut PreparedBackend,
+        hnsw: Option<&mut PreparedBackend>,
         positions: Option<&[[f32; 2]]>,
     ) -> Result<()> {
         let colours = LabelTf::phantom().landmark_colours(scene.labels, &level.original)?;
@@ -155,7 +155,7 @@ fn frames(
     scene: &Scene,
     level: &Level,
     backends: &Backends,
-    hnsw: &mut PreparedBackend,
+    hnsw: Option<&mut PreparedBackend>,
     positions: Option<&[[f32; 2]]>,
     colours: &[Rgba],
 ) -> Result<(Option<Reference>, Vec<Row>)> {
@@ -194,15 +194,17 @@ fn frames(
         });
     }
     let mut hnsw_rows = Vec::new();
-    for &ef in &plan.args.ef {
-        hnsw.set_ef(ef);
-        eprintln!("bench: {name}: labels-TF frame, full hnsw ef {ef}");
-        let backend = hnsw.nearest()?;
-        let (s, f) = repeat(runs, below, || {
-            let f = scene.full(&*backend, colours, &record)?;
-            Ok((f.stats.wall_seconds, f))
-        })?;
-        hnsw_rows.push((format!("hnsw ef {ef}"), s, f));
+    if let Some(hnsw) = hnsw {
+        for &ef in &plan.args.ef {
+            hnsw.set_ef(ef);
+            eprintln!("bench: {name}: labels-TF frame, full hnsw ef {ef}");
+            let backend = hnsw.nearest()?;
+            let (s, f) = repeat(runs, below, || {
+                let f = scene.full(&*backend, colours, &record)?;
+                Ok((f.stats.wall_seconds, f))
+            })?;
+            hnsw_rows.push((format!("hnsw ef {ef}"), s, f));
+        }
     }
     let mut rows: Vec<Row> = Vec::new();
     for c in &configs {
