@@ -84,7 +84,9 @@ pub enum FlatArg {
     Index,
     /// Its full-data frames only, searched by the cell backend over the hierarchy's kNN graph
     /// of the voxels from each sample's corner voxels: no HNSW index (hours over millions of
-    /// voxels on few cores) and no t-SNE.
+    /// voxels on few cores) and no t-SNE. The trade's reference is brute force over every
+    /// voxel per sample, so keep --trade-image small at millions of voxels (8x8 took 107 s
+    /// at the thesis size on 2 cores).
     Graph,
     /// Never.
     Off,
