@@ -6,7 +6,8 @@
 set -euo pipefail
 BIN=${BIN:-target/release/hsne-volume}
 CACHE=${1:?usage: run.sh CACHE [OUT]}
-OUT=${2:-bench-flat-graph}
+OUT=${2:-bench-thesis-flat-graph}
+mkdir -p "$OUT"
 /usr/bin/time -v "$BIN" bench --size thesis --reuse-hierarchy --cache "$CACHE" \
   --sections hierarchy,rendering --scales 0 --flat graph --image 64x64 --trade-image 8x8 \
-  --runs 1 --scaling none --out "$OUT" 2>&1 | tee "$OUT.log"
+  --runs 1 --scaling none --out "$OUT" 2>&1 | tee "$OUT/run.log"
