@@ -1540,8 +1540,8 @@ mod tests {
     use crate::mapping::brute::nearest_landmark_map;
     use crate::volume::phantom::{generate, PhantomParams};
 
-    /// A grid pass that skips the rows whose block the pass before left alone gives the maps
-    /// of a pass over every row, pass after pass.
+    /// The flat baseline's maps: identity maps, the kNN graph's first columns as graphs, and a
+    /// kNN graph of another volume refused.
     #[test]
     fn flat_maps_name_every_voxel_its_own_landmark_and_search_the_knn_graph() {
         let volume = generate(&PhantomParams {
@@ -1585,6 +1585,8 @@ mod tests {
         ));
     }
 
+    /// A grid pass that skips the rows whose block the pass before left alone gives the maps
+    /// of a pass over every row, pass after pass.
     #[test]
     fn grid_passes_over_moved_blocks_equal_passes_over_every_row() {
         let volume = generate(&PhantomParams {
