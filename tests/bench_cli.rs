@@ -329,3 +329,70 @@ fn flat_graph_searches_the_baseline_over_the_knn_graph_without_an_index() {
     assert!((0.9..=1.0).contains(&searched), "cell beam 8: {searched}");
     assert!(out.join("trade.png").exists());
 }
+
+#[test]
+fn cell_exact_rows_agree_with_exact_and_report_their_sets() {
+    let dir = common::tempdir();
+    let out = dir.path().join("report");
+    let run = common::run(&[
+        "bench",
+        "--size",
+        "tiny",
+        "--cell-exact",
+        "--scales",
+        "2",
+        "--sections",
+        "hierarchy,rendering",
+        "--scaling",
+        "none",
+        "--image",
+        "24x24",
+        "--out",
+        out.to_str().unwrap(),
+        "--cache",
+        dir.path().join("cache").to_str().unwrap(),
+    ]);
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let f = csv(&out, "cell_exact_frames");
+    let (frame, agree, differ) = (
+        column(&f, "frame"),
+        column(&f, "sample agreement vs exact"),
+        column(&f, "pixels differing from exact"),
+    );
+    let frames: Vec<&str> = f[1..].iter().map(|r| r[frame].as_str()).collect();
+    assert_eq!(
+        frames,
+        [
+            "empty TF, first frame",
+            "empty TF, sets built",
+            "labels TF, skipping",
+            "labels TF, recorded",
+            "random TF, recorded"
+        ]
+    );
+    assert!(f[1..].iter().all(|r| r[0] == "level 2"));
+    // Exact by construction, under the TF that hides wrong answers and the one that shows
+    // every one.
+    for row in &f[4..] {
+        assert_eq!(number(&row[agree]), 1.0, "{row:?}");
+        assert_eq!(number(&row[differ]), 0.0, "{row:?}");
+    }
+    let s = csv(&out, "cell_exact_sets");
+    assert_eq!(s.len(), 2, "{s:?}");
+    let row = &s[1];
+    let landmarks = number(&row[column(&s, "landmarks")]);
+    let built = number(&row[column(&s, "sets built")]);
+    let mean = number(&row[column(&s, "mean length")]);
+    assert!(built > 0.0, "{row:?}");
+    assert!((1.0..=landmarks).contains(&mean), "{row:?}");
+    let showing: Vec<f64> = row[column(&s, "sets showing under the labels TF")]
+        .split(" of ")
+        .map(number)
+        .collect();
+    assert_eq!(showing[1], built, "{row:?}");
+    assert!(showing[0] <= built, "{row:?}");
+}

@@ -232,9 +232,6 @@ fn parse_cell_exact(text: &str) -> Result<CellExactParams, String> {
     }
 }
 
-/// Seed of `--tf random`: one fixed palette, so that frames of one level compare.
-const RANDOM_TF_SEED: u64 = 0x5EED;
-
 fn colouring(
     args: &RenderArgs,
     volume: &Volume,
@@ -272,7 +269,7 @@ fn colouring(
         }
         "random" => {
             let landmark_colours =
-                crate::tf::random_landmark_colours(embedding.len(), RANDOM_TF_SEED);
+                crate::tf::random_landmark_colours(embedding.len(), crate::tf::RANDOM_TF_SEED);
             let raster = LabelTf::raster(embedding, &landmark_colours, r)?;
             Colouring {
                 landmark_colours,

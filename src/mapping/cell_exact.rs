@@ -111,6 +111,22 @@ impl CellExactSets {
         self.sets.iter().filter(|s| s.get().is_some()).count()
     }
 
+    /// How many of the sets built so far hold a landmark that `visible` (per landmark) marks:
+    /// the skipping verdicts of every built cell under one TF, which is what a TF edit must
+    /// recompute where verdicts are kept between frames. An index past `visible` counts as
+    /// hidden.
+    pub fn showing(&self, visible: &[bool]) -> usize {
+        use rayon::prelude::*;
+        self.sets
+            .par_iter()
+            .filter_map(|s| s.get())
+            .filter(|set| {
+                set.iter()
+                    .any(|&l| visible.get(l as usize).copied().unwrap_or(false))
+            })
+            .count()
+    }
+
     /// The length distribution of the sets built so far.
     pub fn length_stats(&self) -> SetLengths {
         let mut lens: Vec<usize> = self
@@ -748,6 +764,41 @@ mod tests {
                     .collect::<Vec<_>>()
             })
             .collect()
+    }
+
+    #[test]
+    fn showing_counts_the_built_sets_that_hold_a_visible_landmark() {
+        let dims = [6, 5, 4];
+        let n = dims.iter().product::<usize>();
+        let d = 3;
+        let attrs = noisy(n, d, 3, 11, 1.0, 0.0);
+        let ids: Vec<u32> = (0..n as u32).step_by(4).collect();
+        let landmarks = LandmarkSet::new(&attrs, d, &ids).unwrap();
+        let cells = VoxelGrid::new(dims);
+        let grid = SampleGrid { cells, rows: None };
+        let voxel_nearest = nearest_landmark_map(&attrs, &landmarks);
+        let sets = CellExactSets::new(n);
+        let backend =
+            CellExactBackend::new(&landmarks, &attrs, grid, &voxel_nearest, &[], &sets).unwrap();
+        let none = vec![false; ids.len()];
+        assert_eq!(sets.showing(&vec![true; ids.len()]), 0, "nothing built yet");
+        let built: Vec<u32> = (0..n as u32).step_by(3).collect();
+        for &c in &built {
+            backend.set(c);
+        }
+        assert_eq!(sets.showing(&vec![true; ids.len()]), built.len());
+        assert_eq!(sets.showing(&none), 0);
+        // An index past the table counts as hidden.
+        assert_eq!(sets.showing(&[]), 0);
+        for l in [0, ids.len() / 2, ids.len() - 1] {
+            let mut one = none.clone();
+            one[l] = true;
+            let naive = built
+                .iter()
+                .filter(|&&c| backend.set(c).contains(&(l as u32)))
+                .count();
+            assert_eq!(sets.showing(&one), naive, "landmark {l}");
+        }
     }
 
     #[test]

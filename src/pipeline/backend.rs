@@ -181,6 +181,15 @@ impl<'a> PreparedBackend<'a> {
 
     /// The backend, borrowing what [`Self::new`] built.
     pub fn nearest(&self) -> Result<Box<dyn NearestLandmark + '_>, PipelineError> {
+        self.nearest_with_skipping(self.skip_empty)
+    }
+
+    /// [`Self::nearest`] with full-data empty-space skipping on or off for this backend only
+    /// (one set of cell-exact sets can serve both, as `bench` times them side by side).
+    pub fn nearest_with_skipping(
+        &self,
+        skip_empty: bool,
+    ) -> Result<Box<dyn NearestLandmark + '_>, PipelineError> {
         let maps = || self.maps.expect("checked in new");
         Ok(match self.choice {
             Backend::Exact => Box::new(maps().exact()),
@@ -203,7 +212,7 @@ impl<'a> PreparedBackend<'a> {
                     &maps().cell_nearest,
                     self.exact_sets.as_ref().expect("built in new"),
                 )?
-                .with_skipping(self.skip_empty),
+                .with_skipping(skip_empty),
             ),
         })
     }

@@ -36,6 +36,10 @@ pub const TRANSPARENT: Rgba = [0.0; 4];
 /// and wrong answers inside would not change a pixel.
 pub const RANDOM_TF_OPACITY: f32 = 0.3;
 
+/// Seed of `--tf random` (and of `bench`'s random-TF rows): one fixed palette, so that frames
+/// of one level compare.
+pub const RANDOM_TF_SEED: u64 = 0x5EED;
+
 /// The worst-case TF for accuracy: every landmark its own colour, drawn from `seed` and the
 /// landmark's index (the same on every run), at [`RANDOM_TF_OPACITY`]. Under a class TF a
 /// wrong nearest landmark of the right class costs nothing; here every wrong answer shows.

@@ -10,8 +10,8 @@ use crate::dr::influence::DEFAULT_THRESHOLD;
 use crate::dr::{NoProgress, Progress};
 use crate::mapping::cache::{load_chain, load_maps, save_chain, save_maps, MapParams};
 use crate::mapping::{
-    chain_levels, CellListBackend, CellLists, CellParams, HnswParams, LandmarkSet, LevelMaps,
-    NearestLandmark, DEFAULT_GRAPH_K,
+    chain_levels, CellExactParams, CellListBackend, CellLists, CellParams, HnswParams, LandmarkSet,
+    LevelMaps, NearestLandmark, DEFAULT_GRAPH_K,
 };
 use crate::pipeline::backend::{Backend, PreparedBackend};
 use crate::report::{chart, Summary, Table};
@@ -303,6 +303,8 @@ impl Progress for WithoutNotes {
 pub(super) struct Views<'m> {
     exact: Option<PreparedBackend<'m>>,
     cells: Vec<(String, PreparedBackend<'m>)>,
+    /// cell-exact with its (empty) per-cell sets, with --cell-exact.
+    pub(super) cell_exact: Option<PreparedBackend<'m>>,
 }
 
 impl<'m> Views<'m> {
@@ -315,6 +317,7 @@ impl<'m> Views<'m> {
             return Ok(Self {
                 exact: None,
                 cells: Vec::new(),
+                cell_exact: None,
             });
         };
         let view =
@@ -331,9 +334,15 @@ impl<'m> Views<'m> {
                 Ok((format!("cell beam {beam}"), view(Backend::Cell(params))?))
             })
             .collect::<Result<Vec<_>>>()?;
+        let cell_exact = plan
+            .args
+            .cell_exact
+            .then(|| view(Backend::CellExact(CellExactParams::default())))
+            .transpose()?;
         Ok(Self {
             exact: Some(view(Backend::Exact)?),
             cells,
+            cell_exact,
         })
     }
 }

@@ -9,6 +9,7 @@
 //! [`rendering`] (with [`scene`], [`index`] and [`trade`]) and [`scaling`]; [`util`] holds the
 //! timing and formatting helpers they share.
 
+mod cell_exact;
 mod embeddings;
 mod hierarchy;
 mod index;
@@ -150,6 +151,14 @@ pub struct BenchArgs {
     /// entries (`cell-list descent N`); `none` skips the backend and its build.
     #[arg(long, value_delimiter = ',', default_value = "0,1,4")]
     cell_list_beam: Vec<String>,
+    /// Also measure the cell-exact backend (exact by construction) at every level rendered:
+    /// empty-TF frames while it builds its per-cell sets and after, a labels-TF frame with
+    /// empty-space skipping, its agreement with exact under the labels and the random TF,
+    /// and its sets. A set costs about 10 ms of CPU at the thesis size's level 3 (and more
+    /// on larger levels), and the empty-TF frame builds one per cell its rays cross, so keep
+    /// --image small there (16x16 reaches about 50,000 cells).
+    #[arg(long)]
+    cell_exact: bool,
     /// Scales to render, comma-separated (0 = the flat baseline, 1.. = levels; default all).
     /// The hierarchy and embeddings are still built (or loaded) whole.
     #[arg(long, value_delimiter = ',')]

@@ -2,6 +2,7 @@
 //! empty-TF frames at --image and at the thesis's size, and the labels-TF speed–accuracy
 //! trade (in [`super::trade`]).
 
+use super::cell_exact::CellExactRows;
 use super::embeddings::Embeddings;
 use super::index::{self, Backends, Index, Views};
 use super::scene::{Level, Scene};
@@ -124,7 +125,12 @@ fn render_scale(
         positions.zip(empty_raster.as_ref()),
     )?;
     // The trade, with the labels TF.
-    out.trade.measure(scene, level, &backends, hnsw, positions)
+    out.trade
+        .measure(scene, level, &backends, hnsw, positions)?;
+    if let (Some(cell_exact), Some(exact)) = (&views.cell_exact, &backends.exact) {
+        out.cell_exact.measure(scene, level, cell_exact, &**exact)?;
+    }
+    Ok(())
 }
 
 /// The section's tables and chart data, filled scale by scale.
@@ -133,6 +139,7 @@ struct Output {
     frames: Table,
     headline: Table,
     trade: Trade,
+    cell_exact: CellExactRows,
     frame_bars: Vec<(String, f64)>,
     /// The backend whose bar stands for full-data mode in the chart on a scale without an
     /// HNSW index (`--flat graph`): the first approximate one.
@@ -146,6 +153,7 @@ impl Output {
             frames: frame_table(plan),
             headline: headline_table(plan),
             trade: Trade::new(plan),
+            cell_exact: CellExactRows::new(plan),
             frame_bars: Vec::new(),
             bar_backend: None,
         }
@@ -339,6 +347,7 @@ impl Output {
             tables.push(self.headline);
         }
         tables.push(trade_table);
+        tables.extend(self.cell_exact.finish());
         Ok((tables, charts))
     }
 }
