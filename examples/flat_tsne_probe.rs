@@ -6,6 +6,8 @@
 //! `cargo run --release --no-default-features --example flat_tsne_probe -- HIERARCHY.hsne X Y
 //! Z EXAGGERATION_ITERATIONS ITERATIONS [EVERY]` (the phantom of X×Y×Z × 26, seed 1, min–max
 //! normalised, as `preprocess phantom --dims X,Y,Z` built it; defaults of t-SNE otherwise).
+//! `PROBE_SAVE=1` also saves the embedding beside the hierarchy, under the cache key that
+//! `bench` and `render` use for the flat embedding with these parameters.
 use hsne_volume::dr::embedding::embed_level;
 use hsne_volume::dr::tsne::TsneParams;
 use hsne_volume::dr::{cache, Progress};
@@ -117,6 +119,21 @@ fn main() {
     let (embedding, seconds) =
         embed_level(&hierarchy, volume.attributes_slice(), 0, &params, &progress)
             .expect("embedding");
+    // Saved where `bench` and `render` look for the flat embedding when the parameters are
+    // the product's (the key of the level-3 embedding beside it tells).
+    if std::env::var_os("PROBE_SAVE").is_some() {
+        let dir = path.parent().expect("a file in a folder");
+        let level3 = cache::embedding_path_for(dir, 3, cache::embedding_key(key, 3, &params));
+        println!(
+            "level 3's embedding under these parameters: {} ({})",
+            level3.display(),
+            if level3.exists() { "present: the product's parameters" } else { "absent" }
+        );
+        let out = cache::embedding_path_for(dir, 0, cache::embedding_key(key, 0, &params));
+        cache::save_embedding(&embedding, &params, cache::embedding_key(key, 0, &params), &out)
+            .expect("saving the embedding");
+        println!("saved {}", out.display());
+    }
     println!(
         "flat t-SNE of {} points: affinities {:.1} s, optimisation {:.1} s, {} iterations, \
          repulsion {:?}, KL {:.4}",
