@@ -6,7 +6,8 @@
 //! `cargo run --release --no-default-features --example flat_tsne_probe -- HIERARCHY.hsne X Y
 //! Z EXAGGERATION_ITERATIONS ITERATIONS [EVERY]` (the phantom of X×Y×Z × 26, seed 1, min–max
 //! normalised, as `preprocess phantom --dims X,Y,Z` built it; defaults of t-SNE otherwise).
-//! `PROBE_SAVE=1` also saves the embedding beside the hierarchy, under the cache key that
+//! The hierarchy's levels are dropped before the embedding (it needs the kNN graph only);
+//! the peak resident memory of the embedding is printed. `PROBE_SAVE=1` also saves the embedding beside the hierarchy, under the cache key that
 //! `bench` and `render` use for the flat embedding with these parameters.
 use hsne_volume::dr::embedding::embed_level;
 use hsne_volume::dr::tsne::TsneParams;
@@ -69,6 +70,12 @@ impl Progress for IterationClock {
     }
 }
 
+const GIB: f64 = (1u64 << 30) as f64;
+
+fn resident_gib() -> f64 {
+    hsne_volume::report::memory::resident_bytes().map_or(f64::NAN, |b| b as f64 / GIB)
+}
+
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     if args.len() < 6 {
@@ -94,13 +101,18 @@ fn main() {
         .map(|h| u64::from_str_radix(h, 16).expect("hex key"))
         .expect("a hierarchy-KEY.hsne file");
     let clock = Instant::now();
-    let hierarchy = cache::load(&path, key).expect("hierarchy");
+    let mut hierarchy = cache::load(&path, key).expect("hierarchy");
+    // The flat baseline needs the kNN graph only: the levels go, so that the thesis size's
+    // affinities fit beside it (its levels hold about 7 GB).
+    hierarchy.levels.clear();
     println!(
-        "{} voxels, hierarchy loaded in {:.1} s, {} threads",
+        "{} voxels, hierarchy loaded in {:.1} s (levels dropped), {} threads, resident {:.2} GiB",
         volume.voxel_count(),
         clock.elapsed().as_secs_f64(),
-        rayon::current_num_threads()
+        rayon::current_num_threads(),
+        resident_gib()
     );
+    hsne_volume::report::memory::reset_peak();
     let params = TsneParams {
         exaggeration_iterations,
         iterations,
@@ -119,6 +131,10 @@ fn main() {
     let (embedding, seconds) =
         embed_level(&hierarchy, volume.attributes_slice(), 0, &params, &progress)
             .expect("embedding");
+    println!(
+        "peak resident during the embedding: {:.2} GiB",
+        hsne_volume::report::memory::peak_bytes().map_or(f64::NAN, |b| b as f64 / GIB)
+    );
     // Saved where `bench` and `render` look for the flat embedding when the parameters are
     // the product's (the key of the level-3 embedding beside it tells).
     if std::env::var_os("PROBE_SAVE").is_some() {
@@ -127,11 +143,20 @@ fn main() {
         println!(
             "level 3's embedding under these parameters: {} ({})",
             level3.display(),
-            if level3.exists() { "present: the product's parameters" } else { "absent" }
+            if level3.exists() {
+                "present: the product's parameters"
+            } else {
+                "absent"
+            }
         );
         let out = cache::embedding_path_for(dir, 0, cache::embedding_key(key, 0, &params));
-        cache::save_embedding(&embedding, &params, cache::embedding_key(key, 0, &params), &out)
-            .expect("saving the embedding");
+        cache::save_embedding(
+            &embedding,
+            &params,
+            cache::embedding_key(key, 0, &params),
+            &out,
+        )
+        .expect("saving the embedding");
         println!("saved {}", out.display());
     }
     println!(

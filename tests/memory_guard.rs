@@ -106,3 +106,37 @@ fn a_file_volume_is_checked_before_its_build_and_suggests_a_smaller_k() {
     );
     common::assert_clean_failure(&out, "HSNE_VOLUME_MEMORY_LIMIT=\"lots\"");
 }
+
+#[test]
+fn a_flat_baseline_that_cannot_fit_is_refused_before_the_build() {
+    let cache = common::tempdir();
+    let cache = cache.path().to_str().unwrap();
+    // 40³ × 26 at k = 90: the hierarchy needs about 0.16 GiB, its flat t-SNE baseline about
+    // 0.21 GiB more; at 0.19 GiB the build would fit and the baseline would not.
+    let (out, took) = run_with_limit(
+        "0.19",
+        &[
+            "preprocess",
+            "--dims",
+            "40,40,40",
+            "--flat",
+            "--cache",
+            cache,
+        ],
+    );
+    common::assert_clean_failure(
+        &out,
+        "the flat t-SNE baseline of 64000 voxels with k = 90 needs about",
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("leave out --flat"), "{stderr}");
+    assert!(
+        !stderr.contains("kNN graph"),
+        "refused before the build: {stderr}"
+    );
+    assert!(took < Duration::from_secs(20), "took {took:?}");
+    assert!(
+        std::fs::read_dir(cache).map_or(0, |d| d.count()) == 0,
+        "nothing was built"
+    );
+}

@@ -166,7 +166,8 @@ pub struct PreprocessArgs {
     #[arg(long)]
     no_embed: bool,
     /// Also embed all voxels with flat t-SNE (perplexity 30), the thesis's baseline, stored
-    /// as level 0. Slow on large volumes.
+    /// as level 0. Slow on large volumes, and refused at once when its affinities (about 26
+    /// bytes per voxel and neighbour) would not fit in the memory available.
     #[arg(long)]
     flat: bool,
     /// Do not chain every voxel's influence to each level after the build. By default the
@@ -253,6 +254,23 @@ pub fn label_purity(hierarchy: &Hierarchy, level: usize, labels: &[u32]) -> f64 
     dominated as f64 / landmarks as f64
 }
 
+/// Refuses `--flat` before the hierarchy is built when its flat baseline, not yet cached,
+/// could not fit even in the memory available now (the hierarchy will only take more); the
+/// embedding itself checks again once the hierarchy is loaded.
+fn check_flat_fits(args: &PreprocessArgs, volume: &Volume, tsne: &TsneParams) -> Result<()> {
+    let params = args.hierarchy.params(args.data.seed);
+    let key = pipeline::hierarchy_key(volume, &params);
+    let store = args.hierarchy.store();
+    let cached = store
+        .embedding_path(0, crate::dr::cache::embedding_key(key, 0, tsne))
+        .exists();
+    if !cached || !store.reads() {
+        pipeline::memory::check_flat_embedding_memory(volume.voxel_count(), params.knn.k)
+            .context("--flat")?;
+    }
+    Ok(())
+}
+
 /// Runs `preprocess`.
 pub fn run(args: &PreprocessArgs) -> Result<()> {
     if let Some(t) = args.threads {
@@ -262,11 +280,14 @@ pub fn run(args: &PreprocessArgs) -> Result<()> {
             .context("setting the thread count")?;
     }
     let volume = args.data.load_for_hierarchy(args.hierarchy.knn)?;
-    let loaded = args.hierarchy.load_or_build(&volume, args.data.seed)?;
-    let h = &loaded.hierarchy;
     let tsne = args
         .embedding
         .params(args.hierarchy.hsne_seed.unwrap_or(args.data.seed));
+    if args.flat && !args.no_embed {
+        check_flat_fits(args, &volume, &tsne)?;
+    }
+    let loaded = args.hierarchy.load_or_build(&volume, args.data.seed)?;
+    let h = &loaded.hierarchy;
     let first = if args.flat { 0 } else { 1 };
     let chained = if args.no_chain {
         None

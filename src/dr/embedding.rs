@@ -82,7 +82,7 @@ pub fn level_affinities(
     Ok(if level == 0 {
         let k = hierarchy.knn.k as f64;
         let graph = hierarchy.knn_with_distances(voxel_attributes)?;
-        tsne::affinities_from_knn(&graph, FLAT_PERPLEXITY.min(k).max(1.0))?
+        tsne::affinities_from_owned_knn(graph, FLAT_PERPLEXITY.min(k).max(1.0))?
     } else {
         tsne::affinities_from_transition(&hierarchy.levels[level - 1].transition)
     })

@@ -54,6 +54,31 @@ pub fn k_within(budget: f64, voxels: usize, channels: usize) -> usize {
     (rest.max(0.0) / (n * PEAK_PER_KNN_ENTRY)) as usize
 }
 
+/// Bytes per kNN entry that the flat t-SNE baseline adds at its peak, the symmetrisation of
+/// its affinities: the chain (8, made in place from the graph with its distances), the
+/// transpose's pattern (4) and P (12 for a kNN graph of this kind, where about half the links
+/// are mutual). Measured: 24.1 bytes per entry at the 64³ phantom (0.53 GiB above the 0.13
+/// GiB held before; `benches/results/2026-12-25-flat-tsne/`).
+pub const FLAT_PEAK_PER_KNN_ENTRY: f64 = 26.0;
+/// Bytes per voxel of the flat baseline's peak: the row pointers and lengths of the chain,
+/// the transpose and P, and the t-SNE's per-point state.
+pub const FLAT_PEAK_PER_VOXEL: f64 = 160.0;
+
+/// Estimated peak bytes that the flat t-SNE baseline (every voxel embedded, perplexity 30
+/// over the kNN graph) adds to what is held before it: the hierarchy and the volume are not
+/// counted, since the caller already holds them and the memory available says so.
+pub fn flat_embedding_peak_bytes(voxels: usize, k: usize) -> f64 {
+    let k = k.min(voxels.saturating_sub(1)) as f64;
+    let n = voxels as f64;
+    n * k * FLAT_PEAK_PER_KNN_ENTRY + n * FLAT_PEAK_PER_VOXEL + PEAK_FIXED
+}
+
+/// The most voxels whose flat baseline fits in `budget` bytes with `k`.
+pub fn flat_voxels_within(budget: f64, k: usize) -> usize {
+    let per_voxel = k as f64 * FLAT_PEAK_PER_KNN_ENTRY + FLAT_PEAK_PER_VOXEL;
+    ((budget - PEAK_FIXED).max(0.0) / per_voxel) as usize
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -75,6 +100,20 @@ mod tests {
                 "{n} voxels: estimate {estimate:.2} GiB, measured {measured}"
             );
         }
+    }
+
+    #[test]
+    fn the_flat_estimate_covers_the_measured_peak() {
+        // 64³ phantom, k = 90: 0.66 GiB resident at the peak, 0.13 GiB before the embedding.
+        let estimate = flat_embedding_peak_bytes(262_144, 90) / GIB;
+        assert!((0.53..=0.53 * 1.3).contains(&estimate), "{estimate:.3} GiB");
+        let n = flat_voxels_within(8.0 * GIB, 90);
+        assert!(flat_embedding_peak_bytes(n, 90) <= 8.0 * GIB);
+        assert!(flat_embedding_peak_bytes(n + 1000, 90) > 8.0 * GIB);
+        assert_eq!(
+            flat_embedding_peak_bytes(10, 500),
+            flat_embedding_peak_bytes(10, 9)
+        );
     }
 
     #[test]

@@ -126,6 +126,27 @@ impl Csr {
 
     /// The transpose, also canonical (columns ascending).
     pub fn transpose(&self) -> Csr {
+        let (row_ptr, cols) = self.transpose_pattern();
+        let mut next = row_ptr.clone();
+        let mut vals = vec![0f32; self.nnz()];
+        for r in 0..self.nrows() {
+            let (cs, vs) = self.row(r);
+            for (&c, &v) in cs.iter().zip(vs) {
+                vals[next[c as usize]] = v;
+                next[c as usize] += 1;
+            }
+        }
+        Csr {
+            row_ptr,
+            cols,
+            vals,
+            ncols: self.nrows(),
+        }
+    }
+
+    /// The transpose's pattern without its values: its row pointers and, per entry, the row
+    /// of this matrix it comes from (ascending within each transposed row).
+    pub fn transpose_pattern(&self) -> (Vec<usize>, Vec<u32>) {
         let mut counts = vec![0usize; self.ncols + 1];
         for &c in &self.cols {
             counts[c as usize + 1] += 1;
@@ -136,23 +157,14 @@ impl Csr {
         let row_ptr = counts.clone();
         let mut next = counts;
         let mut cols = vec![0u32; self.nnz()];
-        let mut vals = vec![0f32; self.nnz()];
         // Rows are visited in order, so each transposed row comes out sorted.
         for r in 0..self.nrows() {
-            let (cs, vs) = self.row(r);
-            for (&c, &v) in cs.iter().zip(vs) {
-                let at = next[c as usize];
-                cols[at] = r as u32;
-                vals[at] = v;
+            for &c in self.row(r).0 {
+                cols[next[c as usize]] = r as u32;
                 next[c as usize] += 1;
             }
         }
-        Csr {
-            row_ptr,
-            cols,
-            vals,
-            ncols: self.nrows(),
-        }
+        (row_ptr, cols)
     }
 }
 

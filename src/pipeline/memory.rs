@@ -2,7 +2,9 @@
 //! the memory available is refused before anything is allocated, with what would fit.
 
 use super::PipelineError;
-use crate::dr::footprint::{build_peak_bytes, k_within, voxels_within};
+use crate::dr::footprint::{
+    build_peak_bytes, flat_embedding_peak_bytes, flat_voxels_within, k_within, voxels_within,
+};
 use crate::volume::{available_memory_bytes, format_bytes};
 
 /// Overrides the memory a build may use: a number of GiB, or `off` to build whatever the
@@ -111,11 +113,78 @@ pub fn check_build_memory_within(size: BuildSize, budget: u64) -> Result<(), Pip
     )))
 }
 
+/// Refuses the flat t-SNE baseline of `voxels` with `k` neighbours when its estimated peak
+/// ([`flat_embedding_peak_bytes`], on top of what is already held) exceeds the budget
+/// ([`memory_budget`]).
+pub fn check_flat_embedding_memory(voxels: usize, k: usize) -> Result<(), PipelineError> {
+    match memory_budget()? {
+        Some(budget) => check_flat_embedding_memory_within(voxels, k, budget),
+        None => Ok(()),
+    }
+}
+
+/// [`check_flat_embedding_memory`] against `budget` bytes; the message says what would fit.
+pub fn check_flat_embedding_memory_within(
+    voxels: usize,
+    k: usize,
+    budget: u64,
+) -> Result<(), PipelineError> {
+    let need = flat_embedding_peak_bytes(voxels, k);
+    let budget_f = budget as f64;
+    if need <= budget_f {
+        return Ok(());
+    }
+    let bytes = |b: f64| format_bytes(b as u128);
+    let mut fits = vec![
+        "leave out --flat (the hierarchy and the levels' embeddings do not \
+                         need it)"
+            .to_string(),
+    ];
+    if let Some(f) =
+        (2..=16usize).find(|f| flat_embedding_peak_bytes(voxels.div_ceil(f * f * f), k) <= budget_f)
+    {
+        fits.push(format!("a grid {f}× coarser per axis (--downsample {f})"));
+    }
+    let most = flat_voxels_within(budget_f, k);
+    if most > 0 {
+        fits.push(format!(
+            "a mask or --crop keeping at most {most} voxels ({:.1} % of these)",
+            100.0 * most as f64 / voxels as f64
+        ));
+    }
+    Err(PipelineError::OutOfMemory(format!(
+        "the flat t-SNE baseline of {voxels} voxels with k = {k} needs about {} more at its \
+         peak (estimated), and {} is available; what would fit: {}. Set \
+         {MEMORY_LIMIT_VARIABLE}=GiB (or off) to override the limit",
+        bytes(need),
+        bytes(budget_f),
+        fits.join("; ")
+    )))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
     const GIB: u64 = 1 << 30;
+
+    #[test]
+    fn refuses_a_flat_baseline_with_what_would_fit() {
+        // The thesis size at k = 90: about 13.9 GiB more.
+        assert!(check_flat_embedding_memory_within(5_941_250, 90, 16 * GIB).is_ok());
+        let e = check_flat_embedding_memory_within(5_941_250, 90, 12 * GIB)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("needs about 13.9 GiB more"), "{e}");
+        assert!(e.contains("12.0 GiB is available"), "{e}");
+        assert!(e.contains("leave out --flat"), "{e}");
+        assert!(e.contains("--downsample 2"), "{e}");
+        assert!(e.contains("keeping at most"), "{e}");
+        let e = check_flat_embedding_memory_within(5_941_250, 90, 1024)
+            .unwrap_err()
+            .to_string();
+        assert!(!e.contains("--downsample"), "{e}");
+    }
 
     #[test]
     fn refuses_with_what_would_fit() {

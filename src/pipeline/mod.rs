@@ -28,8 +28,8 @@ pub mod session;
 pub mod store;
 
 pub use backend::{Backend, PreparedBackend};
-pub use embedding::{load_or_embed, LoadedEmbedding};
-pub use hierarchy::{load_or_build, Loaded};
+pub use embedding::{cached_embedding, load_or_embed, LoadedEmbedding};
+pub use hierarchy::{hierarchy_key, load_or_build, Loaded};
 pub use level::{prepare_level, DefaultColours, LevelSource, PreparedLevel};
 pub use maps::load_or_build_maps;
 pub use store::Store;

@@ -80,12 +80,14 @@ pub enum FlatArg {
     Auto,
     /// Always measure it (flat t-SNE of every voxel and an HNSW index over all of them).
     On,
-    /// Its HNSW index and full-data frames only, without its t-SNE (which takes hours at
-    /// millions of voxels): no position-mode row for it.
+    /// Its HNSW index and full-data frames only, without computing its t-SNE (which takes
+    /// hours at millions of voxels); a flat embedding that an earlier run cached (e.g.
+    /// `preprocess --flat`) gives it position-mode rows.
     Index,
     /// Its full-data frames only, searched by the cell backend over the hierarchy's kNN graph
     /// of the voxels from each sample's corner voxels: no HNSW index (hours over millions of
-    /// voxels on few cores) and no t-SNE. The trade's reference is brute force over every
+    /// voxels on few cores) and no t-SNE computed (a cached one gives position-mode rows, as
+    /// with `index`). The trade's reference is brute force over every
     /// voxel per sample, so keep --trade-image small at millions of voxels (8x8 took 107 s
     /// at the thesis size on 2 cores).
     Graph,
@@ -160,7 +162,7 @@ pub struct BenchArgs {
     #[arg(long)]
     cell_exact: bool,
     /// Scales to render, comma-separated (0 = the flat baseline, 1.. = levels; default all).
-    /// The hierarchy and embeddings are still built (or loaded) whole.
+    /// The hierarchy is still built (or loaded) whole; only these scales are embedded.
     #[arg(long, value_delimiter = ',')]
     scales: Option<Vec<usize>>,
     /// Also time an empty-TF frame of this size, no early termination, with the fast

@@ -230,45 +230,116 @@ pub const KL_EVERY: usize = 50;
 
 /// P = (T + Tᵀ) / (2L): a row-stochastic transition matrix symmetrised and normalised to sum 1
 /// (METHOD.md section 3). Rows that are empty in both T and Tᵀ stay empty.
+///
+/// Memory: besides T and P it holds only Tᵀ's pattern (4 bytes per entry); Tᵀ's values are
+/// read from T's sorted rows, and P is written in place in two passes (lengths, then
+/// entries), never as per-row lists. At the thesis size's flat baseline (531 M entries) the
+/// transpose and the row lists had cost 13 GB more, and the build was killed at 24 GB.
 pub fn affinities_from_transition(t: &Csr) -> Csr {
     let n = t.nrows();
-    let tt = t.transpose();
+    let (rev_ptr, rev_rows) = t.transpose_pattern();
     let total: f64 = (0..n).map(|r| t.row_sum(r)).sum::<f64>() * 2.0;
     let scale = if total > 0.0 { 1.0 / total } else { 0.0 };
-    let rows: Vec<Vec<(u32, f32)>> = (0..n)
+    // T's value at (j, c): its rows are canonical (sorted, no repeated column).
+    let at = |j: u32, c: u32| -> f32 {
+        let (cs, vs) = t.row(j as usize);
+        vs[cs
+            .binary_search(&c)
+            .expect("a transposed entry exists in T")]
+    };
+    // Row r of P: T's row r and Tᵀ's row r (the rows j that reach r) merged by column, the
+    // diagonal dropped. Both are sorted, so the merge keeps P's row sorted.
+    let merge = |r: usize, with_values: bool, emit: &mut dyn FnMut(u32, f32)| {
+        let (c1, v1) = t.row(r);
+        let c2 = &rev_rows[rev_ptr[r]..rev_ptr[r + 1]];
+        let (mut i, mut j) = (0, 0);
+        while i < c1.len() || j < c2.len() {
+            let c;
+            let mut v = 0.0f64;
+            if j == c2.len() || (i < c1.len() && c1[i] < c2[j]) {
+                c = c1[i];
+                if with_values {
+                    v = v1[i] as f64;
+                }
+                i += 1;
+            } else if i == c1.len() || c2[j] < c1[i] {
+                c = c2[j];
+                if with_values {
+                    v = at(c, r as u32) as f64;
+                }
+                j += 1;
+            } else {
+                c = c1[i];
+                if with_values {
+                    // Summed in f64 before the one rounding to f32.
+                    v = v1[i] as f64 + at(c2[j], r as u32) as f64;
+                }
+                i += 1;
+                j += 1;
+            }
+            if c as usize != r {
+                emit(c, (v * scale) as f32);
+            }
+        }
+    };
+    let lengths: Vec<usize> = (0..n)
         .into_par_iter()
         .map(|r| {
-            let (c1, v1) = t.row(r);
-            let (c2, v2) = tt.row(r);
-            let mut out = Vec::with_capacity(c1.len() + c2.len());
-            // Both rows are sorted: merge, summing in f64 before the one rounding to f32.
-            let (mut i, mut j) = (0, 0);
-            while i < c1.len() || j < c2.len() {
-                let (c, v) = if j == c2.len() || (i < c1.len() && c1[i] < c2[j]) {
-                    i += 1;
-                    (c1[i - 1], v1[i - 1] as f64)
-                } else if i == c1.len() || c2[j] < c1[i] {
-                    j += 1;
-                    (c2[j - 1], v2[j - 1] as f64)
-                } else {
-                    i += 1;
-                    j += 1;
-                    (c1[i - 1], v1[i - 1] as f64 + v2[j - 1] as f64)
-                };
-                if c as usize != r {
-                    out.push((c, (v * scale) as f32));
-                }
-            }
-            out
+            let mut len = 0;
+            merge(r, false, &mut |_, _| len += 1);
+            len
         })
         .collect();
-    Csr::from_rows(rows, n)
+    let mut row_ptr = Vec::with_capacity(n + 1);
+    row_ptr.push(0usize);
+    for len in lengths {
+        row_ptr.push(row_ptr.last().copied().unwrap_or(0) + len);
+    }
+    let nnz = row_ptr[n];
+    let mut cols = vec![0u32; nnz];
+    let mut vals = vec![0f32; nnz];
+    // Disjoint slices of P, a block of rows each, filled in parallel.
+    const ROWS_PER_BLOCK: usize = 1 << 14;
+    let mut blocks = Vec::with_capacity(n.div_ceil(ROWS_PER_BLOCK));
+    let (mut rest_c, mut rest_v) = (&mut cols[..], &mut vals[..]);
+    for first in (0..n).step_by(ROWS_PER_BLOCK) {
+        let last = (first + ROWS_PER_BLOCK).min(n);
+        let len = row_ptr[last] - row_ptr[first];
+        let (bc, rc) = std::mem::take(&mut rest_c).split_at_mut(len);
+        let (bv, rv) = std::mem::take(&mut rest_v).split_at_mut(len);
+        (rest_c, rest_v) = (rc, rv);
+        blocks.push((first..last, bc, bv));
+    }
+    blocks.into_par_iter().for_each(|(rows, bc, bv)| {
+        let mut at = 0;
+        for r in rows {
+            merge(r, true, &mut |c, v| {
+                bc[at] = c;
+                bv[at] = v;
+                at += 1;
+            });
+        }
+    });
+    Csr {
+        row_ptr,
+        cols,
+        vals,
+        ncols: n,
+    }
 }
 
 /// The flat baseline's P over all voxels: Gaussian rows over the kNN graph calibrated to
 /// `perplexity` (the thesis compares with perplexity 30), symmetrised and normalised.
 pub fn affinities_from_knn(graph: &KnnGraph, perplexity: f64) -> Result<Csr, TsneError> {
     let (t, _) = markov::transition_matrix(graph, perplexity)?;
+    Ok(affinities_from_transition(&t))
+}
+
+/// [`affinities_from_knn`] of a graph needed for nothing else: the graph becomes the chain in
+/// place ([`markov::transition_matrix_from_owned`]), so the two are never held at once. The
+/// same P, bit for bit.
+pub fn affinities_from_owned_knn(graph: KnnGraph, perplexity: f64) -> Result<Csr, TsneError> {
+    let (t, _) = markov::transition_matrix_from_owned(graph, perplexity)?;
     Ok(affinities_from_transition(&t))
 }
 
@@ -477,6 +548,76 @@ pub fn embed(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The symmetrisation as it was before it stopped holding Tᵀ's values and per-row lists:
+    /// the in-place one must give the same matrix, bit for bit.
+    fn affinities_with_transpose(t: &Csr) -> Csr {
+        let n = t.nrows();
+        let tt = t.transpose();
+        let total: f64 = (0..n).map(|r| t.row_sum(r)).sum::<f64>() * 2.0;
+        let scale = if total > 0.0 { 1.0 / total } else { 0.0 };
+        let rows: Vec<Vec<(u32, f32)>> = (0..n)
+            .map(|r| {
+                let (c1, v1) = t.row(r);
+                let (c2, v2) = tt.row(r);
+                let mut out = Vec::new();
+                let (mut i, mut j) = (0, 0);
+                while i < c1.len() || j < c2.len() {
+                    let (c, v) = if j == c2.len() || (i < c1.len() && c1[i] < c2[j]) {
+                        i += 1;
+                        (c1[i - 1], v1[i - 1] as f64)
+                    } else if i == c1.len() || c2[j] < c1[i] {
+                        j += 1;
+                        (c2[j - 1], v2[j - 1] as f64)
+                    } else {
+                        i += 1;
+                        j += 1;
+                        (c1[i - 1], v1[i - 1] as f64 + v2[j - 1] as f64)
+                    };
+                    if c as usize != r {
+                        out.push((c, (v * scale) as f32));
+                    }
+                }
+                out
+            })
+            .collect();
+        Csr::from_rows(rows, n)
+    }
+
+    #[test]
+    fn symmetrisation_in_place_keeps_the_bits_of_the_transposing_one() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand::rngs::StdRng::seed_from_u64(3);
+        // Over one block of rows and under it; empty rows, diagonal entries, one-way and
+        // two-way links, and values from 1e-30 to 1.
+        for n in [0, 1, 2, 7, 300, (1 << 14) + 5] {
+            let rows: Vec<Vec<(u32, f32)>> = (0..n)
+                .map(|r| {
+                    let len = if r % 5 == 0 {
+                        0
+                    } else {
+                        rng.random_range(1..12)
+                    };
+                    (0..len)
+                        .map(|_| {
+                            let c = if rng.random_bool(0.1) {
+                                r
+                            } else {
+                                rng.random_range(0..n)
+                            };
+                            (c as u32, 10f32.powf(-rng.random_range(0.0..30.0f32)))
+                        })
+                        .collect()
+                })
+                .collect();
+            let t = Csr::from_rows(rows, n);
+            let p = affinities_from_transition(&t);
+            assert_eq!(p, affinities_with_transpose(&t), "n = {n}");
+            for r in 0..n {
+                assert!(!p.row(r).0.contains(&(r as u32)), "diagonal kept at {r}");
+            }
+        }
+    }
 
     fn two_clusters(n: usize) -> (Csr, Vec<[f32; 2]>) {
         // Two groups: every point is tied to the others of its group.
