@@ -277,6 +277,13 @@ fn flat_index_measures_the_baseline_without_its_embedding() {
     let e = csv(&out, "embeddings");
     let flat = e.iter().find(|r| r[0].starts_with("0 ")).expect("flat row");
     assert!(flat[3].contains("--flat index"), "{flat:?}");
+    // --scales 0 embeds no level.
+    let levels: Vec<&Vec<String>> = e[1..]
+        .iter()
+        .filter(|r| r[0].starts_with("level"))
+        .collect();
+    assert!(!levels.is_empty());
+    assert!(levels.iter().all(|r| r[3] == "not run (--scales)"), "{e:?}");
     // Its index is timed, and only the full-data hnsw frames render it.
     let i = csv(&out, "index");
     assert_eq!(i.len(), 2, "only the flat scale: {i:?}");
@@ -395,4 +402,62 @@ fn cell_exact_rows_agree_with_exact_and_report_their_sets() {
         .collect();
     assert_eq!(showing[1], built, "{row:?}");
     assert!(showing[0] <= built, "{row:?}");
+}
+
+#[test]
+fn flat_graph_uses_a_cached_flat_embedding_for_position_mode() {
+    let dir = common::tempdir();
+    let cache = dir.path().join("cache");
+    let bench = |flat: &str, sections: &str, out: &str| {
+        let run = common::run(&[
+            "bench",
+            "--size",
+            "tiny",
+            "--flat",
+            flat,
+            "--scales",
+            "0",
+            "--sections",
+            sections,
+            "--scaling",
+            "none",
+            "--image",
+            "16x16",
+            "--out",
+            dir.path().join(out).to_str().unwrap(),
+            "--cache",
+            cache.to_str().unwrap(),
+        ]);
+        let stderr = String::from_utf8_lossy(&run.stderr).to_string();
+        assert!(run.status.success(), "{stderr}");
+        stderr
+    };
+    // Without a cached flat embedding, --flat graph computes none and has no position row.
+    let stderr = bench("graph", "embeddings,rendering", "before");
+    assert!(!stderr.contains("embedding scale 0"), "{stderr}");
+    let f = csv(&dir.path().join("before"), "frames");
+    assert!(
+        f[1..].iter().all(|r| r[column(&f, "mode")] == "full"),
+        "{f:?}"
+    );
+    // --flat on embeds it (and caches it); --flat graph then loads it, still computing none.
+    bench("on", "embeddings", "embed");
+    let stderr = bench("graph", "embeddings,rendering", "after");
+    assert!(!stderr.contains("embedding scale 0"), "{stderr}");
+    let out = dir.path().join("after");
+    let e = csv(&out, "embeddings");
+    let flat = e.iter().find(|r| r[0].starts_with("0 ")).expect("flat row");
+    assert_eq!(flat[3], "cached", "{e:?}");
+    let f = csv(&out, "frames");
+    assert!(
+        f[1..]
+            .iter()
+            .any(|r| r[0] == "flat t-SNE" && r[column(&f, "mode")] == "position"),
+        "{f:?}"
+    );
+    let t = csv(&out, "trade");
+    assert!(
+        t[1..].iter().any(|r| r[column(&t, "mode")] == "position"),
+        "{t:?}"
+    );
 }

@@ -57,8 +57,9 @@ pub fn k_within(budget: f64, voxels: usize, channels: usize) -> usize {
 /// Bytes per kNN entry that the flat t-SNE baseline adds at its peak, the symmetrisation of
 /// its affinities: the chain (8, made in place from the graph with its distances), the
 /// transpose's pattern (4) and P (12 for a kNN graph of this kind, where about half the links
-/// are mutual). Measured: 24.1 bytes per entry at the 64³ phantom (0.53 GiB above the 0.13
-/// GiB held before; `benches/results/2026-12-25-flat-tsne/`).
+/// are mutual). Measured (resident peak above what was held before the embedding,
+/// `benches/results/2026-12-25-flat-tsne/`): 0.53 GiB at the 64³ phantom (estimate 0.67) and
+/// 12.43 GiB at the thesis size, 5,941,250 voxels (estimate 13.9), both at k = 90.
 pub const FLAT_PEAK_PER_KNN_ENTRY: f64 = 26.0;
 /// Bytes per voxel of the flat baseline's peak: the row pointers and lengths of the chain,
 /// the transpose and P, and the t-SNE's per-point state.
@@ -104,9 +105,15 @@ mod tests {
 
     #[test]
     fn the_flat_estimate_covers_the_measured_peak() {
-        // 64³ phantom, k = 90: 0.66 GiB resident at the peak, 0.13 GiB before the embedding.
-        let estimate = flat_embedding_peak_bytes(262_144, 90) / GIB;
-        assert!((0.53..=0.53 * 1.3).contains(&estimate), "{estimate:.3} GiB");
+        // k = 90: the 64³ phantom peaked 0.53 GiB above the 0.13 GiB held before the
+        // embedding, the thesis size 12.43 GiB above 2.60 GiB.
+        for (n, measured) in [(262_144, 0.53), (5_941_250, 12.43)] {
+            let estimate = flat_embedding_peak_bytes(n, 90) / GIB;
+            assert!(
+                (measured..=measured * 1.3).contains(&estimate),
+                "{n} voxels: estimate {estimate:.3} GiB, measured {measured}"
+            );
+        }
         let n = flat_voxels_within(8.0 * GIB, 90);
         assert!(flat_embedding_peak_bytes(n, 90) <= 8.0 * GIB);
         assert!(flat_embedding_peak_bytes(n + 1000, 90) > 8.0 * GIB);
