@@ -95,7 +95,9 @@ pub(super) fn section(
             "0 (flat t-SNE)".into(),
             voxels.to_string(),
             "1".into(),
-            if flat {
+            if flat && !wanted(0) {
+                "not run (--scales)".into()
+            } else if flat {
                 "not run (--flat index or graph computes no flat t-SNE, and none was cached)".into()
             } else {
                 "not run (--flat off, or auto above 300,000 voxels)".into()

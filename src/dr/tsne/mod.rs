@@ -240,12 +240,14 @@ pub fn affinities_from_transition(t: &Csr) -> Csr {
     let (rev_ptr, rev_rows) = t.transpose_pattern();
     let total: f64 = (0..n).map(|r| t.row_sum(r)).sum::<f64>() * 2.0;
     let scale = if total > 0.0 { 1.0 / total } else { 0.0 };
-    // T's value at (j, c): its rows are canonical (sorted, no repeated column).
+    // T's value at (j, c), an entry the pattern took from T: found by bisection in T's
+    // canonical (sorted) rows, and by a scan in a row built otherwise.
     let at = |j: u32, c: u32| -> f32 {
         let (cs, vs) = t.row(j as usize);
-        vs[cs
-            .binary_search(&c)
-            .expect("a transposed entry exists in T")]
+        cs.binary_search(&c)
+            .ok()
+            .or_else(|| cs.iter().position(|&x| x == c))
+            .map_or(0.0, |i| vs[i])
     };
     // Row r of P: T's row r and Tᵀ's row r (the rows j that reach r) merged by column, the
     // diagonal dropped. Both are sorted, so the merge keeps P's row sorted.
@@ -582,6 +584,21 @@ mod tests {
             })
             .collect();
         Csr::from_rows(rows, n)
+    }
+
+    #[test]
+    fn symmetrisation_of_a_hand_built_unsorted_row_reads_every_value() {
+        // Row 0 lists its columns out of order; Tᵀ's values are still found.
+        let t = Csr {
+            row_ptr: vec![0, 2, 3, 3],
+            cols: vec![2, 1, 0],
+            vals: vec![0.25, 0.75, 1.0],
+            ncols: 3,
+        };
+        let p = affinities_from_transition(&t);
+        let total: f32 = p.vals.iter().sum();
+        assert!((total - 1.0).abs() < 1e-6, "P sums to {total}");
+        assert!(p.vals.iter().all(|&v| v > 0.0), "{p:?}");
     }
 
     #[test]
