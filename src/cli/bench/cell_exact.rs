@@ -129,7 +129,7 @@ impl CellExactRows {
                 Some(&reference),
             );
         }
-        self.sets_row(level, prepared, &labels)
+        self.sets_row(scene, level, prepared, &labels)
     }
 
     /// A frame's row; `reference` gives its agreement with exact.
@@ -163,6 +163,7 @@ impl CellExactRows {
     /// The sets' row: their lengths, build cost and the TF edit's cost under `labels`.
     fn sets_row(
         &mut self,
+        scene: &Scene,
         level: &Level,
         prepared: &PreparedBackend,
         labels: &[Rgba],
@@ -171,7 +172,12 @@ impl CellExactRows {
             .cell_exact_sets()
             .context("a cell-exact backend has sets")?;
         let st = sets.length_stats();
-        let visible: Vec<bool> = labels.iter().map(|c| c[3] > 0.0).collect();
+        // The renderer's own rule for a landmark that shows (its corrected colour is not 0).
+        let step = scene.tf.step;
+        let visible: Vec<bool> = labels
+            .iter()
+            .map(|&c| crate::render::settings::corrected(c, step) != [0.0; 4])
+            .collect();
         let (edit_s, showing) = timed(|| Ok(sets.showing(&visible)))?;
         self.sets.push(vec![
             level.name.clone(),
