@@ -62,9 +62,6 @@ struct VolumeParams {
 @group(#{MATERIAL_BIND_GROUP}) @binding(1) var<storage, read> voxel_data: array<vec2<f32>>;
 // The TF raster, opacity step-corrected and premultiplied, row-major from the smallest y.
 @group(#{MATERIAL_BIND_GROUP}) @binding(3) var<storage, read> colour_table: array<vec4<f32>>;
-// One bit per grid cell (its lowest corner's voxel), 32 a word: set where a sample can take a
-// texel of non-zero opacity (render::skip::Occupancy); read when march.w is 1.
-@group(#{MATERIAL_BIND_GROUP}) @binding(7) var<storage, read> occupancy: array<u32>;
 #else
 // Full mode: N × D attributes, voxel-major; preview: one channel scaled to [0, 1].
 @group(#{MATERIAL_BIND_GROUP}) @binding(1) var<storage, read> voxel_data: array<f32>;
@@ -83,6 +80,20 @@ struct VolumeParams {
 // layer by layer (src/app/material/row_texels.rs): a texture is limited per side only, where a
 // storage binding of N × D f32 would outgrow the device's binding limit.
 @group(#{MATERIAL_BIND_GROUP}) @binding(8) var attribute_texels: texture_3d<f32>;
+#endif
+
+// One bit per grid cell (its lowest corner's voxel), 32 a word, read when march.w is 1: set
+// where a sample can take a colour. Position mode: a texel of non-zero opacity
+// (render::skip::Occupancy); cell-exact full mode: a visible landmark in the cell's set
+// (FlatCellSets::showing_words).
+@group(#{MATERIAL_BIND_GROUP}) @binding(7) var<storage, read> occupancy: array<u32>;
+
+#ifdef CELL_EXACT
+// Per grid cell its candidate set's first entry in `set_ids`, then one past the last's
+// (FlatCellSets): each set holds the exact nearest landmark of every sample of its cell.
+@group(#{MATERIAL_BIND_GROUP}) @binding(9) var<storage, read> set_offsets: array<u32>;
+// The sets' landmarks, ascending within each set.
+@group(#{MATERIAL_BIND_GROUP}) @binding(10) var<storage, read> set_ids: array<u32>;
 #endif
 
 #ifdef MASKED
@@ -295,6 +306,59 @@ fn uniform_landmark() -> u32 {
     return id;
 }
 
+#ifdef CELL_EXACT
+// The best of the set entries scanned so far (exact_search).
+var<private> best_d: f32;
+var<private> best_id: u32;
+
+// Entry `at` of `set_ids`, if before `end`, against the best so far.
+fn consider(at: u32, end: u32) {
+    if at < end {
+        let l = set_ids[at];
+        let dl = landmark_distance(l);
+        if dl < best_d {
+            best_d = dl;
+            best_id = l;
+        }
+    }
+}
+
+// CellExactBackend::best: the cell's set scanned in ascending landmark order, a strictly
+// smaller distance winning (the exact backend's rule: the lower index keeps a tie, and when
+// every distance overflows the answer is landmark 0). Sixteen entries a round, written out:
+// llvmpipe counts every loop iteration of an invocation against its limit (see the header),
+// and a loop of constant trip count is not reliably unrolled once its body is this large.
+fn exact_search(cell_id: u32) -> u32 {
+    let first = set_offsets[cell_id];
+    let end = set_offsets[cell_id + 1u];
+    if end == first + 1u {
+        return set_ids[first];
+    }
+    interpolate_sample();
+    best_d = bitcast<f32>(0x7f800000u);
+    best_id = NO_ID;
+    for (var at = first; at < end; at += 16u) {
+        consider(at, end);
+        consider(at + 1u, end);
+        consider(at + 2u, end);
+        consider(at + 3u, end);
+        consider(at + 4u, end);
+        consider(at + 5u, end);
+        consider(at + 6u, end);
+        consider(at + 7u, end);
+        consider(at + 8u, end);
+        consider(at + 9u, end);
+        consider(at + 10u, end);
+        consider(at + 11u, end);
+        consider(at + 12u, end);
+        consider(at + 13u, end);
+        consider(at + 14u, end);
+        consider(at + 15u, end);
+    }
+    return select(best_id, 0u, best_id == NO_ID);
+}
+#endif
+
 // CellBackend::search: candidates, then best-first search on the landmark graph.
 fn cell_search(previous: u32) -> u32 {
     let flags = params.search.z;
@@ -498,8 +562,19 @@ fn fragment(in: VertexOutput) -> @location(0) vec4<f32> {
 #endif
 #ifdef MODE_FULL
             cur = cell;
+#ifdef CELL_EXACT
+            // Empty-space skipping: no landmark of the cell's set shows, and each sample's
+            // nearest landmark is in it.
+            let cell_id = cell.voxels[0];
+            if params.march.w > 0.5
+                && ((occupancy[cell_id >> 5u] >> (cell_id & 31u)) & 1u) == 0u {
+                continue;
+            }
+            let id = exact_search(cell_id);
+#else
             let id = cell_search(previous);
             previous = id;
+#endif
             let tf_colour = colour_table[id];
 #else
 #ifdef MODE_POSITION

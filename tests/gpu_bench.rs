@@ -92,6 +92,91 @@ fn gpu_bench_draws_both_modes_without_a_display_and_matches_the_cpu() {
     );
 }
 
+/// The share of cells the material's full-data upload left to sample, from its log line.
+fn full_mode_sampled_shares(stderr: &str) -> Vec<f64> {
+    stderr
+        .lines()
+        .filter(|l| l.contains("Full mode"))
+        .filter_map(|l| {
+            let rest = l.split("empty-space skipping: ").nth(1)?;
+            rest.split(' ').next()?.parse().ok()
+        })
+        .collect()
+}
+
+#[test]
+fn gpu_cell_exact_sets_match_the_exact_cpu_renderer_with_and_without_skipping() {
+    if let Some(reason) = common::vulkan_driver()
+        .is_none()
+        .then_some("no Vulkan driver manifest (install mesa-vulkan-drivers)")
+    {
+        common::skip_gpu_test("gpu-bench cell-exact test", reason);
+        return;
+    }
+    let dir = common::tempdir();
+    let cache = dir.path().join("cache");
+    for (levels, skipping, orbits) in [
+        ("1,2", true, "35,25;250,60;125,-20"),
+        ("1", false, "125,-20"),
+    ] {
+        let json = dir.path().join(format!("cell-exact-{skipping}.json"));
+        let mut args = data_args(cache.to_str().unwrap());
+        args.extend([
+            "--level",
+            levels,
+            "--mode",
+            "full",
+            "--nn",
+            "cell-exact",
+            "--size",
+            "64x48",
+            "--orbit",
+            orbits,
+            "--frames",
+            "1",
+            "--warm-up",
+            "0",
+            "--min-psnr",
+            "60",
+            "--json",
+            json.to_str().unwrap(),
+        ]);
+        if !skipping {
+            args.push("--no-skipping");
+        }
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_hsne-volume"))
+            .args(&args)
+            .env_remove("DISPLAY")
+            .env_remove("WAYLAND_DISPLAY")
+            .output()
+            .expect("start hsne-volume");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        // --min-psnr 60 fails the run when a GPU frame is below 60 dB against the CPU's exact
+        // backend (a ray cut short, a cell skipped that shows, a set without the answer).
+        assert!(out.status.success(), "gpu-bench failed: {stderr}");
+        let report: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(&json).unwrap()).expect("JSON report");
+        assert_eq!(report["full_search"], "cell-exact", "{report}");
+        let views = report["views"].as_array().expect("views");
+        let expected = levels.split(',').count() * orbits.split(';').count();
+        assert_eq!(views.len(), expected, "{report}");
+        for v in views {
+            assert_eq!(v["skipping"], skipping, "{v}");
+            let db = v["psnr_vs_cpu_db"].as_f64().unwrap_or(f64::INFINITY);
+            assert!(db >= 60.0, "{v}");
+        }
+        // The phantom's background landmarks are transparent: with skipping some cells show
+        // nothing and are skipped; without it no share is uploaded.
+        let shares = full_mode_sampled_shares(&stderr);
+        if skipping {
+            assert_eq!(shares.len(), 2, "{stderr}");
+            assert!(shares.iter().all(|&s| s > 0.0 && s < 100.0), "{shares:?}");
+        } else {
+            assert!(shares.is_empty(), "{shares:?}: {stderr}");
+        }
+    }
+}
+
 #[test]
 fn gpu_bench_refuses_bad_settings_before_drawing() {
     let dir = common::tempdir();
@@ -101,6 +186,10 @@ fn gpu_bench_refuses_bad_settings_before_drawing() {
         (&["--step", "0"][..], "--step"),
         (&["--level", "7"][..], "--level 7 does not exist"),
         (&["--mode", "sideways"][..], "invalid value"),
+        (
+            &["--no-skipping"][..],
+            "--no-skipping applies to --nn cell-exact",
+        ),
     ] {
         let mut args = data_args(cache.to_str().unwrap());
         args.extend(extra);

@@ -11,7 +11,7 @@
 use super::camera::{orbit_transform, plain_camera};
 use super::intent::IntentPlugin;
 use super::level::{LevelState, Levels, RenderMode, RendererMode, RendererPlugin};
-use super::material::{MarchSettings, ShownRenderer, VolumeMaterialPlugin};
+use super::material::{ExactSets, FullSearch, MarchSettings, ShownRenderer, VolumeMaterialPlugin};
 use super::selection::Selection;
 use super::tf::{TfColours, TfPlugin};
 use super::volume::{LoadedVolume, VolumePlugin};
@@ -65,6 +65,8 @@ pub struct GpuBenchPlan {
     pub fov_degrees: f32,
     /// Step, early termination, background (no clip box).
     pub march: MarchSettings,
+    /// Full-data mode's search: the cell search or the cell-exact sets.
+    pub search: FullSearch,
     /// Frames drawn and not timed before each timed run (pipelines, uploads).
     pub warm_up: u32,
     /// Frames timed per view.
@@ -186,7 +188,7 @@ fn headless_app(
     plan: &GpuBenchPlan,
     first: RendererMode,
 ) -> Result<App> {
-    let march = plan.march;
+    let (march, search) = (plan.march, plan.search);
     // Bevy panics where no adapter is found; its message becomes this function's error, so
     // the default hook's report (and backtrace) is held back meanwhile.
     let hook = std::panic::take_hook();
@@ -224,7 +226,8 @@ fn headless_app(
             },
             VolumeMaterialPlugin,
             TfPlugin,
-        ));
+        ))
+        .insert_resource(search);
         while app.plugins_state() == PluginsState::Adding {
             bevy::tasks::tick_global_task_pools_on_main_thread();
         }
@@ -302,7 +305,7 @@ fn show(app: &mut App, renderer: RendererMode, timeout: Duration) -> Result<Arc<
         let levels = world.resource::<Levels>();
         let (state, busy) = (
             levels.state_for(renderer.mode, renderer.level),
-            levels.busy(),
+            levels.busy() || world.resource::<ExactSets>().busy(),
         );
         let switched_away = *world.resource::<RendererMode>() != renderer;
         let shown = world.resource::<ShownRenderer>().0 == Some(renderer)

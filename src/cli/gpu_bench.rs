@@ -25,6 +25,17 @@ pub struct GpuBenchArgs {
         default_value = "full,position"
     )]
     mode: Vec<ModeArg>,
+    /// Full-data mode's search on the GPU: `cell` (the viewer's default: corner candidates,
+    /// then a best-first search on the landmark graph; compared with its CPU twin) or
+    /// `cell-exact` (every cell's cell-exact candidate set, built before the first frame,
+    /// scanned per sample, and cells whose sets show nothing under the colours skipped;
+    /// compared with the CPU's exact backend).
+    #[arg(long, value_enum, default_value = "cell")]
+    nn: GpuSearchArg,
+    /// With `--nn cell-exact`: search every sample instead of skipping the cells whose sets
+    /// show nothing under the colours (the same pixels, for timing the skipping).
+    #[arg(long)]
+    no_skipping: bool,
     /// Image sizes WIDTHxHEIGHT, comma-separated.
     #[arg(long, value_delimiter = ',', value_parser = super::data::parse_size, default_value = "256x256")]
     size: Vec<(u32, u32)>,
@@ -62,10 +73,32 @@ pub struct GpuBenchArgs {
     tsne: EmbeddingArgs,
 }
 
+/// Full-data mode's search on the GPU.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum GpuSearchArg {
+    /// The cell search.
+    Cell,
+    /// The cell-exact candidate sets.
+    CellExact,
+}
+
+impl GpuSearchArg {
+    fn label(self) -> &'static str {
+        match self {
+            GpuSearchArg::Cell => "cell",
+            GpuSearchArg::CellExact => "cell-exact",
+        }
+    }
+}
+
 /// Refuses settings that would fail later or measure nothing.
 fn check(args: &GpuBenchArgs) -> Result<()> {
     super::check_march_options(args.step, args.fov, args.early_termination)?;
     anyhow::ensure!(args.frames >= 1, "--frames must be at least 1");
+    anyhow::ensure!(
+        !args.no_skipping || args.nn == GpuSearchArg::CellExact,
+        "--no-skipping applies to --nn cell-exact only (the cell search skips nothing)"
+    );
     anyhow::ensure!(!args.orbit.is_empty(), "--orbit needs at least one camera");
     anyhow::ensure!(
         args.size.iter().all(|&(w, h)| w <= 8192 && h <= 8192),
@@ -79,7 +112,7 @@ fn check(args: &GpuBenchArgs) -> Result<()> {
 pub fn run(args: &GpuBenchArgs) -> Result<()> {
     use crate::app::gpu_bench::{self, GpuBenchPlan};
     use crate::app::level::RenderMode;
-    use crate::app::material::MarchSettings;
+    use crate::app::material::{FullSearch, MarchSettings};
     use crate::pipeline::level::HierarchyLevels;
     use anyhow::Context;
     use std::sync::Arc;
@@ -127,6 +160,12 @@ pub fn run(args: &GpuBenchArgs) -> Result<()> {
             background,
             clip: None,
         },
+        search: match args.nn {
+            GpuSearchArg::Cell => FullSearch::Cell,
+            GpuSearchArg::CellExact => FullSearch::CellExact {
+                skip_empty: !args.no_skipping,
+            },
+        },
         warm_up: args.warm_up,
         frames: args.frames,
         level_timeout: Duration::from_secs(3600),
@@ -144,7 +183,12 @@ pub fn run(args: &GpuBenchArgs) -> Result<()> {
                 crate::render::metrics::save_png(image, &dir.join(name))?;
             }
         }
-        views.push(reference::summary(f, &cpu)?);
+        let mut view = reference::summary(f, &cpu)?;
+        if f.mode == RenderMode::Full {
+            view["search"] = args.nn.label().into();
+            view["skipping"] = (args.nn == GpuSearchArg::CellExact && !args.no_skipping).into();
+        }
+        views.push(view);
     }
     let report = serde_json::json!({
         "adapter": drawn.adapter,
@@ -160,6 +204,7 @@ pub fn run(args: &GpuBenchArgs) -> Result<()> {
         "fov_degrees": args.fov,
         "warm_up_frames": args.warm_up,
         "timed_frames": args.frames,
+        "full_search": args.nn.label(),
         "views": views,
     });
     let text = serde_json::to_string_pretty(&report)? + "\n";
@@ -203,6 +248,7 @@ pub fn run(args: &GpuBenchArgs) -> Result<()> {
 mod reference {
     use crate::app::gpu_bench::{GpuBenchPlan, GpuFrame};
     use crate::app::level::RenderMode;
+    use crate::app::material::FullSearch;
     use crate::mapping::CellParams;
     use crate::render::metrics::{differing_pixel_share, psnr};
     use crate::render::{render, Camera, Frame, Mode, RenderSettings};
@@ -212,7 +258,8 @@ mod reference {
 
     /// The CPU renderer's frame of `view`: the same level data, camera, step and colours; in
     /// full-data mode the GPU's search's CPU twin (the cell backend with the viewer's default
-    /// settings), in position mode nearest-texel lookup without skipping.
+    /// settings; the exact backend for cell-exact, whose every answer is exact), in position
+    /// mode nearest-texel lookup without skipping.
     pub fn cpu_frame(volume: &Volume, view: &GpuFrame, plan: &GpuBenchPlan) -> Result<Frame> {
         let world: [f32; 3] =
             std::array::from_fn(|i| volume.dims()[i] as f32 * volume.spacing()[i]);
@@ -229,12 +276,23 @@ mod reference {
         let level = &view.prepared;
         Ok(match view.mode {
             RenderMode::Full => {
-                let backend = level.maps.cell(CellParams::default())?;
+                let cell;
+                let exact;
+                let backend: &dyn crate::mapping::NearestLandmark = match plan.search {
+                    FullSearch::Cell => {
+                        cell = level.maps.cell(CellParams::default())?;
+                        &cell
+                    }
+                    FullSearch::CellExact { .. } => {
+                        exact = level.maps.exact();
+                        &exact
+                    }
+                };
                 render(
                     volume,
                     &camera,
                     &Mode::Full {
-                        backend: &backend,
+                        backend,
                         colours: &level.landmark_colours,
                     },
                     &settings,

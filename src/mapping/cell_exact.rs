@@ -49,6 +49,7 @@ use super::{
     block_distances, interpolate, padded_len, sq_dist, CellContext, LandmarkSet, MappingError,
     NearestLandmark, SampleGrid, LANES,
 };
+use crate::dr::Progress;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::OnceLock;
 
@@ -153,6 +154,57 @@ impl CellExactSets {
     }
 }
 
+/// Every cell's candidate set in one flat table, the form the GPU renderer scans: cell `c`'s
+/// set is `ids[offsets[c]..offsets[c + 1]]`, ascending, as [`CellExactBackend::set`] gives it.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct FlatCellSets {
+    /// Per cell its first entry, then one past the last cell's last (cells + 1 values).
+    pub offsets: Vec<u32>,
+    /// The sets' landmarks, cell after cell.
+    pub ids: Vec<u32>,
+}
+
+impl FlatCellSets {
+    /// Number of cells.
+    pub fn cells(&self) -> usize {
+        self.offsets.len().saturating_sub(1)
+    }
+
+    /// Cell `cell`'s set.
+    pub fn set(&self, cell: usize) -> &[u32] {
+        &self.ids[self.offsets[cell] as usize..self.offsets[cell + 1] as usize]
+    }
+
+    /// The skipping bounds under one TF, one bit per cell, 32 a word (bit `c % 32` of word
+    /// `c / 32`): set where the cell's set holds a landmark that `visible` marks, the only
+    /// cells where a sample can take a colour, since each sample's nearest landmark is in its
+    /// cell's set. An index past `visible` counts as hidden. This is all a TF edit recomputes.
+    pub fn showing_words(&self, visible: &[bool]) -> Vec<u32> {
+        use rayon::prelude::*;
+        let cells = self.cells();
+        (0..cells.div_ceil(32))
+            .into_par_iter()
+            .map(|w| {
+                (0..32)
+                    .filter(|b| {
+                        let c = w * 32 + b;
+                        c < cells
+                            && self
+                                .set(c)
+                                .iter()
+                                .any(|&l| visible.get(l as usize).copied().unwrap_or(false))
+                    })
+                    .fold(0u32, |word, b| word | (1 << b))
+            })
+            .collect()
+    }
+
+    /// Bytes of the two arrays.
+    pub fn bytes(&self) -> u64 {
+        4 * (self.offsets.len() + self.ids.len()) as u64
+    }
+}
+
 /// The exact nearest landmark of every sample from its cell's candidate set.
 #[derive(Debug, Clone, Copy)]
 pub struct CellExactBackend<'a> {
@@ -236,6 +288,43 @@ impl<'a> CellExactBackend<'a> {
                 .fetch_add(clock.elapsed().as_nanos() as u64, Ordering::Relaxed);
             set
         })
+    }
+
+    /// Builds the set of every cell that has none yet (in parallel, reporting to `progress`)
+    /// and flattens all of them, for a renderer that cannot build sets as its rays go (the
+    /// GPU's). Fails when the table outgrows 32-bit offsets.
+    pub fn flatten_all(&self, progress: &dyn Progress) -> Result<FlatCellSets, MappingError> {
+        use rayon::prelude::*;
+        let cells = self.sets.cells();
+        progress.stage("cell-exact candidate sets", cells as u64);
+        // Chunks of cells so that progress is reported a few thousand times, not per cell.
+        const CHUNK: usize = 256;
+        (0..cells.div_ceil(CHUNK))
+            .into_par_iter()
+            .for_each(|chunk| {
+                let end = ((chunk + 1) * CHUNK).min(cells);
+                for c in chunk * CHUNK..end {
+                    self.set(c as u32);
+                }
+                progress.advance((end - chunk * CHUNK) as u64);
+            });
+        progress.finish();
+        let total: usize = (0..cells).map(|c| self.set(c as u32).len()).sum();
+        if total > u32::MAX as usize {
+            return Err(MappingError::TableTooLarge {
+                what: "cell-exact candidate sets",
+                entries: total,
+                limit: u32::MAX as usize,
+            });
+        }
+        let mut offsets = Vec::with_capacity(cells + 1);
+        let mut ids = Vec::with_capacity(total);
+        offsets.push(0);
+        for c in 0..cells {
+            ids.extend_from_slice(self.set(c as u32));
+            offsets.push(ids.len() as u32);
+        }
+        Ok(FlatCellSets { offsets, ids })
     }
 
     /// The inside corner rows of `cell`, distinct, ascending.
@@ -799,6 +888,53 @@ mod tests {
                 .count();
             assert_eq!(sets.showing(&one), naive, "landmark {l}");
         }
+    }
+
+    #[test]
+    fn the_flat_table_holds_every_cells_set_and_its_bits_say_which_show() {
+        let dims = [7, 5, 3];
+        let n = dims.iter().product::<usize>();
+        let d = 4;
+        let attrs = noisy(n, d, 3, 5, 1.0, 0.0);
+        let ids: Vec<u32> = (0..n as u32).step_by(6).collect();
+        let landmarks = LandmarkSet::new(&attrs, d, &ids).unwrap();
+        let grid = SampleGrid {
+            cells: VoxelGrid::new(dims),
+            rows: None,
+        };
+        let voxel_nearest = nearest_landmark_map(&attrs, &landmarks);
+        let sets = CellExactSets::new(n);
+        let backend =
+            CellExactBackend::new(&landmarks, &attrs, grid, &voxel_nearest, &[], &sets).unwrap();
+        // One set built before, as a ray would have: it is kept, not rebuilt differently.
+        let early = backend.set(9).to_vec();
+        let flat = backend.flatten_all(&crate::dr::NoProgress).unwrap();
+        assert_eq!(flat.cells(), n);
+        assert_eq!(sets.built(), n);
+        assert_eq!(flat.set(9), &early[..]);
+        for c in 0..n {
+            assert_eq!(flat.set(c), backend.set(c as u32), "cell {c}");
+        }
+        assert_eq!(flat.bytes(), 4 * (n as u64 + 1 + flat.ids.len() as u64));
+        let bit = |words: &[u32], c: usize| (words[c / 32] >> (c % 32)) & 1 == 1;
+        let mut visible = vec![false; ids.len()];
+        assert!(flat.showing_words(&visible).iter().all(|&w| w == 0));
+        visible[ids.len() / 3] = true;
+        let words = flat.showing_words(&visible);
+        assert_eq!(words.len(), n.div_ceil(32));
+        let showing = (0..n).filter(|&c| bit(&words, c)).count();
+        assert_eq!(showing, sets.showing(&visible));
+        for c in 0..n {
+            assert_eq!(
+                bit(&words, c),
+                flat.set(c).contains(&(ids.len() as u32 / 3))
+            );
+        }
+        // No bit past the last cell.
+        assert_eq!(words[n / 32] >> (n % 32), 0);
+        // Every landmark visible: every non-empty set shows.
+        let all = flat.showing_words(&vec![true; ids.len()]);
+        assert!((0..n).all(|c| bit(&all, c) != flat.set(c).is_empty()));
     }
 
     #[test]

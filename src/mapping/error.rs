@@ -50,6 +50,16 @@ pub enum MappingError {
          the full maps"
     )]
     PositionsOnly,
+    /// A table would hold more entries than its 32-bit offsets can address.
+    #[error("{what}: {entries} entries, more than the {limit} a table can address")]
+    TableTooLarge {
+        /// The table.
+        what: &'static str,
+        /// Entries it would hold.
+        entries: usize,
+        /// Most it can hold.
+        limit: usize,
+    },
     /// The nearest-neighbour library failed (its own message).
     #[error("{0}")]
     Index(String),

@@ -30,7 +30,7 @@ mod usearch;
 
 pub use brute::{cell_centre_map, nearest_landmark_map};
 pub use cell::{seeded_search, CellBackend, CellParams, SearchCost, MAX_BEAM};
-pub use cell_exact::{CellExactBackend, CellExactParams, CellExactSets, SetLengths};
+pub use cell_exact::{CellExactBackend, CellExactParams, CellExactSets, FlatCellSets, SetLengths};
 pub use cell_list::{CellListBackend, CellLists};
 pub use error::MappingError;
 pub use exact::ExactBackend;

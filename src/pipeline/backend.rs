@@ -6,7 +6,8 @@ use super::PipelineError;
 use crate::dr::Progress;
 use crate::mapping::{
     CellExactBackend, CellExactParams, CellExactSets, CellListBackend, CellLists, CellParams,
-    HnswParams, LandmarkSet, LevelMaps, NearestLandmark, SampleGrid, UsearchBackend, MAX_BEAM,
+    FlatCellSets, HnswParams, LandmarkSet, LevelMaps, NearestLandmark, SampleGrid, UsearchBackend,
+    MAX_BEAM,
 };
 use crate::volume::Volume;
 
@@ -246,4 +247,25 @@ impl<'a> PreparedBackend<'a> {
     pub fn cell_exact_sets(&self) -> Option<&CellExactSets> {
         self.exact_sets.as_ref()
     }
+}
+
+/// Every cell's cell-exact candidate set over `maps` (a level's full maps) on `volume`, built
+/// now and flattened for a renderer that reads them all up front (the GPU's full-data mode).
+pub fn flat_cell_exact_sets(
+    volume: &Volume,
+    maps: &LevelMaps,
+    params: CellExactParams,
+    progress: &dyn Progress,
+) -> Result<FlatCellSets, PipelineError> {
+    maps.check_full()?;
+    let sets = CellExactSets::with_params(volume.grid_voxel_count(), params);
+    let backend = CellExactBackend::new(
+        &maps.landmarks,
+        volume.attributes_slice(),
+        SampleGrid::of(volume),
+        &maps.nearest,
+        &maps.cell_nearest,
+        &sets,
+    )?;
+    Ok(backend.flatten_all(progress)?)
 }

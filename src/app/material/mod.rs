@@ -18,14 +18,17 @@
 //! buffers hold its foreground rows only, plus its row table (4 bytes per grid voxel) and,
 //! in full mode, the per-grid-voxel landmark ids.
 
+mod exact_sets;
 mod row_texels;
+
+pub use exact_sets::{ExactSets, FullSearch, SetsState};
 
 use super::intent::ViewerSet;
 use super::level::{LevelState, Levels, RenderMode, RendererMode};
 use super::selection::state::{Brushed, Selection};
 use super::tf::TfColours;
 use super::volume::{DisplayedChannel, LoadedVolume};
-use crate::mapping::CellParams;
+use crate::mapping::{CellParams, FlatCellSets};
 use crate::pipeline::PreparedLevel;
 use crate::render::cpu::{corrected, ClipBox};
 use crate::tf::{Rgba, TfRaster};
@@ -113,6 +116,7 @@ pub struct VolumeMaterialKey {
     channels: u32,
     beam: u32,
     graph_k: u32,
+    cell_exact: bool,
 }
 
 /// A box-shaped mesh with this material shows the volume inside it.
@@ -142,8 +146,9 @@ pub struct VolumeMaterial {
     /// mode; a placeholder otherwise.
     #[storage(6, read_only, visibility(fragment))]
     pub voxel_rows: Handle<ShaderBuffer>,
-    /// Position mode: one bit per grid cell, set where a sample can be coloured under the
-    /// uploaded raster (empty-space skipping, `render::skip`); a placeholder otherwise.
+    /// One bit per grid cell, set where a sample can be coloured under the uploaded colours
+    /// (empty-space skipping): in position mode under the raster (`render::skip`), in
+    /// cell-exact full mode by the cell's set; a placeholder otherwise.
     #[storage(7, read_only, visibility(fragment))]
     pub occupancy: Handle<ShaderBuffer>,
     /// Full: the N × D attribute rows as RGBA32F texels ([`row_texels`]); one zero texel in
@@ -156,6 +161,15 @@ pub struct VolumeMaterial {
         visibility(fragment)
     )]
     pub attribute_texels: Handle<Image>,
+    /// Cell-exact full mode: per grid cell its set's first entry in `set_ids`, then the
+    /// end ([`FlatCellSets::offsets`]); a placeholder otherwise.
+    #[storage(9, read_only, visibility(fragment))]
+    pub set_offsets: Handle<ShaderBuffer>,
+    /// Cell-exact full mode: the sets' landmarks ([`FlatCellSets::ids`]).
+    #[storage(10, read_only, visibility(fragment))]
+    pub set_ids: Handle<ShaderBuffer>,
+    /// Whether full mode scans cell-exact sets instead of the cell search (a shader def).
+    pub cell_exact: bool,
     /// Whether the volume is masked (a shader def).
     pub masked: bool,
     /// The renderer (a shader def, hence part of the pipeline key).
@@ -172,6 +186,7 @@ impl From<&VolumeMaterial> for VolumeMaterialKey {
             channels: m.params.dims.w.max(1),
             beam: m.beam.max(1),
             graph_k: m.params.search.y.max(1),
+            cell_exact: m.cell_exact && m.mode == RenderMode::Full,
         }
     }
 }
@@ -213,6 +228,9 @@ impl Material for VolumeMaterial {
             }
             if k.masked {
                 defs.push("MASKED".into());
+            }
+            if k.cell_exact {
+                defs.push("CELL_EXACT".into());
             }
             defs.push(ShaderDefVal::UInt("CHANNELS".into(), k.channels));
             defs.push(ShaderDefVal::UInt("BEAM".into(), k.beam));
@@ -265,6 +283,8 @@ impl Plugin for VolumeMaterialPlugin {
             .add_systems(Startup, spawn_volume_box)
             .init_resource::<ShownRenderer>()
             .init_resource::<NnSettings>()
+            .init_resource::<FullSearch>()
+            .init_resource::<ExactSets>()
             .add_systems(Update, rebuild_volume_material.in_set(ViewerSet::Upload));
     }
 }
@@ -311,6 +331,8 @@ struct Upload {
     landmark_rows: ShaderBuffer,
     landmark_graph: ShaderBuffer,
     occupancy: ShaderBuffer,
+    set_offsets: ShaderBuffer,
+    set_ids: ShaderBuffer,
     /// The share of cells `occupancy` leaves to sample (`None`: it holds nothing to skip by).
     skip: Option<f64>,
     search: UVec4,
@@ -328,6 +350,8 @@ impl Upload {
             landmark_rows: placeholder(),
             landmark_graph: placeholder(),
             occupancy: placeholder(),
+            set_offsets: placeholder(),
+            set_ids: placeholder(),
             skip: None,
             search: UVec4::ZERO,
             raster_bounds: Vec4::ZERO,
@@ -342,12 +366,13 @@ impl Upload {
         }
     }
 
-    /// Full mode's data; `max_side` is the device's largest 3D texture side.
+    /// Full mode's data; `max_side` is the device's largest 3D texture side. With `sets` the
+    /// shader scans them (cell-exact) and skips the cells whose sets show nothing, instead of
+    /// the cell search.
     fn full(
         (volume, level): (&Volume, &PreparedLevel),
         tf: Option<&TfColours>,
-        step: f32,
-        cell: CellParams,
+        (step, cell, sets): (f32, CellParams, Option<&FlatCellSets>),
         brush: Option<&Brushed>,
         max_side: u32,
     ) -> Result<Self, row_texels::RowTexelsError> {
@@ -371,16 +396,19 @@ impl Upload {
             | (u32::from(centres) << 2);
         let attribute_texels =
             row_texels::row_texels(volume.attributes_slice(), volume.channel_count(), max_side)?;
+        let texels = Self::colour_texels(RenderMode::Full, level, tf, step, brush);
+        let (occupancy, skip) = sets.map_or((placeholder(), None), |s| {
+            let (bits, share) = Self::set_occupancy(s, &texels);
+            (bits, Some(share))
+        });
         Ok(Self {
             attribute_texels,
             voxel_ids: buffer(&ids),
-            colour_table: buffer(&Self::colour_texels(
-                RenderMode::Full,
-                level,
-                tf,
-                step,
-                brush,
-            )),
+            colour_table: buffer(&texels),
+            occupancy,
+            skip,
+            set_offsets: sets.map_or_else(placeholder, |s| buffer(&s.offsets)),
+            set_ids: sets.map_or_else(placeholder, |s| buffer(&s.ids)),
             landmark_rows: buffer(&rows),
             landmark_graph: buffer(maps.search_graph.as_slice()),
             search: UVec4::new(
@@ -434,19 +462,41 @@ impl Upload {
         }
     }
 
-    /// The colour table of `mode` and, in position mode, the cells to skip under it
-    /// ([`Self::occupancy`]).
+    /// Cell-exact full mode's cells to skip under the landmark colours `texels` (as
+    /// uploaded: corrected, premultiplied), one bit per grid cell, and the share of cells
+    /// showing. A landmark shows where its colour is not all zero, the CPU renderer's rule.
+    fn set_occupancy(sets: &FlatCellSets, texels: &[[f32; 4]]) -> (ShaderBuffer, f64) {
+        let visible: Vec<bool> = texels.iter().map(|&c| c != [0.0; 4]).collect();
+        let words = sets.showing_words(&visible);
+        let showing: u64 = words.iter().map(|w| u64::from(w.count_ones())).sum();
+        (buffer(&words), showing as f64 / sets.cells().max(1) as f64)
+    }
+
+    /// The colour table of `mode` and the cells to skip under it: in position mode by the
+    /// raster ([`Self::occupancy`]), in full mode by cell-exact `sets` when given
+    /// ([`Self::set_occupancy`]).
     fn colours_and_occupancy(
         mode: RenderMode,
         (volume, level): (&Volume, &PreparedLevel),
-        tf: Option<&TfColours>,
+        (tf, sets): (Option<&TfColours>, Option<&FlatCellSets>),
         step: f32,
         brush: Option<&Brushed>,
     ) -> (ShaderBuffer, Option<(ShaderBuffer, Option<f64>)>) {
         let texels = Self::colour_texels(mode, level, tf, step, brush);
         let table = buffer(&texels);
-        let skip = (mode == RenderMode::Position)
-            .then(|| Self::occupancy(volume, level, Self::colours(level, tf).1, texels));
+        let skip = match (mode, sets) {
+            (RenderMode::Position, _) => Some(Self::occupancy(
+                volume,
+                level,
+                Self::colours(level, tf).1,
+                texels,
+            )),
+            (RenderMode::Full, Some(s)) => {
+                let (bits, share) = Self::set_occupancy(s, &texels);
+                Some((bits, Some(share)))
+            }
+            _ => None,
+        };
         (table, skip)
     }
 
@@ -492,8 +542,13 @@ impl Upload {
         brush: Option<&Brushed>,
     ) -> Self {
         let (_, r) = Self::colours(level, tf);
-        let (colour_table, skip) =
-            Self::colours_and_occupancy(RenderMode::Position, (volume, level), tf, step, brush);
+        let (colour_table, skip) = Self::colours_and_occupancy(
+            RenderMode::Position,
+            (volume, level),
+            (tf, None),
+            step,
+            brush,
+        );
         let (occupancy, skip) = skip.expect("position mode has an occupancy");
         Self {
             occupancy,
@@ -509,6 +564,59 @@ impl Upload {
             raster_size: UVec4::new(r.width as u32, r.height as u32, 1, 1),
             ..Self::empty()
         }
+    }
+
+    /// The shader's parameters for this upload of `volume` under `march`, keeping what
+    /// `previous` holds that no upload changes (the coarse step, the foreground box).
+    fn params(
+        &self,
+        volume: &Volume,
+        march: &MarchSettings,
+        previous: &VolumeParams,
+        (clip_lo, clip_hi): (Vec4, Vec4),
+    ) -> VolumeParams {
+        let dims = volume.dims().map(|n| n as u32);
+        let s = volume.spacing();
+        VolumeParams {
+            dims: UVec4::new(dims[0], dims[1], dims[2], volume.channel_count() as u32),
+            spacing: Vec4::new(s[0], s[1], s[2], march.step),
+            march: Vec4::new(
+                march.early_termination,
+                1.0,
+                previous.march.z,
+                f32::from(u8::from(self.skip.is_some())),
+            ),
+            background: Vec3::from(march.background).extend(1.0),
+            search: self.search,
+            raster_bounds: self.raster_bounds,
+            raster_size: self.raster_size,
+            foreground_lo: previous.foreground_lo,
+            foreground_hi: previous.foreground_hi,
+            clip_lo,
+            clip_hi,
+        }
+    }
+
+    /// Points `m`'s storage buffers at new assets of this upload's (the old buffers are freed
+    /// once nothing refers to them).
+    fn assign(&self, m: &mut VolumeMaterial, buffers: &mut Assets<ShaderBuffer>) {
+        m.voxel_data = buffers.add(self.voxel_data.clone());
+        m.voxel_ids = buffers.add(self.voxel_ids.clone());
+        m.colour_table = buffers.add(self.colour_table.clone());
+        m.landmark_rows = buffers.add(self.landmark_rows.clone());
+        m.landmark_graph = buffers.add(self.landmark_graph.clone());
+        m.occupancy = buffers.add(self.occupancy.clone());
+        m.set_offsets = buffers.add(self.set_offsets.clone());
+        m.set_ids = buffers.add(self.set_ids.clone());
+    }
+
+    /// `self`, with its empty-space skipping turned off unless `keep` (the same pixels, only
+    /// slower: for timing the skipping).
+    fn without_skipping_unless(mut self, keep: bool) -> Self {
+        if !keep {
+            self.skip = None;
+        }
+        self
     }
 
     /// `self`, or why its largest storage buffer does not fit a binding of `max_binding` bytes.
@@ -531,6 +639,8 @@ impl Upload {
             &self.landmark_rows,
             &self.landmark_graph,
             &self.occupancy,
+            &self.set_offsets,
+            &self.set_ids,
         ]
         .iter()
         .map(|b| b.data.as_ref().map_or(0, |d| d.len() as u64))
@@ -573,6 +683,9 @@ fn spawn_volume_box(
         landmark_graph: buffers.add(empty.landmark_graph),
         occupancy: buffers.add(empty.occupancy),
         attribute_texels: images.add(empty.attribute_texels),
+        set_offsets: buffers.add(empty.set_offsets),
+        set_ids: buffers.add(empty.set_ids),
+        cell_exact: false,
         // The row table is the volume's: uploaded once, read by every mode.
         voxel_rows: buffers.add(match volume.0.row_table() {
             Some(rows) => buffer(rows),
@@ -607,6 +720,10 @@ fn set_colours(
     }
 }
 
+/// What the material's data was last uploaded for: renderer, channel, march settings (less
+/// the clip box, a uniform) and full mode's search.
+type ShownSettings = (RendererMode, usize, MarchSettings, NnSettings, FullSearch);
+
 /// Rebuilds the material's GPU data when the renderer, level, channel or march settings
 /// change, uploading only what the new mode reads, and only the colour table when just the TF
 /// changed. A level still being built leaves the old picture in place; a level that cannot be
@@ -624,9 +741,10 @@ pub fn rebuild_volume_material(
     boxes: Query<&MeshMaterial3d<VolumeMaterial>>,
     (mut buffers, mut images): (ResMut<Assets<ShaderBuffer>>, ResMut<Assets<Image>>),
     mut materials: ResMut<Assets<VolumeMaterial>>,
-    mut shown: Local<Option<(RendererMode, usize, MarchSettings, NnSettings)>>,
+    mut shown: Local<Option<ShownSettings>>,
     mut tf_pending: Local<bool>,
     (mut shown_state, nn, selection): (ResMut<ShownRenderer>, Res<NnSettings>, Res<Selection>),
+    (search, mut exact_sets): (Res<FullSearch>, ResMut<ExactSets>),
 ) {
     let brush = selection.brush_on(renderer.level);
     // The clip box is a uniform: changing it uploads no data.
@@ -638,7 +756,12 @@ pub fn rebuild_volume_material(
             ..*march
         },
         *nn,
+        *search,
     );
+    let (cell_exact, skip_empty) = match *search {
+        FullSearch::Cell => (false, false),
+        FullSearch::CellExact { skip_empty } => (true, skip_empty),
+    };
     let (clip_lo, clip_hi) = VolumeParams::clip_box(march.clip);
     // A TF change waits here until it can be uploaded.
     *tf_pending |= tf.is_changed() || selection.is_changed();
@@ -654,10 +777,13 @@ pub fn rebuild_volume_material(
         // Same data: at most the TF changed.
         if renderer.mode != RenderMode::Channel && *tf_pending && tf.level == renderer.level {
             if let Some(level) = levels.get(renderer.level) {
+                let sets = exact_sets
+                    .get(renderer.level, &level)
+                    .filter(|_| skip_empty && renderer.mode == RenderMode::Full);
                 let upload = Upload::colours_and_occupancy(
                     renderer.mode,
                     (&volume.0, &level),
-                    Some(&tf),
+                    (Some(&tf), sets.as_deref()),
                     march.step,
                     brush,
                 );
@@ -686,8 +812,28 @@ pub fn rebuild_volume_material(
         mode => match levels.request_for(mode, renderer.level) {
             Some(level) => match mode {
                 RenderMode::Full => {
-                    Upload::full((vol, &level), tf_here, march.step, cell, brush, max_side)
-                        .map_err(anyhow::Error::from)
+                    let sets = match cell_exact {
+                        false => None,
+                        true => match exact_sets.request(renderer.level, &volume.0, &level) {
+                            SetsState::Ready(s) => Some(s),
+                            // Still building: keep showing what is shown.
+                            SetsState::Building => return,
+                            SetsState::Failed(e) => {
+                                error!("{e}");
+                                renderer.mode = RenderMode::Channel;
+                                return;
+                            }
+                        },
+                    };
+                    Upload::full(
+                        (vol, &level),
+                        tf_here,
+                        (march.step, cell, sets.as_deref()),
+                        brush,
+                        max_side,
+                    )
+                    .map(|u| u.without_skipping_unless(skip_empty || !cell_exact))
+                    .map_err(anyhow::Error::from)
                 }
                 _ => Ok(Upload::position(vol, &level, tf_here, march.step, brush)),
             },
@@ -715,8 +861,6 @@ pub fn rebuild_volume_material(
     *tf_pending = tf.level != renderer.level;
     shown_state.0 = Some(*renderer);
     *shown = Some(now);
-    let dims = vol.dims();
-    let s = vol.spacing();
     // Added once, not cloned per box: full mode's texels are the largest upload.
     let attribute_texels = images.add(std::mem::replace(
         &mut upload.attribute_texels,
@@ -726,38 +870,11 @@ pub fn rebuild_volume_material(
         let Some(mut m) = materials.get_mut(&handle.0) else {
             continue;
         };
-        m.params = VolumeParams {
-            dims: UVec4::new(
-                dims[0] as u32,
-                dims[1] as u32,
-                dims[2] as u32,
-                vol.channel_count() as u32,
-            ),
-            spacing: Vec4::new(s[0], s[1], s[2], march.step),
-            march: Vec4::new(
-                march.early_termination,
-                1.0,
-                m.params.march.z,
-                f32::from(u8::from(upload.skip.is_some())),
-            ),
-            background: Vec3::from(march.background).extend(1.0),
-            search: upload.search,
-            raster_bounds: upload.raster_bounds,
-            raster_size: upload.raster_size,
-            foreground_lo: m.params.foreground_lo,
-            foreground_hi: m.params.foreground_hi,
-            clip_lo,
-            clip_hi,
-        };
+        m.params = upload.params(vol, &march, &m.params, (clip_lo, clip_hi));
         m.mode = renderer.mode;
         m.beam = cell.beam as u32;
-        // New handles: the old buffers are freed once nothing refers to them.
-        m.voxel_data = buffers.add(upload.voxel_data.clone());
-        m.voxel_ids = buffers.add(upload.voxel_ids.clone());
-        m.colour_table = buffers.add(upload.colour_table.clone());
-        m.landmark_rows = buffers.add(upload.landmark_rows.clone());
-        m.landmark_graph = buffers.add(upload.landmark_graph.clone());
-        m.occupancy = buffers.add(upload.occupancy.clone());
+        m.cell_exact = cell_exact;
+        upload.assign(&mut m, &mut buffers);
         m.attribute_texels = attribute_texels.clone();
     }
     log_upload(&renderer, channel.0, upload.skip);
