@@ -92,8 +92,10 @@ struct VolumeParams {
 // Per grid cell its candidate set's first entry in `set_ids`, then one past the last's
 // (FlatCellSets): each set holds the exact nearest landmark of every sample of its cell.
 @group(#{MATERIAL_BIND_GROUP}) @binding(9) var<storage, read> set_offsets: array<u32>;
-// The sets' landmarks, ascending within each set.
-@group(#{MATERIAL_BIND_GROUP}) @binding(10) var<storage, read> set_ids: array<u32>;
+// The sets' landmarks, ascending within each set, four a texel (entry i: lane i mod 4 of
+// texel i / 4, laid out as attribute_texels; row_texels::id_texels): as a storage buffer
+// they outgrow the binding limit first.
+@group(#{MATERIAL_BIND_GROUP}) @binding(10) var set_ids: texture_3d<u32>;
 #endif
 
 #ifdef MASKED
@@ -311,10 +313,18 @@ fn uniform_landmark() -> u32 {
 var<private> best_d: f32;
 var<private> best_id: u32;
 
-// Entry `at` of `set_ids`, if before `end`, against the best so far.
+// Entry `at` of the sets' table.
+fn set_entry(at: u32) -> u32 {
+    let size = textureDimensions(set_ids);
+    let t = at >> 2u;
+    let texel = textureLoad(set_ids, vec3<u32>(t % size.x, (t / size.x) % size.y, t / (size.x * size.y)), 0);
+    return texel[at & 3u];
+}
+
+// Entry `at` of the sets' table, if before `end`, against the best so far.
 fn consider(at: u32, end: u32) {
     if at < end {
-        let l = set_ids[at];
+        let l = set_entry(at);
         let dl = landmark_distance(l);
         if dl < best_d {
             best_d = dl;
@@ -332,7 +342,7 @@ fn exact_search(cell_id: u32) -> u32 {
     let first = set_offsets[cell_id];
     let end = set_offsets[cell_id + 1u];
     if end == first + 1u {
-        return set_ids[first];
+        return set_entry(first);
     }
     interpolate_sample();
     best_d = bitcast<f32>(0x7f800000u);

@@ -165,9 +165,11 @@ pub struct VolumeMaterial {
     /// end ([`FlatCellSets::offsets`]); a placeholder otherwise.
     #[storage(9, read_only, visibility(fragment))]
     pub set_offsets: Handle<ShaderBuffer>,
-    /// Cell-exact full mode: the sets' landmarks ([`FlatCellSets::ids`]).
-    #[storage(10, read_only, visibility(fragment))]
-    pub set_ids: Handle<ShaderBuffer>,
+    /// Cell-exact full mode: the sets' landmarks ([`FlatCellSets::ids`]), four a texel
+    /// ([`row_texels::id_texels`]: as a storage buffer they outgrow a binding first); one
+    /// zero texel otherwise.
+    #[texture(10, dimension = "3d", sample_type = "u_int", visibility(fragment))]
+    pub set_ids: Handle<Image>,
     /// Whether full mode scans cell-exact sets instead of the cell search (a shader def).
     pub cell_exact: bool,
     /// Whether the volume is masked (a shader def).
@@ -332,7 +334,7 @@ struct Upload {
     landmark_graph: ShaderBuffer,
     occupancy: ShaderBuffer,
     set_offsets: ShaderBuffer,
-    set_ids: ShaderBuffer,
+    set_ids: Image,
     /// The share of cells `occupancy` leaves to sample (`None`: it holds nothing to skip by).
     skip: Option<f64>,
     search: UVec4,
@@ -351,7 +353,7 @@ impl Upload {
             landmark_graph: placeholder(),
             occupancy: placeholder(),
             set_offsets: placeholder(),
-            set_ids: placeholder(),
+            set_ids: row_texels::id_placeholder(),
             skip: None,
             search: UVec4::ZERO,
             raster_bounds: Vec4::ZERO,
@@ -408,7 +410,10 @@ impl Upload {
             occupancy,
             skip,
             set_offsets: sets.map_or_else(placeholder, |s| buffer(&s.offsets)),
-            set_ids: sets.map_or_else(placeholder, |s| buffer(&s.ids)),
+            set_ids: match sets {
+                Some(s) => row_texels::id_texels(&s.ids, max_side)?,
+                None => row_texels::id_placeholder(),
+            },
             landmark_rows: buffer(&rows),
             landmark_graph: buffer(maps.search_graph.as_slice()),
             search: UVec4::new(
@@ -607,7 +612,6 @@ impl Upload {
         m.landmark_graph = buffers.add(self.landmark_graph.clone());
         m.occupancy = buffers.add(self.occupancy.clone());
         m.set_offsets = buffers.add(self.set_offsets.clone());
-        m.set_ids = buffers.add(self.set_ids.clone());
     }
 
     /// `self`, with its empty-space skipping turned off unless `keep` (the same pixels, only
@@ -640,7 +644,6 @@ impl Upload {
             &self.landmark_graph,
             &self.occupancy,
             &self.set_offsets,
-            &self.set_ids,
         ]
         .iter()
         .map(|b| b.data.as_ref().map_or(0, |d| d.len() as u64))
@@ -684,7 +687,7 @@ fn spawn_volume_box(
         occupancy: buffers.add(empty.occupancy),
         attribute_texels: images.add(empty.attribute_texels),
         set_offsets: buffers.add(empty.set_offsets),
-        set_ids: buffers.add(empty.set_ids),
+        set_ids: images.add(empty.set_ids),
         cell_exact: false,
         // The row table is the volume's: uploaded once, read by every mode.
         voxel_rows: buffers.add(match volume.0.row_table() {
@@ -866,6 +869,10 @@ pub fn rebuild_volume_material(
         &mut upload.attribute_texels,
         row_texels::placeholder(),
     ));
+    let set_ids = images.add(std::mem::replace(
+        &mut upload.set_ids,
+        row_texels::id_placeholder(),
+    ));
     for handle in &boxes {
         let Some(mut m) = materials.get_mut(&handle.0) else {
             continue;
@@ -876,6 +883,7 @@ pub fn rebuild_volume_material(
         m.cell_exact = cell_exact;
         upload.assign(&mut m, &mut buffers);
         m.attribute_texels = attribute_texels.clone();
+        m.set_ids = set_ids.clone();
     }
     log_upload(&renderer, channel.0, upload.skip);
 }

@@ -46,6 +46,21 @@ pub enum RowTexelsError {
         /// Texels such a texture holds, capped at the shader's index range.
         capacity: u64,
     },
+    /// A list of ids larger than a texture of the device's largest side holds.
+    #[error(
+        "{ids} ids need {texels} RGBA32Uint texels; a 3D texture of side {side} holds \
+         {capacity}"
+    )]
+    IdsTooLarge {
+        /// Ids in the list.
+        ids: usize,
+        /// Texels they need (four ids each).
+        texels: u64,
+        /// The side used (the device's 3D limit, at most [`MAX_SIDE`]).
+        side: u32,
+        /// Texels such a texture holds, capped at the shader's index range.
+        capacity: u64,
+    },
     /// The values do not form whole rows of `channels`.
     #[error("{len} values are not whole rows of {channels} channels")]
     NotRows {
@@ -116,6 +131,40 @@ pub fn row_texels(values: &[f32], channels: usize, max_side: u32) -> Result<Imag
     ))
 }
 
+/// A list of u32 ids as a 3D RGBA32Uint image, four ids a texel: id i is lane i mod 4 of
+/// texel ⌊i / 4⌋, laid out as the module says (cell-exact full mode's set entries, which
+/// outgrow a storage binding first: 306 MiB at level 1 of MNI152 at --downsample 4).
+pub fn id_texels(ids: &[u32], max_side: u32) -> Result<Image, RowTexelsError> {
+    let texels = ids.len().div_ceil(LANES) as u64;
+    let side = max_side.clamp(1, MAX_SIDE);
+    let [w, h, depth] = extent(texels, side).ok_or(RowTexelsError::IdsTooLarge {
+        ids: ids.len(),
+        texels,
+        side,
+        capacity: (u64::from(side).pow(3)).min(u64::from(u32::MAX)),
+    })?;
+    let mut data = vec![0u8; w as usize * h as usize * depth as usize * TEXEL_BYTES];
+    data[..ids.len() * 4].copy_from_slice(bytemuck::cast_slice(ids));
+    Ok(Image::new(
+        Extent3d {
+            width: w,
+            height: h,
+            depth_or_array_layers: depth,
+        },
+        TextureDimension::D3,
+        data,
+        TextureFormat::Rgba32Uint,
+        RenderAssetUsages::RENDER_WORLD,
+    ))
+}
+
+/// One zero RGBA32Uint texel: the id binding of the modes that read no ids.
+pub fn id_placeholder() -> Image {
+    let mut image = placeholder();
+    image.texture_descriptor.format = TextureFormat::Rgba32Uint;
+    image
+}
+
 /// One zero texel: the binding of the modes that read no rows.
 pub fn placeholder() -> Image {
     Image::new(
@@ -165,6 +214,36 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn every_id_is_where_the_shader_reads_it() {
+        for (len, side) in [(0, 2048), (1, 2048), (7, 2), (61, 3)] {
+            let ids: Vec<u32> = (0..len as u32).map(|i| i * 2_654_435_761).collect();
+            let image = id_texels(&ids, side).unwrap();
+            assert_eq!(image.texture_descriptor.format, TextureFormat::Rgba32Uint);
+            let size = image.texture_descriptor.size;
+            let (w, h) = (size.width as usize, size.height as usize);
+            let bytes = image.data.as_ref().unwrap();
+            for (i, &id) in ids.iter().enumerate() {
+                let t = i / LANES;
+                let (x, y, z) = (t % w, (t / w) % h, t / (w * h));
+                let at = ((z * h + y) * w + x) * TEXEL_BYTES + (i % LANES) * 4;
+                assert_eq!(
+                    u32::from_le_bytes(bytes[at..at + 4].try_into().unwrap()),
+                    id
+                );
+            }
+        }
+        let e = id_texels(&[0; 33], 2).unwrap_err();
+        assert!(
+            e.to_string().contains("33 ids need 9 RGBA32Uint texels"),
+            "{e}"
+        );
+        assert_eq!(
+            id_placeholder().texture_descriptor.format,
+            TextureFormat::Rgba32Uint
+        );
     }
 
     #[test]
