@@ -9,6 +9,10 @@
 //   MODE_FULL      all D attributes interpolated, the sample's landmark found by the cell
 //                  search (corner candidates + best-first search on the landmark graph), that
 //                  landmark's RGBA;
+//   CELL_EXACT     (with MODE_FULL) the sample's landmark found by scanning its cell's
+//                  cell-exact candidate set instead (src/mapping/cell_exact.rs: the set holds
+//                  the exact nearest landmark of every sample of the cell), and the cells
+//                  whose sets hold no visible landmark skipped;
 //   MODE_POSITION  the voxels' 2D embedding positions interpolated, the TF raster looked up
 //                  (nearest texel, transparent outside);
 //   neither        maximum intensity of one channel (the preview).

@@ -302,3 +302,83 @@ fn render_skips_empty_cells_in_full_mode_without_changing_the_image() {
     );
     assert!(searched < without, "nothing skipped: {on} vs {off}");
 }
+
+/// The one cell-exact sets file in `cache`.
+fn sets_file(cache: &std::path::Path) -> std::path::PathBuf {
+    let files: Vec<_> = std::fs::read_dir(cache)
+        .unwrap()
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            p.file_name()
+                .is_some_and(|n| n.to_string_lossy().starts_with("cellsets-"))
+        })
+        .collect();
+    assert_eq!(files.len(), 1, "{files:?}");
+    files[0].clone()
+}
+
+#[test]
+fn a_later_render_starts_from_the_stored_sets_and_a_damaged_file_is_rebuilt() {
+    let dir = common::tempdir();
+    let cache_dir = dir.path().join("cache");
+    let cache = cache_dir.to_string_lossy().to_string();
+    let out = dir.path().join("f.png").to_string_lossy().to_string();
+    let data = ["phantom", "--dims", "16,16,16", "--levels", "2"];
+    let render = |extra: &[&str]| {
+        let mut args = cell_exact_args(&data, &cache, "1", &out, "random", "0/48/0");
+        args.extend_from_slice(extra);
+        let o = common::run(&args);
+        let stderr = String::from_utf8_lossy(&o.stderr).to_string();
+        let r = json(&o);
+        assert_exact(&r, &format!("{extra:?}"));
+        (r, std::fs::read(&out).unwrap(), stderr)
+    };
+    let stats = |r: &serde_json::Value| {
+        (
+            r["cell_exact_sets"]["built"].as_u64().unwrap(),
+            r["cell_exact_sets_loaded"].as_u64().unwrap(),
+            r["cell_exact_sets"]["build_cpu_seconds"].as_f64().unwrap(),
+        )
+    };
+    let (first, image, _) = render(&[]);
+    let (built, loaded, cpu) = stats(&first);
+    assert_eq!(loaded, 0, "{first}");
+    assert!(built > 0 && cpu > 0.0, "{first}");
+    let file = sets_file(&cache_dir);
+
+    // The same view again: every set it needs is loaded, none built, the same pixels.
+    let (second, again, _) = render(&[]);
+    assert_eq!(stats(&second), (built, built, 0.0), "{second}");
+    assert_eq!(image, again);
+
+    // Another camera reaches other cells too: it builds those, and stores them all.
+    let (third, _, _) = render(&["--orbit", "200,-40"]);
+    let (all, loaded, _) = stats(&third);
+    assert_eq!(loaded, built, "{third}");
+    assert!(all > built, "{third}");
+    let (fourth, _, _) = render(&["--orbit", "200,-40"]);
+    assert_eq!(stats(&fourth), (all, all, 0.0), "{fourth}");
+
+    // One flipped byte: noted, passed over, every set rebuilt (still exact) and stored again.
+    let mut bytes = std::fs::read(&file).unwrap();
+    let at = bytes.len() / 2;
+    bytes[at] ^= 0x10;
+    std::fs::write(&file, &bytes).unwrap();
+    let (fifth, _, stderr) = render(&[]);
+    assert!(
+        stderr.contains("corrupt") && stderr.contains("rebuilding"),
+        "{stderr}"
+    );
+    assert_eq!(stats(&fifth).1, 0, "{fifth}");
+    assert_eq!(stats(&render(&[]).0).1, built, "rewritten");
+
+    // Truncated: the same.
+    let bytes = std::fs::read(&file).unwrap();
+    std::fs::write(&file, &bytes[..bytes.len() - 5]).unwrap();
+    assert_eq!(stats(&render(&[]).0).1, 0);
+
+    // Other builder parameters have their own key, so their own file: nothing loaded.
+    let args = cell_exact_args(&data, &cache, "1", &out, "random", "1/48/0");
+    let r = json(&common::run(&args));
+    assert_eq!(r["cell_exact_sets_loaded"], 0, "{r}");
+}

@@ -255,6 +255,11 @@ impl Levels {
         self.progress.snapshot()
     }
 
+    /// Where the source keeps its levels' cell-exact sets between runs.
+    pub fn sets_store(&self) -> Option<crate::pipeline::cell_sets::SetsStore> {
+        self.source.as_ref().and_then(|s| s.sets_store())
+    }
+
     /// True while some level is being built.
     pub fn busy(&self) -> bool {
         !self.building.is_empty()

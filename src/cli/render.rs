@@ -390,23 +390,13 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         .map(|m| &m.landmarks)
         .or(flat_landmarks.as_ref());
     // The backend of full mode, and the exact one its answers are checked against.
+    let sets_store = crate::pipeline::cell_sets::SetsStore::of(&loaded);
     let prepared = match (args.mode, landmarks) {
-        (ModeArg::Full, Some(set)) => Some(PreparedBackend::new(
-            match args.nn.backend(args.ef, args.cell_beam, args.cell_shortcut) {
-                Backend::CellExact(_) => Backend::CellExact(args.cell_exact),
-                choice => choice,
-            },
-            set,
-            maps.as_ref(),
-            &volume,
-            &Bars::default(),
-        )?),
+        (ModeArg::Full, Some(set)) => {
+            full_backend(args, set, maps.as_ref(), (&sets_store, &volume))?
+        }
         _ => None,
     };
-    let prepared = prepared.map(|mut p| {
-        p.set_skip_empty(args.skip_empty);
-        p
-    });
     let exact = maps.as_ref().map(|m| m.exact());
     let maps_seconds = clock.elapsed().as_secs_f64();
 
@@ -456,6 +446,9 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         )?,
     };
     crate::render::metrics::save_png(&frame.image, &args.out)?;
+    if let (Some(sets), Some(m)) = (prepared.as_ref().and_then(|p| p.cell_exact_sets()), &maps) {
+        sets_store.save(m, sets, &Bars::default());
+    }
     let picked = match args.pick {
         Some(pixel) => {
             let exact = exact.as_ref().map(|e| e as &dyn NearestLandmark);
@@ -490,6 +483,31 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         truth,
         [picked, empty_space],
     )
+}
+
+/// Full mode's backend over `landmarks` as the arguments choose it; a cell-exact backend
+/// starts from the sets earlier runs built and stored.
+fn full_backend<'a>(
+    args: &RenderArgs,
+    landmarks: &'a LandmarkSet,
+    maps: Option<&'a LevelMaps>,
+    (store, volume): (
+        &crate::pipeline::cell_sets::SetsStore,
+        &'a crate::volume::Volume,
+    ),
+) -> Result<Option<PreparedBackend<'a>>> {
+    let choice = match args.nn.backend(args.ef, args.cell_beam, args.cell_shortcut) {
+        Backend::CellExact(_) => Backend::CellExact(args.cell_exact),
+        choice => choice,
+    };
+    let mut p = PreparedBackend::new(choice, landmarks, maps, volume, &Bars::default())?;
+    p.set_skip_empty(args.skip_empty);
+    Ok(Some(match (choice, maps) {
+        (Backend::CellExact(params), Some(m)) => {
+            p.with_cell_exact_sets(store.load(volume, m, params, &Bars::default()))?
+        }
+        _ => p,
+    }))
 }
 
 /// A position-mode frame, with empty-space skipping unless `--skip-empty false`, and the
@@ -672,10 +690,15 @@ fn report(
             .map(CellLists::mean_len),
         "cell_exact_effort": (args.mode == ModeArg::Full && args.nn == NnArg::CellExact)
             .then_some(args.cell_exact),
-        // The sets this frame built (the cells its rays reached): count, length, build time.
+        // The sets the frame held (the cells its rays reached, built now or loaded from the
+        // store): count, length, the build time of those built now.
         "cell_exact_sets": prepared
             .and_then(PreparedBackend::cell_exact_sets)
             .map(CellExactSets::length_stats),
+        // Of those, the sets loaded from the store (built by earlier runs).
+        "cell_exact_sets_loaded": prepared
+            .and_then(PreparedBackend::cell_exact_sets)
+            .map(CellExactSets::given),
         "level_maps_search": maps.map(|m| m.search),
         "level_maps_verification": maps.and_then(|m| m.verification),
         "level_maps_scope": maps.map(|m| m.scope),

@@ -37,6 +37,15 @@ pub struct MapParams {
 /// The cache key of the maps made with `params` from the hierarchy cached under
 /// `hierarchy_key`.
 pub fn maps_key(hierarchy_key: u64, params: &MapParams) -> u64 {
+    finish_key(
+        hierarchy_key,
+        key_hasher(hierarchy_key, params),
+        MAPS_VERSION,
+    )
+}
+
+/// A key's hasher, fed the hierarchy's key and `params` as JSON.
+fn key_hasher(hierarchy_key: u64, params: &impl serde::Serialize) -> crc32fast::Hasher {
     let mut h = crc32fast::Hasher::new();
     h.update(&hierarchy_key.to_le_bytes());
     h.update(
@@ -44,7 +53,13 @@ pub fn maps_key(hierarchy_key: u64, params: &MapParams) -> u64 {
             .expect("params serialise")
             .as_bytes(),
     );
-    h.update(&MAPS_VERSION.to_le_bytes());
+    h
+}
+
+/// The key from `h` once it is fed `version` and the file format's: the hierarchy key's high
+/// half (files of one hierarchy sort together), the checksum as the low half.
+fn finish_key(hierarchy_key: u64, mut h: crc32fast::Hasher, version: u32) -> u64 {
+    h.update(&version.to_le_bytes());
     h.update(&FORMAT_VERSION.to_le_bytes());
     (hierarchy_key & 0xffff_ffff_0000_0000) | h.finalize() as u64
 }
@@ -273,4 +288,119 @@ pub fn load_chain(
         .into_iter()
         .map(|l| (l != NO_LANDMARK).then_some(l))
         .collect())
+}
+
+const SETS_MAGIC: &[u8; 8] = b"HSNESET\0";
+/// Bumped whenever the sets' layout or how they are built changes.
+const SETS_VERSION: u32 = 1;
+
+/// The cache key of the cell-exact sets built with `params` over `maps` (a level's full maps:
+/// the sets' references) of the hierarchy cached under `hierarchy_key`. The maps' content is
+/// hashed, not their level number, so that any landmark set (a drill-down's too) has its own
+/// key.
+pub fn cell_sets_key(
+    hierarchy_key: u64,
+    maps: &LevelMaps,
+    params: &crate::mapping::CellExactParams,
+) -> u64 {
+    let mut h = key_hasher(hierarchy_key, params);
+    h.update(&(maps.landmarks.len() as u64).to_le_bytes());
+    h.update(bytemuck::cast_slice(&maps.nearest));
+    h.update(bytemuck::cast_slice(&maps.cell_nearest));
+    finish_key(hierarchy_key, h, SETS_VERSION)
+}
+
+/// The file of the cell-exact sets under `key` in `dir`.
+pub fn cell_sets_path_for(dir: &Path, key: u64) -> PathBuf {
+    dir.join(format!("cellsets-{key:016x}.hsne"))
+}
+
+/// Saves the sets `sets` holds (built or given so far) under `key`.
+pub fn save_cell_sets(
+    sets: &crate::mapping::CellExactSets,
+    key: u64,
+    path: &Path,
+) -> Result<(), CacheError> {
+    let mut cells = Vec::new();
+    let mut offsets = vec![0u64];
+    let mut ids = Vec::new();
+    for (cell, set) in sets.built_sets() {
+        cells.push(cell);
+        ids.extend_from_slice(set);
+        offsets.push(ids.len() as u64);
+    }
+    write_file(path, SETS_MAGIC, key, |w| {
+        put_json(w, &sets.params())?;
+        put_u64(w, sets.cells() as u64)?;
+        put_slice(w, &cells)?;
+        put_slice(w, &offsets)?;
+        put_slice(w, &ids)
+    })
+}
+
+/// Loads the cell-exact sets saved under `key` for a grid of `cells` cells and a level of
+/// `landmarks` landmarks, built with `params`, checking every set against them.
+pub fn load_cell_sets(
+    (cells, landmarks): (usize, usize),
+    params: &crate::mapping::CellExactParams,
+    key: u64,
+    path: &Path,
+) -> Result<crate::mapping::CellExactSets, CacheError> {
+    let corrupt = |why: String| CacheError::Corrupt {
+        path: path.to_path_buf(),
+        why,
+    };
+    type SetsPayload = (
+        crate::mapping::CellExactParams,
+        u64,
+        Vec<u32>,
+        Vec<u64>,
+        Vec<u32>,
+    );
+    let (stored, stored_cells, built, offsets, ids): SetsPayload =
+        read_file(path, SETS_MAGIC, key, |r, limit| {
+            Ok((
+                get_json(r, limit)?,
+                get_u64(r)?,
+                get_slice(r, limit)?,
+                get_slice(r, limit)?,
+                get_slice(r, limit)?,
+            ))
+        })?;
+    if stored != *params || stored_cells != cells as u64 {
+        return Err(CacheError::Stale {
+            path: path.to_path_buf(),
+            why: format!(
+                "sets of {stored_cells} cells made with {stored:?}, asked for {cells} with \
+                 {params:?}"
+            ),
+        });
+    }
+    if offsets.len() != built.len() + 1
+        || offsets.first() != Some(&0)
+        || offsets.last() != Some(&(ids.len() as u64))
+        || offsets.windows(2).any(|w| w[0] > w[1])
+    {
+        return Err(corrupt(format!(
+            "{} set offsets for {} sets of {} entries",
+            offsets.len(),
+            built.len(),
+            ids.len()
+        )));
+    }
+    if let Some(&bad) = ids.iter().find(|&&l| l as usize >= landmarks) {
+        return Err(corrupt(format!(
+            "landmark {bad} in a set, beyond the level's {landmarks}"
+        )));
+    }
+    let sets = built.iter().zip(offsets.windows(2)).map(|(&cell, w)| {
+        (
+            cell,
+            ids[w[0] as usize..w[1] as usize]
+                .to_vec()
+                .into_boxed_slice(),
+        )
+    });
+    crate::mapping::CellExactSets::with_built(cells, *params, sets)
+        .map_err(|e| corrupt(e.to_string()))
 }

@@ -61,6 +61,8 @@ pub struct CellExactSets {
     sets: Vec<OnceLock<Box<[u32]>>>,
     build_nanos: AtomicU64,
     params: CellExactParams,
+    /// Sets given by [`Self::with_built`] (a store), not built here.
+    given: usize,
 }
 
 impl std::fmt::Debug for CellExactSets {
@@ -99,7 +101,60 @@ impl CellExactSets {
             sets: (0..cells).map(|_| OnceLock::new()).collect(),
             build_nanos: AtomicU64::new(0),
             params,
+            given: 0,
         }
+    }
+
+    /// Sets for a grid of `cells` cells built with `params`, those of `built` (cell, set)
+    /// already there, as a store gives them back. Fails on a cell out of range or given
+    /// twice, or a set that is not strictly ascending; the sets' completeness is the
+    /// caller's to vouch for (the store's key names the data, maps and parameters).
+    pub fn with_built(
+        cells: usize,
+        params: CellExactParams,
+        built: impl IntoIterator<Item = (u32, Box<[u32]>)>,
+    ) -> Result<Self, MappingError> {
+        let mut sets = Self::with_params(cells, params);
+        for (cell, set) in built {
+            let slot = sets
+                .sets
+                .get(cell as usize)
+                .ok_or(MappingError::IndexOutOfRange {
+                    what: "cell-exact set's cell",
+                    index: cell as usize,
+                    len: cells,
+                })?;
+            if !set.windows(2).all(|w| w[0] < w[1]) {
+                return Err(MappingError::BadCellSets(format!(
+                    "the cell-exact set of cell {cell} is not strictly ascending"
+                )));
+            }
+            slot.set(set).map_err(|_| {
+                MappingError::BadCellSets(format!(
+                    "the cell-exact set of cell {cell} is given twice"
+                ))
+            })?;
+            sets.given += 1;
+        }
+        Ok(sets)
+    }
+
+    /// The builder's parameters.
+    pub fn params(&self) -> CellExactParams {
+        self.params
+    }
+
+    /// Sets given by [`Self::with_built`] rather than built here.
+    pub fn given(&self) -> usize {
+        self.given
+    }
+
+    /// The sets built or given so far, by ascending cell.
+    pub fn built_sets(&self) -> impl Iterator<Item = (u32, &[u32])> {
+        self.sets
+            .iter()
+            .enumerate()
+            .filter_map(|(c, s)| s.get().map(|set| (c as u32, &set[..])))
     }
 
     /// Number of cells.
@@ -533,7 +588,7 @@ impl<'a> CellExactBackend<'a> {
 }
 
 /// How hard the set builder works to shorten the sets (never affecting their completeness).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct CellExactParams {
     /// Passes that use the builder's own survivors as references.
     pub refine_rounds: usize,
@@ -935,6 +990,31 @@ mod tests {
         // Every landmark visible: every non-empty set shows.
         let all = flat.showing_words(&vec![true; ids.len()]);
         assert!((0..n).all(|c| bit(&all, c) != flat.set(c).is_empty()));
+    }
+
+    #[test]
+    fn given_sets_are_checked_and_counted_apart_from_built_ones() {
+        let params = CellExactParams::default();
+        let given = |sets: Vec<(u32, Vec<u32>)>| {
+            CellExactSets::with_built(
+                4,
+                params,
+                sets.into_iter().map(|(c, s)| (c, s.into_boxed_slice())),
+            )
+        };
+        let sets = given(vec![(1, vec![0, 3]), (3, vec![2])]).unwrap();
+        assert_eq!((sets.built(), sets.given(), sets.cells()), (2, 2, 4));
+        let back: Vec<(u32, Vec<u32>)> = sets.built_sets().map(|(c, s)| (c, s.to_vec())).collect();
+        assert_eq!(back, vec![(1, vec![0, 3]), (3, vec![2])]);
+        assert_eq!(sets.length_stats().build_cpu_seconds, 0.0);
+        for bad in [
+            vec![(4, vec![0])],
+            vec![(1, vec![0]), (1, vec![0])],
+            vec![(0, vec![3, 1])],
+            vec![(0, vec![1, 1])],
+        ] {
+            assert!(given(bad.clone()).is_err(), "{bad:?}");
+        }
     }
 
     #[test]

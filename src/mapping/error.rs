@@ -60,6 +60,9 @@ pub enum MappingError {
         /// Most it can hold.
         limit: usize,
     },
+    /// Cell-exact sets given from outside (a store) are malformed.
+    #[error("{0}")]
+    BadCellSets(String),
     /// The nearest-neighbour library failed (its own message).
     #[error("{0}")]
     Index(String),

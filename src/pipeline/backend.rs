@@ -180,6 +180,22 @@ impl<'a> PreparedBackend<'a> {
         })
     }
 
+    /// The backend with `sets` (e.g. loaded from the store) in place of its empty cell-exact
+    /// sets; fails for another backend or sets of another grid.
+    pub fn with_cell_exact_sets(mut self, sets: CellExactSets) -> Result<Self, PipelineError> {
+        match &self.exact_sets {
+            Some(own) if own.cells() == sets.cells() && own.params() == sets.params() => {
+                self.exact_sets = Some(sets);
+                Ok(self)
+            }
+            _ => Err(PipelineError::Backend(format!(
+                "cell-exact sets of {} cells do not fit the {} backend on this grid",
+                sets.cells(),
+                self.choice.label()
+            ))),
+        }
+    }
+
     /// The backend, borrowing what [`Self::new`] built.
     pub fn nearest(&self) -> Result<Box<dyn NearestLandmark + '_>, PipelineError> {
         self.nearest_with_skipping(self.skip_empty)
@@ -249,23 +265,23 @@ impl<'a> PreparedBackend<'a> {
     }
 }
 
-/// Every cell's cell-exact candidate set over `maps` (a level's full maps) on `volume`, built
-/// now and flattened for a renderer that reads them all up front (the GPU's full-data mode).
+/// Every cell's cell-exact candidate set over `maps` (a level's full maps) on `volume`, those
+/// `sets` lacks built now into it, flattened for a renderer that reads them all up front (the
+/// GPU's full-data mode).
 pub fn flat_cell_exact_sets(
     volume: &Volume,
     maps: &LevelMaps,
-    params: CellExactParams,
+    sets: &CellExactSets,
     progress: &dyn Progress,
 ) -> Result<FlatCellSets, PipelineError> {
     maps.check_full()?;
-    let sets = CellExactSets::with_params(volume.grid_voxel_count(), params);
     let backend = CellExactBackend::new(
         &maps.landmarks,
         volume.attributes_slice(),
         SampleGrid::of(volume),
         &maps.nearest,
         &maps.cell_nearest,
-        &sets,
+        sets,
     )?;
     Ok(backend.flatten_all(progress)?)
 }

@@ -160,6 +160,10 @@ pub trait LevelSource: Send + Sync {
         scope: MapScope,
         progress: &dyn Progress,
     ) -> Result<PreparedLevel, PipelineError>;
+    /// Where the levels' cell-exact sets are kept between runs (`None`: nowhere).
+    fn sets_store(&self) -> Option<super::cell_sets::SetsStore> {
+        None
+    }
     /// The drill-down from landmarks `selected` of `level` into level `level − 1`.
     fn drill_down(
         &self,
@@ -200,6 +204,10 @@ impl HierarchyLevels {
 impl LevelSource for HierarchyLevels {
     fn level_count(&self) -> usize {
         self.loaded.hierarchy.levels.len()
+    }
+
+    fn sets_store(&self) -> Option<super::cell_sets::SetsStore> {
+        Some(super::cell_sets::SetsStore::of(&self.loaded))
     }
 
     fn level(
@@ -303,6 +311,13 @@ impl LevelSource for LazyHierarchyLevels {
         progress: &dyn Progress,
     ) -> Result<PreparedLevel, PipelineError> {
         self.levels(progress)?.level(level, scope, progress)
+    }
+
+    fn sets_store(&self) -> Option<super::cell_sets::SetsStore> {
+        match self.inner.get() {
+            Some(Ok(h)) => h.sets_store(),
+            _ => None,
+        }
     }
 
     fn drill_down(

@@ -17,6 +17,7 @@
 //! `tf` and `render`, and neither of its users.
 
 pub mod backend;
+pub mod cell_sets;
 pub mod embedding;
 pub mod hierarchy;
 pub mod level;

@@ -11,6 +11,7 @@
 
 use super::super::level::StageProgress;
 use crate::mapping::{CellExactParams, FlatCellSets};
+use crate::pipeline::cell_sets::SetsStore;
 use crate::pipeline::{backend::flat_cell_exact_sets, PipelineError, PreparedLevel};
 use crate::volume::Volume;
 use bevy::prelude::*;
@@ -33,6 +34,16 @@ pub enum FullSearch {
     },
 }
 
+impl FullSearch {
+    /// Whether it scans cell-exact sets, and whether it skips cells by them.
+    pub fn cell_exact(self) -> (bool, bool) {
+        match self {
+            FullSearch::Cell => (false, false),
+            FullSearch::CellExact { skip_empty } => (true, skip_empty),
+        }
+    }
+}
+
 /// Where a level's sets stand.
 pub enum SetsState {
     /// Built.
@@ -44,6 +55,17 @@ pub enum SetsState {
 }
 
 type SetsTask = Task<Result<FlatCellSets, PipelineError>>;
+
+impl SetsState {
+    /// What an upload makes of it: the sets, `None` while they build, or why they failed.
+    pub fn into_upload(self) -> Option<anyhow::Result<Option<Arc<FlatCellSets>>>> {
+        match self {
+            SetsState::Ready(s) => Some(Ok(Some(s))),
+            SetsState::Building => None,
+            SetsState::Failed(e) => Some(Err(anyhow::anyhow!(e))),
+        }
+    }
+}
 
 /// The flattened cell-exact sets of the levels shown with [`FullSearch::CellExact`].
 #[derive(Resource, Default)]
@@ -58,12 +80,13 @@ pub struct ExactSets {
 
 impl ExactSets {
     /// Level `level`'s sets when built; otherwise starts building them over `prepared` (its
-    /// full maps) on a background task, once, and says so.
+    /// full maps) on a background task, once, and says so. With a `store` the task starts from
+    /// the sets stored there and stores what it built.
     pub fn request(
         &mut self,
         level: usize,
-        volume: &Arc<Volume>,
-        prepared: &Arc<PreparedLevel>,
+        (volume, prepared): (&Arc<Volume>, &Arc<PreparedLevel>),
+        store: Option<SetsStore>,
     ) -> SetsState {
         let current = |p: &Arc<PreparedLevel>| Arc::ptr_eq(p, prepared);
         match self.built.get(&level) {
@@ -107,10 +130,26 @@ impl ExactSets {
         }
         let (volume, data, progress) = (volume.clone(), prepared.clone(), self.progress.clone());
         let task = AsyncComputeTaskPool::get().spawn(async move {
-            flat_cell_exact_sets(&volume, &data.maps, CellExactParams::default(), &*progress)
+            let params = CellExactParams::default();
+            let sets = match &store {
+                Some(s) => s.load(&volume, &data.maps, params, &*progress),
+                None => {
+                    crate::mapping::CellExactSets::with_params(volume.grid_voxel_count(), params)
+                }
+            };
+            let flat = flat_cell_exact_sets(&volume, &data.maps, &sets, &*progress)?;
+            if let Some(s) = &store {
+                s.save(&data.maps, &sets, &*progress);
+            }
+            Ok(flat)
         });
         self.building.insert(level, (prepared.clone(), task));
         SetsState::Building
+    }
+
+    /// The running build's stage and share done, for the overlay.
+    pub fn progress(&self) -> Option<super::super::level::StageSnapshot> {
+        self.busy().then(|| self.progress.snapshot()).flatten()
     }
 
     /// Whether a build is running (its callers need not spin the cores it uses).

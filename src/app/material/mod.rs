@@ -761,10 +761,7 @@ pub fn rebuild_volume_material(
         *nn,
         *search,
     );
-    let (cell_exact, skip_empty) = match *search {
-        FullSearch::Cell => (false, false),
-        FullSearch::CellExact { skip_empty } => (true, skip_empty),
-    };
+    let (cell_exact, skip_empty) = search.cell_exact();
     let (clip_lo, clip_hi) = VolumeParams::clip_box(march.clip);
     // A TF change waits here until it can be uploaded.
     *tf_pending |= tf.is_changed() || selection.is_changed();
@@ -815,28 +812,25 @@ pub fn rebuild_volume_material(
         mode => match levels.request_for(mode, renderer.level) {
             Some(level) => match mode {
                 RenderMode::Full => {
-                    let sets = match cell_exact {
-                        false => None,
-                        true => match exact_sets.request(renderer.level, &volume.0, &level) {
-                            SetsState::Ready(s) => Some(s),
-                            // Still building: keep showing what is shown.
-                            SetsState::Building => return,
-                            SetsState::Failed(e) => {
-                                error!("{e}");
-                                renderer.mode = RenderMode::Channel;
-                                return;
-                            }
-                        },
+                    let store = levels.sets_store();
+                    let Some(sets) = cell_exact
+                        .then(|| exact_sets.request(renderer.level, (&volume.0, &level), store))
+                        .map_or(Some(Ok(None)), SetsState::into_upload)
+                    else {
+                        // Still building: keep showing what is shown.
+                        return;
                     };
-                    Upload::full(
-                        (vol, &level),
-                        tf_here,
-                        (march.step, cell, sets.as_deref()),
-                        brush,
-                        max_side,
-                    )
-                    .map(|u| u.without_skipping_unless(skip_empty || !cell_exact))
-                    .map_err(anyhow::Error::from)
+                    sets.and_then(|sets| {
+                        Upload::full(
+                            (vol, &level),
+                            tf_here,
+                            (march.step, cell, sets.as_deref()),
+                            brush,
+                            max_side,
+                        )
+                        .map(|u| u.without_skipping_unless(skip_empty || !cell_exact))
+                        .map_err(anyhow::Error::from)
+                    })
                 }
                 _ => Ok(Upload::position(vol, &level, tf_here, march.step, brush)),
             },

@@ -6,7 +6,7 @@ use super::OverlayState;
 use crate::app::agreement::SearchAgreement;
 use crate::app::intent::{OverlayVisible, SaveSession, SetLevel, SetMode};
 use crate::app::level::{LevelState, Levels, RenderMode, RendererMode};
-use crate::app::material::{MarchSettings, NnSettings, ShownRenderer};
+use crate::app::material::{ExactSets, FullSearch, MarchSettings, NnSettings, ShownRenderer};
 use crate::app::refine::Refinement;
 use crate::app::session::SessionRestore;
 use crate::app::volume::LoadedVolume;
@@ -24,6 +24,8 @@ pub struct ViewPanel<'w> {
     march: ResMut<'w, MarchSettings>,
     volume: Res<'w, LoadedVolume>,
     nn: ResMut<'w, NnSettings>,
+    search: ResMut<'w, FullSearch>,
+    exact_sets: Res<'w, ExactSets>,
     agreement: Res<'w, SearchAgreement>,
     time: Res<'w, Time<Real>>,
     modes: MessageWriter<'w, SetMode>,
@@ -173,6 +175,31 @@ fn mode_and_level(ui: &mut egui::Ui, p: &mut ViewPanel) {
             LevelState::Absent => {}
         }
     });
+    let mut exact = *p.search != FullSearch::Cell;
+    ui.checkbox(&mut exact, "exact search (cell-exact sets)")
+        .on_hover_text(
+            "every sample scans its cell's candidate set, which holds its exact nearest landmark; \
+         the sets of every cell are built once per level (seconds to minutes), and cells \
+         whose sets show nothing under the TF are skipped",
+        );
+    if exact != (*p.search != FullSearch::Cell) {
+        *p.search = if exact {
+            FullSearch::CellExact { skip_empty: true }
+        } else {
+            FullSearch::Cell
+        };
+    }
+    if exact {
+        ui.label("every full-data sample gets its exact nearest landmark");
+        if let Some(s) = p.exact_sets.progress() {
+            ui.label(format!("{} ({:.0} s)", s.name, s.seconds));
+            if let Some(f) = s.fraction {
+                ui.add(egui::ProgressBar::new(f).show_percentage());
+            }
+        }
+        ui.label("(exact and hnsw backends: `hsne-volume render` / `compare`)");
+        return;
+    }
     ui.horizontal_wrapped(|ui| {
         ui.label("NN search (GPU: cell)");
         let mut cell = p.nn.0;
