@@ -38,7 +38,8 @@ struct VolumeParams {
     spacing: vec4<f32>,
     // x: early termination (≥ 1 never stops a ray), y: display gain of the channel preview,
     // z: step factor of progressive refinement (≤ 1: the full step, src/app/refine.rs),
-    // w: 1 when position mode skips the cells that `occupancy` leaves unset
+    // w: 1 when position mode or cell-exact full mode skips the cells that `occupancy` leaves
+    // unset
     march: vec4<f32>,
     // rgb: background in display values (what the CPU renderer composites over)
     background: vec4<f32>,
@@ -330,7 +331,9 @@ fn consider(at: u32, end: u32) {
     if at < end {
         let l = set_entry(at);
         let dl = landmark_distance(l);
-        if dl < best_d {
+        // The first finite distance (≤ f32::MAX; NaN fails), then strictly smaller ones: the
+        // CPU's scan from +∞ with `<`, without an infinity constant.
+        if (best_id == NO_ID && dl <= 0x1.fffffep+127f) || (best_id != NO_ID && dl < best_d) {
             best_d = dl;
             best_id = l;
         }
@@ -349,7 +352,7 @@ fn exact_search(cell_id: u32) -> u32 {
         return set_entry(first);
     }
     interpolate_sample();
-    best_d = bitcast<f32>(0x7f800000u);
+    best_d = 0.0;
     best_id = NO_ID;
     for (var at = first; at < end; at += 16u) {
         consider(at, end);

@@ -136,8 +136,10 @@ fn gpu_cell_exact_sets_match_the_exact_cpu_renderer_with_and_without_skipping() 
             "1",
             "--warm-up",
             "0",
+            // The frames are 67.5-69.3 dB (one level of 255 on 2-3 % of pixels, as for the cell
+            // search); a ray cut short by llvmpipe's loop limit gave 59.3 dB.
             "--min-psnr",
-            "60",
+            "66",
             "--json",
             json.to_str().unwrap(),
         ]);
@@ -151,7 +153,7 @@ fn gpu_cell_exact_sets_match_the_exact_cpu_renderer_with_and_without_skipping() 
             .output()
             .expect("start hsne-volume");
         let stderr = String::from_utf8_lossy(&out.stderr);
-        // --min-psnr 60 fails the run when a GPU frame is below 60 dB against the CPU's exact
+        // --min-psnr 66 fails the run when a GPU frame is below 66 dB against the CPU's exact
         // backend (a ray cut short, a cell skipped that shows, a set without the answer).
         assert!(out.status.success(), "gpu-bench failed: {stderr}");
         let report: serde_json::Value =
@@ -163,7 +165,7 @@ fn gpu_cell_exact_sets_match_the_exact_cpu_renderer_with_and_without_skipping() 
         for v in views {
             assert_eq!(v["skipping"], skipping, "{v}");
             let db = v["psnr_vs_cpu_db"].as_f64().unwrap_or(f64::INFINITY);
-            assert!(db >= 60.0, "{v}");
+            assert!(db >= 66.0, "{v}");
         }
         // The phantom's background landmarks are transparent: with skipping some cells show
         // nothing and are skipped; without it no share is uploaded.

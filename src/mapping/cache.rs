@@ -292,12 +292,12 @@ pub fn load_chain(
 
 const SETS_MAGIC: &[u8; 8] = b"HSNESET\0";
 /// Bumped whenever the sets' layout or how they are built changes.
-const SETS_VERSION: u32 = 1;
+const SETS_VERSION: u32 = 2;
 
 /// The cache key of the cell-exact sets built with `params` over `maps` (a level's full maps:
-/// the sets' references) of the hierarchy cached under `hierarchy_key`. The maps' content is
-/// hashed, not their level number, so that any landmark set (a drill-down's too) has its own
-/// key.
+/// the sets' references) of the hierarchy cached under `hierarchy_key`. The maps' content (their
+/// landmarks and per-voxel and per-cell nearest landmarks) is hashed, not their level number,
+/// so that any landmark set (a drill-down's too) has its own key.
 pub fn cell_sets_key(
     hierarchy_key: u64,
     maps: &LevelMaps,
@@ -305,6 +305,7 @@ pub fn cell_sets_key(
 ) -> u64 {
     let mut h = key_hasher(hierarchy_key, params);
     h.update(&(maps.landmarks.len() as u64).to_le_bytes());
+    h.update(bytemuck::cast_slice(maps.landmarks.original_voxel()));
     h.update(bytemuck::cast_slice(&maps.nearest));
     h.update(bytemuck::cast_slice(&maps.cell_nearest));
     finish_key(hierarchy_key, h, SETS_VERSION)

@@ -209,6 +209,10 @@ impl CellExactSets {
     }
 }
 
+/// Most entries of a [`FlatCellSets`]: its offsets are u32, and the shader steps 16 entries
+/// past the last.
+pub const MAX_FLAT_ENTRIES: usize = u32::MAX as usize - 16;
+
 /// Every cell's candidate set in one flat table, the form the GPU renderer scans: cell `c`'s
 /// set is `ids[offsets[c]..offsets[c + 1]]`, ascending, as [`CellExactBackend::set`] gives it.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -347,29 +351,49 @@ impl<'a> CellExactBackend<'a> {
 
     /// Builds the set of every cell that has none yet (in parallel, reporting to `progress`)
     /// and flattens all of them, for a renderer that cannot build sets as its rays go (the
-    /// GPU's). Fails when the table outgrows 32-bit offsets.
-    pub fn flatten_all(&self, progress: &dyn Progress) -> Result<FlatCellSets, MappingError> {
+    /// GPU's). Fails as soon as the table would hold more than `max_entries` entries (at most
+    /// [`MAX_FLAT_ENTRIES`]): first from an estimate over a strided sample of 1,024 cells,
+    /// within seconds, then from the running total. The sets built before the failure stay.
+    pub fn flatten_all(
+        &self,
+        max_entries: usize,
+        progress: &dyn Progress,
+    ) -> Result<FlatCellSets, MappingError> {
         use rayon::prelude::*;
+        use std::sync::atomic::AtomicUsize;
         let cells = self.sets.cells();
+        let limit = max_entries.min(MAX_FLAT_ENTRIES);
+        let sample: Vec<u32> = (0..cells as u32).step_by((cells / 1024).max(1)).collect();
+        let sampled: usize = sample.par_iter().map(|&c| self.set(c).len()).sum();
+        let estimate = sampled as f64 / sample.len().max(1) as f64 * cells as f64;
+        if estimate > limit as f64 {
+            return Err(MappingError::TableTooLarge {
+                what: "cell-exact candidate sets, estimated from 1,024 cells",
+                entries: estimate as usize,
+                limit,
+            });
+        }
         progress.stage("cell-exact candidate sets", cells as u64);
         // Chunks of cells so that progress is reported a few thousand times, not per cell.
         const CHUNK: usize = 256;
+        let total = AtomicUsize::new(0);
         (0..cells.div_ceil(CHUNK))
             .into_par_iter()
             .for_each(|chunk| {
                 let end = ((chunk + 1) * CHUNK).min(cells);
-                for c in chunk * CHUNK..end {
-                    self.set(c as u32);
+                if total.load(Ordering::Relaxed) <= limit {
+                    let len: usize = (chunk * CHUNK..end).map(|c| self.set(c as u32).len()).sum();
+                    total.fetch_add(len, Ordering::Relaxed);
                 }
                 progress.advance((end - chunk * CHUNK) as u64);
             });
         progress.finish();
-        let total: usize = (0..cells).map(|c| self.set(c as u32).len()).sum();
-        if total > u32::MAX as usize {
+        let total = total.into_inner();
+        if total > limit {
             return Err(MappingError::TableTooLarge {
-                what: "cell-exact candidate sets",
+                what: "cell-exact candidate sets (stopped there)",
                 entries: total,
-                limit: u32::MAX as usize,
+                limit,
             });
         }
         let mut offsets = Vec::with_capacity(cells + 1);
@@ -382,11 +406,18 @@ impl<'a> CellExactBackend<'a> {
         Ok(FlatCellSets { offsets, ids })
     }
 
-    /// The inside corner rows of `cell`, distinct, ascending.
+    /// The inside corner rows of `cell`, distinct, ascending; none for a cell on a far face
+    /// (index n − 1 of an axis of n > 1 voxels), which no sample is in: the sample's cell is
+    /// its lowest corner, at most n − 2 ([`crate::mapping::VoxelGrid::context`]).
     fn corner_rows(&self, cell: u32) -> Vec<u32> {
-        let [gx, gy, _] = self.grid.cells.dims();
+        let dims = self.grid.cells.dims();
+        let [gx, gy, _] = dims;
         let c = cell as usize;
-        let p = [c % gx, (c / gx) % gy, c / (gx * gy)].map(|i| i as f32);
+        let at = [c % gx, (c / gx) % gy, c / (gx * gy)];
+        if at.iter().zip(dims).any(|(&i, n)| n > 1 && i == n - 1) {
+            return Vec::new();
+        }
+        let p = at.map(|i| i as f32);
         let ctx = self.grid.cells.context(p);
         let mut rows: Vec<u32> = ctx
             .corners
@@ -930,7 +961,13 @@ mod tests {
         for &c in &built {
             backend.set(c);
         }
-        assert_eq!(sets.showing(&vec![true; ids.len()]), built.len());
+        // Far-face cells hold no sample, so their sets are empty and show nothing.
+        let non_empty = built
+            .iter()
+            .filter(|&&c| !backend.set(c).is_empty())
+            .count();
+        assert!(non_empty > 0 && non_empty < built.len());
+        assert_eq!(sets.showing(&vec![true; ids.len()]), non_empty);
         assert_eq!(sets.showing(&none), 0);
         // An index past the table counts as hidden.
         assert_eq!(sets.showing(&[]), 0);
@@ -963,7 +1000,9 @@ mod tests {
             CellExactBackend::new(&landmarks, &attrs, grid, &voxel_nearest, &[], &sets).unwrap();
         // One set built before, as a ray would have: it is kept, not rebuilt differently.
         let early = backend.set(9).to_vec();
-        let flat = backend.flatten_all(&crate::dr::NoProgress).unwrap();
+        let flat = backend
+            .flatten_all(usize::MAX, &crate::dr::NoProgress)
+            .unwrap();
         assert_eq!(flat.cells(), n);
         assert_eq!(sets.built(), n);
         assert_eq!(flat.set(9), &early[..]);
@@ -990,6 +1029,30 @@ mod tests {
         // Every landmark visible: every non-empty set shows.
         let all = flat.showing_words(&vec![true; ids.len()]);
         assert!((0..n).all(|c| bit(&all, c) != flat.set(c).is_empty()));
+        // No sample is in a far-face cell (its cell is its lowest corner): those are empty,
+        // the others are not.
+        for c in 0..n {
+            let at = [c % 7, (c / 7) % 5, c / 35];
+            let far = at.iter().zip(dims).any(|(&i, d)| i == d - 1);
+            assert_eq!(flat.set(c).is_empty(), far, "cell {c} at {at:?}");
+        }
+        // A table over the limit is refused (from the estimate: here every cell is sampled),
+        // one at the limit is not.
+        let total = flat.ids.len();
+        let again = CellExactSets::new(n);
+        let backend =
+            CellExactBackend::new(&landmarks, &attrs, grid, &voxel_nearest, &[], &again).unwrap();
+        let e = backend
+            .flatten_all(total - 1, &crate::dr::NoProgress)
+            .unwrap_err();
+        assert!(
+            matches!(e, MappingError::TableTooLarge { entries, .. } if entries == total),
+            "{e}"
+        );
+        assert_eq!(
+            backend.flatten_all(total, &crate::dr::NoProgress).unwrap(),
+            flat
+        );
     }
 
     #[test]

@@ -50,8 +50,10 @@ pub enum MappingError {
          the full maps"
     )]
     PositionsOnly,
-    /// A table would hold more entries than its 32-bit offsets can address.
-    #[error("{what}: {entries} entries, more than the {limit} a table can address")]
+    /// A table would hold more entries than memory and its 32-bit offsets allow.
+    #[error(
+        "{what}: {entries} entries, more than the {limit} that memory and 32-bit offsets allow"
+    )]
     TableTooLarge {
         /// The table.
         what: &'static str,

@@ -265,9 +265,14 @@ impl<'a> PreparedBackend<'a> {
     }
 }
 
+/// Bytes of memory one flat cell-exact entry costs while the GPU's table is made: 4 in its set,
+/// 4 in the flat table, 4 in the texture's data and 4 of slack for the sets' boxes.
+const FLAT_ENTRY_BYTES: u64 = 16;
+
 /// Every cell's cell-exact candidate set over `maps` (a level's full maps) on `volume`, those
 /// `sets` lacks built now into it, flattened for a renderer that reads them all up front (the
-/// GPU's full-data mode).
+/// GPU's full-data mode). Refused, within seconds where an estimate shows it, when the table
+/// would not fit the memory available ([`FLAT_ENTRY_BYTES`] per entry) or 32-bit offsets.
 pub fn flat_cell_exact_sets(
     volume: &Volume,
     maps: &LevelMaps,
@@ -275,6 +280,9 @@ pub fn flat_cell_exact_sets(
     progress: &dyn Progress,
 ) -> Result<FlatCellSets, PipelineError> {
     maps.check_full()?;
+    // Each entry is held by its set, by the flat table and by the upload's copy.
+    let max_entries = super::memory::memory_budget()?
+        .map_or(usize::MAX, |bytes| (bytes / FLAT_ENTRY_BYTES) as usize);
     let backend = CellExactBackend::new(
         &maps.landmarks,
         volume.attributes_slice(),
@@ -283,5 +291,5 @@ pub fn flat_cell_exact_sets(
         &maps.cell_nearest,
         sets,
     )?;
-    Ok(backend.flatten_all(progress)?)
+    Ok(backend.flatten_all(max_entries, progress)?)
 }

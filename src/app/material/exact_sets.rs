@@ -1,13 +1,15 @@
 //! Full-data mode's cell-exact search on the GPU: every cell's candidate set
 //! ([`crate::mapping::cell_exact`]), built on a background task the first time a level is
-//! shown with it and kept per level, flattened into two storage buffers the shader scans.
+//! shown with it (starting from the sets the store holds, and storing what it built) and kept
+//! per level, flattened for the shader: the offsets a storage buffer, the entries an
+//! RGBA32Uint texture.
 //!
 //! The CPU renderer builds a cell's set the first time a ray reaches it; a fragment shader
 //! cannot, so here every cell's set is built before the first frame. That is what bounds the
-//! GPU's cell-exact search to volumes and levels whose sets fit: its build costs
-//! [`crate::mapping::SetLengths::build_cpu_seconds`] per built set summed over every cell,
-//! and its table must fit one storage binding (`Upload::fitting` refuses it otherwise, with
-//! the sizes).
+//! GPU's cell-exact search to volumes and levels whose sets fit: the build costs about
+//! [`crate::mapping::SetLengths::build_cpu_seconds`] per set times the cells, and the table
+//! must fit memory and 32-bit offsets (`pipeline::backend::flat_cell_exact_sets` refuses it,
+//! from an estimate, within seconds) and a 3D texture (`row_texels::id_texels`).
 
 use super::super::level::StageProgress;
 use crate::mapping::{CellExactParams, FlatCellSets};
@@ -74,7 +76,8 @@ pub struct ExactSets {
     /// new sets) and the sets.
     built: HashMap<usize, (Arc<PreparedLevel>, Arc<FlatCellSets>)>,
     building: HashMap<usize, (Arc<PreparedLevel>, SetsTask)>,
-    failed: HashMap<usize, String>,
+    /// Per level the data whose sets could not be built, and why.
+    failed: HashMap<usize, (Arc<PreparedLevel>, String)>,
     progress: Arc<StageProgress>,
 }
 
@@ -88,46 +91,20 @@ impl ExactSets {
         (volume, prepared): (&Arc<Volume>, &Arc<PreparedLevel>),
         store: Option<SetsStore>,
     ) -> SetsState {
+        self.poll();
         let current = |p: &Arc<PreparedLevel>| Arc::ptr_eq(p, prepared);
-        match self.built.get(&level) {
-            Some((p, sets)) if current(p) => return SetsState::Ready(sets.clone()),
-            Some(_) => {
-                self.built.remove(&level);
-                self.failed.remove(&level);
-            }
-            None => {}
+        if let Some((_, sets)) = self.built.get(&level).filter(|(p, _)| current(p)) {
+            return SetsState::Ready(sets.clone());
         }
-        if let Some(e) = self.failed.get(&level) {
+        if let Some((_, e)) = self.failed.get(&level).filter(|(p, _)| current(p)) {
             return SetsState::Failed(e.clone());
         }
-        if self.building.get(&level).is_some_and(|(p, _)| !current(p)) {
-            // Built over data no longer shown: dropping the task cancels it.
-            self.building.remove(&level);
+        if self.building.get(&level).is_some_and(|(p, _)| current(p)) {
+            return SetsState::Building;
         }
-        if let Some((_, task)) = self.building.get_mut(&level) {
-            let Some(result) = block_on(future::poll_once(task)) else {
-                return SetsState::Building;
-            };
-            self.building.remove(&level);
-            return match result {
-                Ok(sets) => {
-                    info!(
-                        "level {level}: cell-exact sets of {} cells, {} entries ({} MiB)",
-                        sets.cells(),
-                        sets.ids.len(),
-                        sets.bytes() >> 20
-                    );
-                    let sets = Arc::new(sets);
-                    self.built.insert(level, (prepared.clone(), sets.clone()));
-                    SetsState::Ready(sets)
-                }
-                Err(e) => {
-                    let message = format!("cell-exact sets of level {level}: {e}");
-                    self.failed.insert(level, message.clone());
-                    SetsState::Failed(message)
-                }
-            };
-        }
+        // Nothing yet for the data shown now (what there is was made over data no longer
+        // shown). A build over old data that is running already runs to its end (its sets
+        // are stored) and is dropped then.
         let (volume, data, progress) = (volume.clone(), prepared.clone(), self.progress.clone());
         let task = AsyncComputeTaskPool::get().spawn(async move {
             let params = CellExactParams::default();
@@ -137,14 +114,43 @@ impl ExactSets {
                     crate::mapping::CellExactSets::with_params(volume.grid_voxel_count(), params)
                 }
             };
-            let flat = flat_cell_exact_sets(&volume, &data.maps, &sets, &*progress)?;
+            let flat = flat_cell_exact_sets(&volume, &data.maps, &sets, &*progress);
+            // Stored even when the table is refused: the sets built so far are not lost.
             if let Some(s) = &store {
                 s.save(&data.maps, &sets, &*progress);
             }
-            Ok(flat)
+            flat
         });
         self.building.insert(level, (prepared.clone(), task));
         SetsState::Building
+    }
+
+    /// Moves every finished build into the built or failed sets.
+    fn poll(&mut self) {
+        let done: Vec<usize> = self
+            .building
+            .iter_mut()
+            .filter_map(|(&level, (_, task))| task.is_finished().then_some(level))
+            .collect();
+        for level in done {
+            let (prepared, mut task) = self.building.remove(&level).expect("listed above");
+            match block_on(future::poll_once(&mut task)).expect("the task has finished") {
+                Ok(sets) => {
+                    info!(
+                        "level {level}: cell-exact sets of {} cells, {} entries ({} MiB)",
+                        sets.cells(),
+                        sets.ids.len(),
+                        sets.bytes() >> 20
+                    );
+                    self.failed.remove(&level);
+                    self.built.insert(level, (prepared, Arc::new(sets)));
+                }
+                Err(e) => {
+                    let message = format!("cell-exact sets of level {level}: {e}");
+                    self.failed.insert(level, (prepared, message));
+                }
+            }
+        }
     }
 
     /// The running build's stage and share done, for the overlay.

@@ -705,7 +705,23 @@ fn spawn_volume_box(
     ));
 }
 
-/// Uploads a new colour table (and position mode's cells to skip under it).
+/// Sets the clip box uniform where it changed (touching a material re-uploads its bindings).
+fn set_clip_box(
+    boxes: &Query<&MeshMaterial3d<VolumeMaterial>>,
+    materials: &mut Assets<VolumeMaterial>,
+    (clip_lo, clip_hi): (Vec4, Vec4),
+) {
+    for handle in boxes {
+        let stale = materials
+            .get(&handle.0)
+            .is_some_and(|m| m.params.clip_lo != clip_lo || m.params.clip_hi != clip_hi);
+        if let Some(mut m) = materials.get_mut(&handle.0).filter(|_| stale) {
+            (m.params.clip_lo, m.params.clip_hi) = (clip_lo, clip_hi);
+        }
+    }
+}
+
+/// Uploads a new colour table (and the cells to skip under it).
 fn set_colours(
     (table, occupancy): (ShaderBuffer, Option<(ShaderBuffer, Option<f64>)>),
     boxes: &Query<&MeshMaterial3d<VolumeMaterial>>,
@@ -766,20 +782,17 @@ pub fn rebuild_volume_material(
     // A TF change waits here until it can be uploaded.
     *tf_pending |= tf.is_changed() || selection.is_changed();
     if shown.is_some_and(|s| s == now) {
-        for handle in &boxes {
-            let stale = materials
-                .get(&handle.0)
-                .is_some_and(|m| m.params.clip_lo != clip_lo || m.params.clip_hi != clip_hi);
-            if let Some(mut m) = materials.get_mut(&handle.0).filter(|_| stale) {
-                (m.params.clip_lo, m.params.clip_hi) = (clip_lo, clip_hi);
-            }
-        }
+        set_clip_box(&boxes, &mut materials, (clip_lo, clip_hi));
         // Same data: at most the TF changed.
         if renderer.mode != RenderMode::Channel && *tf_pending && tf.level == renderer.level {
             if let Some(level) = levels.get(renderer.level) {
-                let sets = exact_sets
-                    .get(renderer.level, &level)
-                    .filter(|_| skip_empty && renderer.mode == RenderMode::Full);
+                let skipping = skip_empty && renderer.mode == RenderMode::Full;
+                let sets = exact_sets.get(renderer.level, &level).filter(|_| skipping);
+                if skipping && sets.is_none() {
+                    // The skipping bits shown came from sets no longer held: upload anew.
+                    *shown = None;
+                    return;
+                }
                 let upload = Upload::colours_and_occupancy(
                     renderer.mode,
                     (&volume.0, &level),

@@ -179,8 +179,9 @@ fn mode_and_level(ui: &mut egui::Ui, p: &mut ViewPanel) {
     ui.checkbox(&mut exact, "exact search (cell-exact sets)")
         .on_hover_text(
             "every sample scans its cell's candidate set, which holds its exact nearest landmark; \
-         the sets of every cell are built once per level (seconds to minutes), and cells \
-         whose sets show nothing under the TF are skipped",
+         the sets of every cell are built once per level and kept in the cache (seconds on \
+         small volumes, hours at millions of voxels; refused within seconds when they cannot \
+         fit in memory), and cells whose sets show nothing under the TF are skipped",
         );
     if exact != (*p.search != FullSearch::Cell) {
         *p.search = if exact {
