@@ -229,3 +229,46 @@ fn compare_writes_a_grid_and_refuses_bad_requests() {
         "tf.json",
     );
 }
+
+/// `compare --nn cell-exact`: the exact backend's frames, and a second grid starts from the
+/// sets the first built and stored.
+#[test]
+fn compare_with_cell_exact_is_exact_and_reuses_the_stored_sets() {
+    let dir = common::tempdir();
+    let cache = dir.path().join("cache").to_string_lossy().to_string();
+    let g = dir.path().join("g.png").to_string_lossy().to_string();
+    let args = [
+        "--compare-levels",
+        "1,2",
+        "--modes",
+        "full",
+        "--nn",
+        "cell-exact",
+        "--json",
+        "--out",
+        &g,
+    ];
+    let first = compare(&cache, &args);
+    let second = compare(&cache, &args);
+    for (run, out) in [("first", &first), ("second", &second)] {
+        let r = json(out);
+        let cells = r["cells"].as_array().unwrap();
+        assert_eq!(cells.len(), 2, "{run}: {r}");
+        for c in cells {
+            assert_eq!(c["identical_to_exact"], true, "{run}: {c}");
+        }
+    }
+    let loaded = |out: &std::process::Output| {
+        String::from_utf8_lossy(&out.stderr)
+            .lines()
+            .filter(|l| l.contains("cell-exact sets loaded from"))
+            .count()
+    };
+    assert_eq!(loaded(&first), 0);
+    assert_eq!(
+        loaded(&second),
+        2,
+        "{}",
+        String::from_utf8_lossy(&second.stderr)
+    );
+}

@@ -197,6 +197,7 @@ pub fn run(args: &CompareArgs) -> Result<()> {
                     volume: &volume,
                     camera: &camera,
                     settings: &settings,
+                    sets: &crate::pipeline::cell_sets::SetsStore::of(&loaded),
                 },
                 level,
                 mode,
@@ -229,6 +230,8 @@ struct Scene<'a> {
     volume: &'a crate::volume::Volume,
     camera: &'a Camera,
     settings: &'a RenderSettings,
+    /// Where cell-exact starts from the sets earlier runs built, and saves what it built.
+    sets: &'a crate::pipeline::cell_sets::SetsStore,
 }
 
 /// One cell of the grid (level × mode) and its JSON summary; `reference` is the level's exact
@@ -247,13 +250,19 @@ fn render_cell(
 ) -> Result<(GridCell, serde_json::Value)> {
     let (frame, name) = match mode {
         ModeArg::Full => {
-            let prepared = PreparedBackend::new(
+            let mut prepared = PreparedBackend::new(
                 backend_choice,
                 &maps.landmarks,
                 Some(maps),
                 scene.volume,
                 &NoProgress,
             )?;
+            if let crate::pipeline::Backend::CellExact(params) = backend_choice {
+                let stored = scene
+                    .sets
+                    .load(scene.volume, maps, params, &Bars::default());
+                prepared = prepared.with_cell_exact_sets(stored)?;
+            }
             let backend = prepared.nearest()?;
             let frame = if args.nn == NnArg::Exact {
                 reference.clone()
@@ -268,6 +277,9 @@ fn render_cell(
                     scene.settings,
                 )?
             };
+            if let Some(sets) = prepared.cell_exact_sets() {
+                scene.sets.save(maps, sets, &Bars::default());
+            }
             (frame, format!("full {}", backend.name()))
         }
         ModeArg::Position => {
