@@ -23,13 +23,22 @@ fn data_args(cache: &str) -> Vec<&str> {
     ]
 }
 
+/// Whether a Vulkan driver is installed; without one the test `what` is skipped with the
+/// reason printed (a failure under `HSNE_VOLUME_REQUIRE_GPU=1`).
+fn has_vulkan(what: &str) -> bool {
+    let found = common::vulkan_driver().is_some();
+    if !found {
+        common::skip_gpu_test(
+            what,
+            "no Vulkan driver manifest (install mesa-vulkan-drivers)",
+        );
+    }
+    found
+}
+
 #[test]
 fn gpu_bench_draws_both_modes_without_a_display_and_matches_the_cpu() {
-    if let Some(reason) = common::vulkan_driver()
-        .is_none()
-        .then_some("no Vulkan driver manifest (install mesa-vulkan-drivers)")
-    {
-        common::skip_gpu_test("gpu-bench test", reason);
+    if !has_vulkan("gpu-bench test") {
         return;
     }
     let dir = common::tempdir();
@@ -106,11 +115,7 @@ fn full_mode_sampled_shares(stderr: &str) -> Vec<f64> {
 
 #[test]
 fn gpu_cell_exact_sets_match_the_exact_cpu_renderer_with_and_without_skipping() {
-    if let Some(reason) = common::vulkan_driver()
-        .is_none()
-        .then_some("no Vulkan driver manifest (install mesa-vulkan-drivers)")
-    {
-        common::skip_gpu_test("gpu-bench cell-exact test", reason);
+    if !has_vulkan("gpu-bench cell-exact test") {
         return;
     }
     let dir = common::tempdir();

@@ -369,12 +369,12 @@ impl Upload {
     }
 
     /// Full mode's data; `max_side` is the device's largest 3D texture side. With `sets` the
-    /// shader scans them (cell-exact) and skips the cells whose sets show nothing, instead of
-    /// the cell search.
+    /// shader scans them (cell-exact) instead of the cell search and, when their flag is set,
+    /// skips the cells whose sets show nothing (off: the same pixels, only slower).
     fn full(
         (volume, level): (&Volume, &PreparedLevel),
         tf: Option<&TfColours>,
-        (step, cell, sets): (f32, CellParams, Option<&FlatCellSets>),
+        (step, cell, sets): (f32, CellParams, Option<(&FlatCellSets, bool)>),
         brush: Option<&Brushed>,
         max_side: u32,
     ) -> Result<Self, row_texels::RowTexelsError> {
@@ -399,10 +399,14 @@ impl Upload {
         let attribute_texels =
             row_texels::row_texels(volume.attributes_slice(), volume.channel_count(), max_side)?;
         let texels = Self::colour_texels(RenderMode::Full, level, tf, step, brush);
-        let (occupancy, skip) = sets.map_or((placeholder(), None), |s| {
-            let (bits, share) = Self::set_occupancy(s, &texels);
-            (bits, Some(share))
-        });
+        let (occupancy, skip) = match sets {
+            Some((s, true)) => {
+                let (bits, share) = Self::set_occupancy(s, &texels);
+                (bits, Some(share))
+            }
+            _ => (placeholder(), None),
+        };
+        let sets = sets.map(|(s, _)| s);
         Ok(Self {
             attribute_texels,
             voxel_ids: buffer(&ids),
@@ -612,15 +616,6 @@ impl Upload {
         m.landmark_graph = buffers.add(self.landmark_graph.clone());
         m.occupancy = buffers.add(self.occupancy.clone());
         m.set_offsets = buffers.add(self.set_offsets.clone());
-    }
-
-    /// `self`, with its empty-space skipping turned off unless `keep` (the same pixels, only
-    /// slower: for timing the skipping).
-    fn without_skipping_unless(mut self, keep: bool) -> Self {
-        if !keep {
-            self.skip = None;
-        }
-        self
     }
 
     /// `self`, or why its largest storage buffer does not fit a binding of `max_binding` bytes.
@@ -837,11 +832,10 @@ pub fn rebuild_volume_material(
                         Upload::full(
                             (vol, &level),
                             tf_here,
-                            (march.step, cell, sets.as_deref()),
+                            (march.step, cell, sets.as_deref().map(|s| (s, skip_empty))),
                             brush,
                             max_side,
                         )
-                        .map(|u| u.without_skipping_unless(skip_empty || !cell_exact))
                         .map_err(anyhow::Error::from)
                     })
                 }

@@ -118,17 +118,22 @@ pub fn row_texels(values: &[f32], channels: usize, max_side: u32) -> Result<Imag
     {
         dst[..channels * 4].copy_from_slice(bytemuck::cast_slice(row));
     }
-    Ok(Image::new(
+    Ok(image_3d([w, h, depth], data, TextureFormat::Rgba32Float))
+}
+
+/// A 3D image of `size` texels holding `data`, for the render world only.
+fn image_3d([width, height, depth]: [u32; 3], data: Vec<u8>, format: TextureFormat) -> Image {
+    Image::new(
         Extent3d {
-            width: w,
-            height: h,
+            width,
+            height,
             depth_or_array_layers: depth,
         },
         TextureDimension::D3,
         data,
-        TextureFormat::Rgba32Float,
+        format,
         RenderAssetUsages::RENDER_WORLD,
-    ))
+    )
 }
 
 /// A list of u32 ids as a 3D RGBA32Uint image, four ids a texel: id i is lane i mod 4 of
@@ -145,38 +150,20 @@ pub fn id_texels(ids: &[u32], max_side: u32) -> Result<Image, RowTexelsError> {
     })?;
     let mut data = vec![0u8; w as usize * h as usize * depth as usize * TEXEL_BYTES];
     data[..ids.len() * 4].copy_from_slice(bytemuck::cast_slice(ids));
-    Ok(Image::new(
-        Extent3d {
-            width: w,
-            height: h,
-            depth_or_array_layers: depth,
-        },
-        TextureDimension::D3,
-        data,
-        TextureFormat::Rgba32Uint,
-        RenderAssetUsages::RENDER_WORLD,
-    ))
+    Ok(image_3d([w, h, depth], data, TextureFormat::Rgba32Uint))
 }
 
 /// One zero RGBA32Uint texel: the id binding of the modes that read no ids.
 pub fn id_placeholder() -> Image {
-    let mut image = placeholder();
-    image.texture_descriptor.format = TextureFormat::Rgba32Uint;
-    image
+    image_3d([1, 1, 1], vec![0u8; TEXEL_BYTES], TextureFormat::Rgba32Uint)
 }
 
 /// One zero texel: the binding of the modes that read no rows.
 pub fn placeholder() -> Image {
-    Image::new(
-        Extent3d {
-            width: 1,
-            height: 1,
-            depth_or_array_layers: 1,
-        },
-        TextureDimension::D3,
+    image_3d(
+        [1, 1, 1],
         vec![0u8; TEXEL_BYTES],
         TextureFormat::Rgba32Float,
-        RenderAssetUsages::RENDER_WORLD,
     )
 }
 
