@@ -30,6 +30,7 @@ fn main() {
     params.descent.leaf_size = get(7, params.descent.leaf_size);
     params.descent.reverse = get(8, params.descent.reverse);
     params.recall_sample = get(9, params.recall_sample);
+    params.descent.local_join = get(10, 0) == 1;
     let mut v = generate(&PhantomParams {
         dims: [get(0, 64), get(1, 64), get(2, 64)],
         ..Default::default()

@@ -2,6 +2,7 @@
 
 use super::progress::Bars;
 use super::DataArgs;
+use crate::dr::descent::DescentParams;
 use crate::dr::embedding::{knn_classifier_accuracy, LevelView};
 use crate::dr::influence::{visit_chained_rows, DEFAULT_THRESHOLD};
 use crate::dr::knn::KnnBackend;
@@ -36,13 +37,20 @@ pub struct HierarchyArgs {
     /// HNSW search beam width when building the kNN graph.
     #[arg(long, default_value_t = 200)]
     pub ef_search: usize,
-    /// NN-descent: how many of a neighbour's own neighbours are looked at per round.
+    /// NN-descent: run the earlier pull rounds (each point measures its neighbours' own
+    /// neighbours, one random row each) instead of the local join (each point measures the
+    /// pairs of its near neighbours, in cache: about twice as fast at real sizes).
+    #[arg(long)]
+    pub descent_pull: bool,
+    /// NN-descent with --descent-pull: how many of a neighbour's own neighbours are looked at
+    /// per round.
     #[arg(long, default_value_t = 90)]
     pub descent_sample: usize,
-    /// NN-descent: how many of a point's nearest neighbours (and reverse neighbours) are
-    /// expanded per round. Smaller is faster, with lower recall (reported).
-    #[arg(long, default_value_t = 15)]
-    pub descent_expand: usize,
+    /// NN-descent: how many of a point's nearest neighbours (and as many reverse neighbours)
+    /// join per round (default 40), or are expanded with --descent-pull (default 15). Smaller
+    /// is faster, with lower recall (reported).
+    #[arg(long)]
+    pub descent_expand: Option<usize>,
     /// NN-descent: most rounds.
     #[arg(long, default_value_t = 12)]
     pub descent_rounds: usize,
@@ -144,10 +152,15 @@ impl HierarchyArgs {
         p.knn.parallel_insert = self.parallel_insert;
         p.hsne.scales = self.levels + 1;
         p.hsne.seed = self.hsne_seed.unwrap_or(seed);
+        if self.descent_pull {
+            p.knn.descent = DescentParams::pull();
+        }
         p.knn.descent.seed = p.hsne.seed;
         p.knn.descent.sample = self.descent_sample;
-        p.knn.descent.expand = self.descent_expand;
-        p.knn.descent.reverse = self.descent_expand;
+        if let Some(expand) = self.descent_expand {
+            p.knn.descent.expand = expand;
+            p.knn.descent.reverse = expand;
+        }
         p.knn.descent.max_rounds = self.descent_rounds;
         p
     }

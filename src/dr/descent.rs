@@ -30,9 +30,10 @@ pub struct DescentParams {
     pub max_rounds: usize,
     /// Stop when fewer than this share of the n·k entries changed in a round.
     pub min_change: f64,
-    /// How many of a neighbour's own neighbours are looked at (nearest first).
+    /// Pull rounds: how many of a neighbour's own neighbours are looked at (nearest first).
     pub sample: usize,
-    /// How many of a point's own neighbours (nearest first) are expanded per round.
+    /// How many of a point's own neighbours (nearest first) join (local join) or are
+    /// expanded (pull) per round.
     pub expand: usize,
     /// Reverse neighbours kept per point.
     pub reverse: usize,
@@ -48,6 +49,11 @@ pub struct DescentParams {
     /// random start in the original order, where everything already sits in cache.
     #[serde(default = "default_tree_from")]
     pub tree_from: usize,
+    /// Rounds by local join ([`super::join`]): each point measures the pairs of its `expand`
+    /// nearest and `reverse` reverse neighbours in cache, instead of fetching its neighbours'
+    /// `sample` neighbours one random row each.
+    #[serde(default)]
+    pub local_join: bool,
 }
 
 fn default_trees() -> usize {
@@ -65,13 +71,28 @@ fn default_tree_from() -> usize {
 }
 
 impl Default for DescentParams {
+    /// Local-join rounds over the 40 nearest and 40 reverse neighbours. Measured on the 96³
+    /// phantom (k = 90, 2 cores): recall 0.979 against the pull rounds' 0.967, in about half
+    /// their time (`benches/results/2026-12-25-local-join/`).
     fn default() -> Self {
+        Self {
+            expand: 40,
+            reverse: 40,
+            local_join: true,
+            ..Self::pull()
+        }
+    }
+}
+
+impl DescentParams {
+    /// The pull rounds: each point measures the 90 nearest neighbours of its 15 nearest and 15
+    /// reverse neighbours. Measured on the phantom (32³ and 48³, k = 90): expanding the 15
+    /// nearest neighbours fully reaches the recall of expanding all 90 by 40 in two thirds of
+    /// the time.
+    pub fn pull() -> Self {
         Self {
             max_rounds: 12,
             min_change: 0.001,
-            // Measured on the phantom (32³ and 48³, k = 90): expanding the 15 nearest
-            // neighbours fully reaches the recall of expanding all 90 by 40 in two thirds
-            // of the time.
             sample: 90,
             expand: 15,
             reverse: 15,
@@ -79,6 +100,7 @@ impl Default for DescentParams {
             trees: default_trees(),
             leaf_size: default_leaf_size(),
             tree_from: default_tree_from(),
+            local_join: false,
         }
     }
 }
@@ -141,7 +163,7 @@ pub fn build_seeded(
                 );
             });
         }
-        return rounds(data, d, k, nbr, dist, None, params, progress);
+        return any_rounds(data, d, k, nbr, dist, None, params, progress);
     }
     tree_build(data, d, k, (grid, seeds), leaf_size, params, progress)
 }
@@ -305,7 +327,8 @@ fn tree_build(
     }
     drop(inv);
 
-    let (pnbr, pdist, rounds) = rounds(&pdata, d, k, nbr, dist, Some(&bounds), params, progress);
+    let (pnbr, pdist, rounds) =
+        any_rounds(&pdata, d, k, nbr, dist, Some(&bounds), params, progress);
     drop(pdata);
     // Back to the original indices: row o is the permuted row inv(o), relabelled; ties in
     // distance are re-sorted by the original index.
@@ -432,6 +455,31 @@ fn merge_rows(
                 }
             },
         );
+}
+
+/// The rounds `params` choose: local join or pull.
+#[allow(clippy::too_many_arguments)]
+fn any_rounds(
+    data: &[f32],
+    d: usize,
+    k: usize,
+    nbr: Vec<u32>,
+    dist: Vec<f32>,
+    leaves: Option<&[usize]>,
+    params: &DescentParams,
+    progress: &dyn Progress,
+) -> (Vec<u32>, Vec<f32>, usize) {
+    // The local join flags fresh entries in their indices' high bit.
+    if params.local_join && data.len() / d.max(1) < 1 << 31 {
+        let schedule = (
+            params.expand,
+            params.reverse,
+            params.max_rounds,
+            params.min_change,
+        );
+        return super::join::rounds(data, d, k, nbr, dist, leaves, schedule, progress);
+    }
+    rounds(data, d, k, nbr, dist, leaves, params, progress)
 }
 
 /// Descent rounds from a start graph (rows sorted by (distance, index)). `leaves`: the
@@ -854,6 +902,45 @@ mod tests {
         assert!(!fast.is_empty() && fast.len() < cand.len());
         let bits = |v: &[(f32, u32)]| v.iter().map(|e| (e.0.to_bits(), e.1)).collect::<Vec<_>>();
         assert_eq!(bits(&fast), bits(&plain));
+    }
+
+    /// The pull rounds (`--descent-pull`, and the maps' landmark graphs) on both start graphs:
+    /// high recall, and the same bits on one thread and on two.
+    #[test]
+    fn pull_rounds_recall_well_and_do_not_depend_on_threads() {
+        let (n, d, k) = (4000, 5, 12);
+        let mut rng = WalkRng::new(8, 1, 0, 0, 0);
+        let data: Vec<f32> = (0..n * d).map(|_| rng.next_f64() as f32).collect();
+        for trees in [0, 3] {
+            let params = DescentParams {
+                trees,
+                tree_from: 0,
+                leaf_size: 256,
+                ..DescentParams::pull()
+            };
+            assert!(!params.local_join);
+            let run = |threads: usize| {
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(threads)
+                    .build()
+                    .unwrap()
+                    .install(|| build(&data, d, k, None, &params, &NoProgress))
+            };
+            let (nbr, dist, rounds) = run(1);
+            assert_eq!(run(2), (nbr.clone(), dist, rounds));
+            let (want, _) = exact(&data, d, k);
+            let found = (0..n)
+                .map(|p| {
+                    let row = &nbr[p * k..(p + 1) * k];
+                    want[p * k..(p + 1) * k]
+                        .iter()
+                        .filter(|q| row.contains(q))
+                        .count()
+                })
+                .sum::<usize>();
+            let recall = found as f64 / (n * k) as f64;
+            assert!(recall > 0.97, "trees {trees}: recall {recall}");
+        }
     }
 
     #[test]

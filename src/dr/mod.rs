@@ -16,6 +16,7 @@ pub mod footprint;
 pub mod hierarchy;
 pub mod hsne;
 pub mod influence;
+pub mod join;
 pub mod knn;
 pub mod markov;
 pub mod progress;

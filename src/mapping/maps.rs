@@ -125,9 +125,10 @@ fn approximate_graphs(
         .collect();
     let params = KnnParams {
         k: DEFAULT_SEARCH_CANDIDATES.max(graph_k),
+        // The pull rounds, with which the maps' agreement was measured.
         descent: DescentParams {
             tree_from: LANDMARK_TREES_FROM,
-            ..DescentParams::default()
+            ..DescentParams::pull()
         },
         ..KnnParams::default()
     };
