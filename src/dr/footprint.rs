@@ -5,8 +5,10 @@
 //! 2026-12-24-hierarchy-time-memory/`), so its peak is where two large things must live
 //! together: level 1's influence walks and next transition matrix (the scale-0 chain as the
 //! walks' cumulative sums, 8 bytes per kNN entry, beside level 1's influence matrix and its
-//! transpose), with the first descent round just below it (the graph, its fresh flags and the
-//! indices of the candidates entering about three fifths of its rows). Both are about
+//! transpose), with the first descent round just below it (the graph and, for the local join,
+//! the round's join sets, at most 2 k indices a point: 7.02 GiB at the thesis size; the pull
+//! rounds held the graph's fresh flags and the indices of the candidates entering about three
+//! fifths of its rows instead). Both are about
 //! [`PEAK_PER_KNN_ENTRY`] bytes per kNN entry (n × k) besides the attributes, counted twice
 //! (the descent works on a copy in tree order). Calibrated on the heap peak that `bench`
 //! measured for the 194×175×175 × 26 phantom at k = 90, 7.93 GiB (estimate 9.36 GiB), and the

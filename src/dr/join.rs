@@ -154,7 +154,9 @@ impl JoinSets {
     /// The join sets of the graph `nbr`, whose fresh entries carry [`NEW`].
     fn snapshot(k: usize, nbr: &[u32], forward: usize, reverse: usize) -> Self {
         let n = nbr.len() / k;
-        let forward = forward.min(k);
+        // At most k of each: the sets then hold no more than the graph's own indices, and the
+        // round stays within the build's memory estimate (`footprint`) for any k.
+        let (forward, reverse) = (forward.min(k), reverse.min(k));
         let mut fwd = vec![NONE; n * forward];
         fwd.par_chunks_mut(forward.max(1))
             .enumerate()
