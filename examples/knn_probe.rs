@@ -1,6 +1,7 @@
 //! Times the kNN graph's stages on the phantom and prints its recall: a probe for tuning the
 //! NN-descent schedule. `cargo run --release --no-default-features --example knn_probe --
-//! X Y Z [trees] [expand] [sample] [rounds] [leaf] [reverse] [recall sample]`
+//! X Y Z [trees] [expand] [sample] [rounds] [leaf] [reverse] [recall sample] [join]`, where
+//! join is 1 for the local-join rounds (the default) and 0 for the pull rounds.
 use hsne_volume::dr::knn::{build, KnnParams};
 use hsne_volume::dr::progress::Progress;
 use hsne_volume::volume::phantom::{generate, PhantomParams};
@@ -30,7 +31,7 @@ fn main() {
     params.descent.leaf_size = get(7, params.descent.leaf_size);
     params.descent.reverse = get(8, params.descent.reverse);
     params.recall_sample = get(9, params.recall_sample);
-    params.descent.local_join = get(10, 0) == 1;
+    params.descent.local_join = get(10, params.descent.local_join as usize) == 1;
     let mut v = generate(&PhantomParams {
         dims: [get(0, 64), get(1, 64), get(2, 64)],
         ..Default::default()

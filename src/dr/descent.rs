@@ -1,11 +1,13 @@
 //! Deterministic nearest-neighbour descent: an approximate kNN graph that is bit-identical on
 //! any number of threads and much faster than HNSW at k = 90 on few cores.
 //!
-//! It is NN-descent (Dong et al. 2011) in "pull" form: in every round each point looks at the
-//! neighbours of its neighbours (and of its reverse neighbours) in the previous round's graph
-//! and keeps the k nearest it has seen. Rounds read one graph and write another, points are
-//! processed independently, and every candidate list is sorted by (distance, index), so the
-//! result depends only on the data and the seed. Volumes are spatially coherent, so the start
+//! It is NN-descent (Dong et al. 2011). Its rounds are a local join by default
+//! ([`super::join`]: each point measures the pairs of its near neighbours in cache). The
+//! earlier "pull" form stays for `--descent-pull` and the maps' landmark graphs: in every
+//! round each point looks at the neighbours of its neighbours (and of its reverse neighbours)
+//! in the previous round's graph and keeps the k nearest it has seen. Either way every
+//! candidate list is sorted by (distance, index), so the result depends only on the data and
+//! the seed. Volumes are spatially coherent, so the start
 //! graph takes each voxel's grid neighbours as candidates along with random ones.
 //!
 //! Large inputs (at least [`DescentParams::tree_from`] points) first go through

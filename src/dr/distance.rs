@@ -26,7 +26,8 @@ pub fn sq_dist(a: &[f32], b: &[f32]) -> f32 {
 }
 
 /// [`sq_dist`] written out in AVX2 for loops where the compiler splits its eight lanes into
-/// shuffles (the local join's pairs): the same operations in the same order, so the same bits.
+/// shuffles (the local join's pairs): the same operations in the same order, so the same bits
+/// for slices of equal length (the only kind measured).
 ///
 /// # Safety
 /// The CPU must support AVX2.
@@ -35,6 +36,7 @@ pub fn sq_dist(a: &[f32], b: &[f32]) -> f32 {
 #[inline]
 pub(crate) unsafe fn sq_dist_avx2(a: &[f32], b: &[f32]) -> f32 {
     use std::arch::x86_64::*;
+    debug_assert_eq!(a.len(), b.len());
     let n = a.len().min(b.len());
     let chunks = n / 8;
     let mut acc = _mm256_setzero_ps();

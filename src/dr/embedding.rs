@@ -158,9 +158,12 @@ pub fn knn_classifier_accuracy(points: &[f32], dims: usize, labels: &[u32], k: u
     if n < 2 || dims == 0 {
         return f64::NAN;
     }
+    // The pull rounds, with which that recall was measured (the local join's sets are capped
+    // at k members, 10 + 10 here).
     let params = KnnParams {
         k,
         backend: KnnBackend::Descent,
+        descent: super::descent::DescentParams::pull(),
         exact_up_to: 20_000,
         recall_sample: 0,
         ..KnnParams::default()

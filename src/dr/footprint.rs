@@ -6,7 +6,8 @@
 //! together: level 1's influence walks and next transition matrix (the scale-0 chain as the
 //! walks' cumulative sums, 8 bytes per kNN entry, beside level 1's influence matrix and its
 //! transpose), with the first descent round just below it (the graph and, for the local join,
-//! the round's join sets, at most 2 k indices a point: 7.02 GiB at the thesis size; the pull
+//! the round's join sets: 7.02 GiB at the thesis size with the default 40 + 40 indices a
+//! point, never more than 2 k, so within this estimate for any k; the pull
 //! rounds held the graph's fresh flags and the indices of the candidates entering about three
 //! fifths of its rows instead). Both are about
 //! [`PEAK_PER_KNN_ENTRY`] bytes per kNN entry (n × k) besides the attributes, counted twice

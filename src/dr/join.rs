@@ -14,10 +14,15 @@
 //! An entry is fresh after the round when it is not in the row the round started from: an
 //! entry of the start row that was pushed out can never come back, its distance being above
 //! the row's k-th from then on.
+//!
+//! All of this needs one key per pair: the distance of q stored in row p must have the bits of
+//! every offer of q to p. It has: every stage measures with [`sq_dist`] (or its AVX2 twin, the
+//! same bits), which is symmetric (fl(a − b)² = fl(b − a)²), and seeds are documented as its
+//! values. A debug build checks it on every repeated offer.
 
 use super::distance::sq_dist;
 use super::progress::Progress;
-use crate::volume::prefetch::prefetch;
+use crate::volume::prefetch::{prefetch, prefetch_raw};
 use rayon::prelude::*;
 use std::cmp::Ordering as CmpOrdering;
 use std::marker::PhantomData;
@@ -48,8 +53,9 @@ struct SharedRows<'a> {
     _rows: PhantomData<&'a mut [u32]>,
 }
 
-// SAFETY: every access to a row's slices happens while that row's lock is held (`offer`), and
-// the lock's acquire/release orders those accesses between threads.
+// SAFETY: every reference to a row's entries is made while that row's lock is held (`offer`),
+// and the lock's acquire/release orders those accesses between threads; `prefetch` makes no
+// reference, and `worst` is atomic.
 unsafe impl Sync for SharedRows<'_> {}
 
 impl<'a> SharedRows<'a> {
@@ -68,18 +74,14 @@ impl<'a> SharedRows<'a> {
         }
     }
 
-    /// Asks for row `a`'s cache lines, which lie anywhere in the graph.
+    /// Asks for row `a`'s cache lines, which lie anywhere in the graph. Through raw pointers:
+    /// another thread may be changing the row under its lock.
     #[inline]
     fn prefetch(&self, a: usize) {
-        // SAFETY: row a lies within the graph; a prefetch reads nothing and never faults.
-        let (nb, ds) = unsafe {
-            (
-                std::slice::from_raw_parts(self.nbr.add(a * self.k), self.k),
-                std::slice::from_raw_parts(self.dist.add(a * self.k), self.k),
-            )
-        };
-        prefetch(nb, 0, self.k);
-        prefetch(ds, 0, self.k);
+        debug_assert!(a < self.locks.len());
+        let bytes = self.k * 4;
+        prefetch_raw(self.nbr.wrapping_add(a * self.k).cast::<u8>(), bytes);
+        prefetch_raw(self.dist.wrapping_add(a * self.k).cast::<u8>(), bytes);
     }
 
     /// Row `a`'s k-th distance now, an upper bound of its final one.
@@ -92,11 +94,18 @@ impl<'a> SharedRows<'a> {
     /// row's k-th and is not there yet; returns the row's k-th distance after.
     fn offer(&self, a: usize, offers: &[(f32, u32)]) -> f32 {
         let lock = &self.locks[a];
+        let mut spins = 0u32;
         while lock
             .compare_exchange_weak(false, true, Ordering::Acquire, Ordering::Relaxed)
             .is_err()
         {
-            std::hint::spin_loop();
+            // A holder that lost its core (more threads than cores) needs it back.
+            spins += 1;
+            if spins < 64 {
+                std::hint::spin_loop();
+            } else {
+                std::thread::yield_now();
+            }
         }
         let k = self.k;
         // SAFETY: row a lies within the graph (a < n) and is touched only under its lock,
@@ -118,6 +127,14 @@ impl<'a> SharedRows<'a> {
             // A fold without an early exit: the compiler vectorises it.
             let there = nb.iter().fold(false, |f, &e| f | (e & !NEW == entry.1));
             if entry.1 as usize == a || there {
+                debug_assert!(
+                    entry.1 as usize == a
+                        || (0..k).any(
+                            |s| nb[s] & !NEW == entry.1 && ds[s].to_bits() == entry.0.to_bits()
+                        ),
+                    "row {a} holds {} with other bits than its offer",
+                    entry.1
+                );
                 continue;
             }
             let (mut lo, mut hi) = (from, k - 1);

@@ -27,6 +27,27 @@ pub(crate) fn prefetch<T>(data: &[T], at: usize, len: usize) {
     let _ = (data, at, len);
 }
 
+/// [`prefetch`] of the `bytes` bytes from `at`, through a raw pointer: for memory that another
+/// thread may be writing, where no reference to it may be made. It reads nothing.
+#[inline(always)]
+pub(crate) fn prefetch_raw(at: *const u8, bytes: usize) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
+        const LINE: usize = 64;
+        let mut line = at.wrapping_sub(at as usize % LINE);
+        let last = at.wrapping_add(bytes.saturating_sub(1));
+        while bytes > 0 && line <= last {
+            // SAFETY: a prefetch never faults, reads no value into the program, and writes
+            // nothing; an address outside the allocation is only a wasted hint.
+            unsafe { _mm_prefetch(line.cast::<i8>(), _MM_HINT_T0) };
+            line = line.wrapping_add(LINE);
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = (at, bytes);
+}
+
 #[cfg(test)]
 mod tests {
     use super::prefetch;
