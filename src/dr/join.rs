@@ -9,7 +9,7 @@
 //! Keeping a row's k smallest distinct entries under the total order (distance, index) gives
 //! the same row for any order of the same offers, and the offers are the same on any number
 //! of threads: each is a pair of one snapshot's join set, and the only thing read from the live
-//! rows is a row's k-th distance, as a filter. That filter can only be looser than the row's
+//! rows is a row's k-th entry, as a filter. That filter can only be looser than the row's
 //! final k-th (rows only improve), so an offer it turns away could never have stayed.
 //! An entry is fresh after the round when it is not in the row the round started from: an
 //! entry of the start row that was pushed out can never come back, its distance being above
@@ -26,7 +26,7 @@ use crate::volume::prefetch::{prefetch, prefetch_raw};
 use rayon::prelude::*;
 use std::cmp::Ordering as CmpOrdering;
 use std::marker::PhantomData;
-use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 
 /// The high bit of an entry: in the snapshot, the entry was fresh (new) when the round
 /// started; in a row, it entered during the round.
@@ -40,16 +40,25 @@ fn cmp(a: &(f32, u32), b: &(f32, u32)) -> CmpOrdering {
     a.0.total_cmp(&b.0).then(a.1.cmp(&b.1))
 }
 
+/// (distance, index) as one number ordered as [`cmp`] orders squared distances (never
+/// negative, so their bits order as their values): a filter that breaks ties by index, as
+/// the rows do. With a filter on the distance alone, every pair of identical points passes
+/// (a volume's background is mostly one value).
+#[inline(always)]
+fn key(e: (f32, u32)) -> u64 {
+    (u64::from(e.0.to_bits()) << 32) | u64::from(e.1)
+}
+
 /// The n × k graph's rows, changed by many threads: row `a` only while `locks[a]` is held.
 /// A neighbour that entered during the round carries [`NEW`] (the flag moves with its entry,
 /// and needs no n × k array of its own: 531 MB at the thesis size). `worst[a]` is row a's
-/// k-th distance (f32 bits), read without the lock as a filter.
+/// k-th entry as one [`key`], read without the lock as a filter.
 struct SharedRows<'a> {
     k: usize,
     nbr: *mut u32,
     dist: *mut f32,
     locks: Vec<AtomicBool>,
-    worst: Vec<AtomicU32>,
+    worst: Vec<AtomicU64>,
     _rows: PhantomData<&'a mut [u32]>,
 }
 
@@ -62,7 +71,7 @@ impl<'a> SharedRows<'a> {
     fn new(k: usize, nbr: &'a mut [u32], dist: &'a mut [f32]) -> Self {
         let n = nbr.len() / k;
         let worst = (0..n)
-            .map(|a| AtomicU32::new(dist[a * k + k - 1].to_bits()))
+            .map(|a| AtomicU64::new(key((dist[a * k + k - 1], nbr[a * k + k - 1] & !NEW))))
             .collect();
         Self {
             k,
@@ -84,10 +93,10 @@ impl<'a> SharedRows<'a> {
         prefetch_raw(self.dist.wrapping_add(a * self.k).cast::<u8>(), bytes);
     }
 
-    /// Row `a`'s k-th distance now, an upper bound of its final one.
+    /// Row `a`'s k-th entry now as a [`key`], an upper bound of its final one.
     #[inline]
-    fn worst(&self, a: usize) -> f32 {
-        f32::from_bits(self.worst[a].load(Ordering::Relaxed))
+    fn worst(&self, a: usize) -> u64 {
+        self.worst[a].load(Ordering::Relaxed)
     }
 
     /// Puts each of `offers` (sorted by (distance, index)) into row `a` when it beats the
@@ -152,7 +161,7 @@ impl<'a> SharedRows<'a> {
             from = lo + 1;
         }
         let worst = ds[k - 1];
-        self.worst[a].store(worst.to_bits(), Ordering::Relaxed);
+        self.worst[a].store(key(at(nb, ds, k - 1)), Ordering::Relaxed);
         lock.store(false, Ordering::Release);
         worst
     }
@@ -220,7 +229,7 @@ struct Scratch {
     members: Vec<u32>,
     ahead: Vec<u32>,
     buf: Vec<f32>,
-    worst: Vec<f32>,
+    worst: Vec<u64>,
     /// (leaf, slot) of the new and of the old members, by leaf: a leaf's members are one run.
     new: Vec<(u32, u32)>,
     old: Vec<(u32, u32)>,
@@ -375,14 +384,15 @@ fn join_generic(
         count,
         ..
     } = s;
-    // Both ends of a pair get its distance as an offer when it is within their k-th. The
+    // Both ends of a pair get its distance as an offer when it beats their k-th entry. The
     // offer is written either way and kept by advancing the count: no branch to mispredict.
     let mut pair = |i: usize, j: usize| {
         let dd = sq_dist(&buf[i * d..(i + 1) * d], &buf[j * d..(j + 1) * d]);
-        offers[i * m + count[i]] = (dd, members[j] & !NEW);
-        count[i] += (dd <= worst[i]) as usize;
-        offers[j * m + count[j]] = (dd, members[i] & !NEW);
-        count[j] += (dd <= worst[j]) as usize;
+        let (a, b) = (members[i] & !NEW, members[j] & !NEW);
+        offers[i * m + count[i]] = (dd, b);
+        count[i] += (key((dd, b)) < worst[i]) as usize;
+        offers[j * m + count[j]] = (dd, a);
+        count[j] += (key((dd, a)) < worst[j]) as usize;
     };
     for x in 0..new.len() {
         let (at, i) = (new[x].0, new[x].1 as usize);
@@ -522,14 +532,14 @@ mod tests {
         let mut nbr = vec![1, 2, 3, 4, 0, 2, 3, 4];
         let mut dist = vec![1.0, 2.0, 3.0, 4.0, 1.0, 2.0, 3.0, 4.0];
         let rows = SharedRows::new(k, &mut nbr, &mut dist);
-        assert_eq!(rows.worst(0), 4.0);
+        assert_eq!(rows.worst(0), key((4.0, 4)));
         // Itself, a repeat, one that ties the k-th's distance with a larger index, one too far.
         let worst = rows.offer(0, &[(0.5, 0), (2.0, 2), (4.0, 9), (5.0, 7)]);
         assert_eq!(worst, 4.0);
         // Two that improve, given sorted: the second lands after the first.
         let worst = rows.offer(0, &[(1.5, 7), (2.5, 8), (3.9, 9)]);
         assert_eq!(worst, 2.5);
-        assert_eq!(rows.worst(0), 2.5);
+        assert_eq!(rows.worst(0), key((2.5, 8)));
         drop(rows);
         assert_eq!(&nbr[..4], &[1, 7 | NEW, 2, 8 | NEW]);
         assert_eq!(&dist[..4], &[1.0, 1.5, 2.0, 2.5]);
