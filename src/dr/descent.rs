@@ -921,12 +921,8 @@ mod tests {
                 ..DescentParams::pull()
             };
             assert!(!params.local_join);
-            let run = |threads: usize| {
-                rayon::ThreadPoolBuilder::new()
-                    .num_threads(threads)
-                    .build()
-                    .unwrap()
-                    .install(|| build(&data, d, k, None, &params, &NoProgress))
+            let run = |threads| {
+                crate::dr::on_threads(threads, || build(&data, d, k, None, &params, &NoProgress))
             };
             let (nbr, dist, rounds) = run(1);
             assert_eq!(run(2), (nbr.clone(), dist, rounds));

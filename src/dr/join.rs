@@ -22,9 +22,9 @@
 
 use super::distance::sq_dist;
 use super::progress::Progress;
+use super::rptree::cmp;
 use crate::volume::prefetch::{prefetch, prefetch_raw};
 use rayon::prelude::*;
-use std::cmp::Ordering as CmpOrdering;
 use std::marker::PhantomData;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 
@@ -35,10 +35,6 @@ const NEW: u32 = 1 << 31;
 const NONE: u32 = u32::MAX;
 /// Points per task of a round.
 const CHUNK: usize = 4096;
-
-fn cmp(a: &(f32, u32), b: &(f32, u32)) -> CmpOrdering {
-    a.0.total_cmp(&b.0).then(a.1.cmp(&b.1))
-}
 
 /// (distance, index) as one number ordered as [`cmp`] orders squared distances (never
 /// negative, so their bits order as their values): a filter that breaks ties by index, as
@@ -225,6 +221,7 @@ impl JoinSets {
 }
 
 /// One point's join, with its members' rows gathered into `buf`.
+#[derive(Default)]
 struct Scratch {
     members: Vec<u32>,
     ahead: Vec<u32>,
@@ -276,18 +273,9 @@ pub(crate) fn rounds(
         nbr.par_iter_mut().for_each(|e| *e &= !NEW);
         {
             let rows = SharedRows::new(k, &mut nbr, &mut dist);
-            (0..n.div_ceil(CHUNK)).into_par_iter().for_each_init(
-                || Scratch {
-                    members: Vec::new(),
-                    ahead: Vec::new(),
-                    buf: Vec::new(),
-                    worst: Vec::new(),
-                    new: Vec::new(),
-                    old: Vec::new(),
-                    offers: Vec::new(),
-                    count: Vec::new(),
-                },
-                |s, chunk| {
+            (0..n.div_ceil(CHUNK))
+                .into_par_iter()
+                .for_each_init(Scratch::default, |s, chunk| {
                     let (start, end) = (chunk * CHUNK, ((chunk + 1) * CHUNK).min(n));
                     sets.members(start, &mut s.ahead);
                     for u in start..end {
@@ -305,8 +293,7 @@ pub(crate) fn rounds(
                             progress.advance(CHUNK as u64);
                         }
                     }
-                },
-            );
+                });
         }
         let changed = nbr.par_iter().filter(|&&e| e & NEW != 0).count();
         progress.finish();
@@ -430,6 +417,7 @@ fn join_generic(
 mod tests {
     use super::*;
     use crate::dr::descent::{self, DescentParams};
+    use crate::dr::on_threads;
     use crate::dr::progress::NoProgress;
     use crate::dr::walk::WalkRng;
 
@@ -447,14 +435,6 @@ mod tests {
             .collect();
         all.sort_unstable_by(cmp);
         all[..k].iter().map(|e| e.1).collect()
-    }
-
-    fn on_threads<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> T {
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .unwrap()
-            .install(f)
     }
 
     /// Local join on both start graphs (grid and random; trees and leaves): every row sorted by

@@ -27,3 +27,14 @@ pub mod walk;
 
 pub use hierarchy::{build_hierarchy, Hierarchy, HierarchyParams};
 pub use progress::{NoProgress, Progress};
+
+/// Runs `f` on a pool of `threads` threads: the unit tests' check that results do not depend
+/// on the thread count.
+#[cfg(test)]
+pub(crate) fn on_threads<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> T {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .unwrap()
+        .install(f)
+}

@@ -171,7 +171,8 @@ fn split(
     }
 }
 
-fn cmp(a: &(f32, u32), b: &(f32, u32)) -> Ordering {
+/// The rows' order: by distance, then index.
+pub(crate) fn cmp(a: &(f32, u32), b: &(f32, u32)) -> Ordering {
     a.0.total_cmp(&b.0).then(a.1.cmp(&b.1))
 }
 

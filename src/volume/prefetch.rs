@@ -5,26 +5,11 @@
 /// `data`). It changes no result. (Elements of 1, 2, 4 or 8 bytes never straddle a line.)
 #[inline(always)]
 pub(crate) fn prefetch<T>(data: &[T], at: usize, len: usize) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
-        const LINE: usize = 64;
-        let end = at.saturating_add(len).min(data.len());
-        if at >= end {
-            return;
-        }
-        let first = data[at..end].as_ptr().cast::<u8>();
-        let last = data[end - 1..end].as_ptr() as usize;
-        let mut line = first.wrapping_sub(first as usize % LINE);
-        while line as usize <= last {
-            // SAFETY: a prefetch never faults or writes, and every line asked for holds a byte
-            // of `data[at..end]`.
-            unsafe { _mm_prefetch(line.cast::<i8>(), _MM_HINT_T0) };
-            line = line.wrapping_add(LINE);
-        }
+    let end = at.saturating_add(len).min(data.len());
+    if at < end {
+        let span = &data[at..end];
+        prefetch_raw(span.as_ptr().cast::<u8>(), std::mem::size_of_val(span));
     }
-    #[cfg(not(target_arch = "x86_64"))]
-    let _ = (data, at, len);
 }
 
 /// [`prefetch`] of the `bytes` bytes from `at`, through a raw pointer: for memory that another
