@@ -1,5 +1,6 @@
-//! `render --nn cell-exact --reference`: the cell-exact backend gives the exact backend's
-//! answer for every sample, at every level of the phantom and on a masked volume.
+//! `render --nn cell-exact|tree --reference`: the backends that are exact by construction
+//! give the exact backend's answer for every sample, at every level of the phantom and on a
+//! masked volume.
 
 mod common;
 
@@ -21,6 +22,17 @@ fn cell_exact_args<'a>(
     tf: &'a str,
     effort: &'a str,
 ) -> Vec<&'a str> {
+    let mut args = exact_args("cell-exact", data, (cache, level, out, tf));
+    args.extend_from_slice(&["--cell-exact", effort]);
+    args
+}
+
+/// `render` of `data` in full mode with the `nn` backend against exact, at `level`.
+fn exact_args<'a>(
+    nn: &'a str,
+    data: &[&'a str],
+    (cache, level, out, tf): (&'a str, &'a str, &'a str, &'a str),
+) -> Vec<&'a str> {
     let mut args = vec!["render"];
     args.extend_from_slice(data);
     args.extend_from_slice(&[
@@ -29,7 +41,7 @@ fn cell_exact_args<'a>(
         "--level",
         level,
         "--nn",
-        "cell-exact",
+        nn,
         "--tf",
         tf,
         "--reference",
@@ -42,14 +54,13 @@ fn cell_exact_args<'a>(
         "50",
         "--out",
         out,
-        "--cell-exact",
-        effort,
     ]);
     args
 }
 
-fn assert_exact(r: &serde_json::Value, what: &str) {
-    assert_eq!(r["nn"], "cell-exact", "{what}");
+/// A frame of backend `nn` with every sample and pixel the exact backend's.
+fn assert_agrees(r: &serde_json::Value, nn: &str, what: &str) {
+    assert_eq!(r["nn"], nn, "{what}");
     assert!(r["samples"].as_u64().unwrap() > 1000, "{what}: {r}");
     assert_eq!(r["sample_agreement"].as_f64(), Some(1.0), "{what}: {r}");
     assert_eq!(
@@ -57,6 +68,10 @@ fn assert_exact(r: &serde_json::Value, what: &str) {
         Some(0.0),
         "{what}: {r}"
     );
+}
+
+fn assert_exact(r: &serde_json::Value, what: &str) {
+    assert_agrees(r, "cell-exact", what);
     let sets = &r["cell_exact_sets"];
     assert!(sets["built"].as_u64().unwrap() > 0, "{what}: {sets}");
     let mean = sets["mean"].as_f64().unwrap();
@@ -68,6 +83,25 @@ fn assert_exact(r: &serde_json::Value, what: &str) {
     eprintln!("{what}: sets {sets}");
 }
 
+/// The tree backend's frame against exact, and its scan counts.
+fn assert_tree_exact(r: &serde_json::Value, what: &str) {
+    assert_agrees(r, "tree", what);
+    let scan = &r["tree_scan"];
+    // Every interpolated sample was searched (a ray's last chunk is interpolated past its
+    // early termination).
+    assert_eq!(
+        scan["searches"].as_u64(),
+        r["interpolated_samples"].as_u64(),
+        "{what}: {scan}"
+    );
+    // At least one lane a search, at most every leaf with its padding (under 32 a leaf).
+    let landmarks = r["landmarks"].as_f64().unwrap();
+    let share = scan["share_of_level"].as_f64().unwrap();
+    assert!(share * landmarks >= 1.0, "{what}: {scan}");
+    assert!(share <= 2.0 + 64.0 / landmarks, "{what}: {scan}");
+    eprintln!("{what}: {scan}");
+}
+
 #[test]
 fn every_sample_is_exact_at_every_level_of_the_phantom() {
     let dir = common::tempdir();
@@ -77,6 +111,12 @@ fn every_sample_is_exact_at_every_level_of_the_phantom() {
     for level in ["1", "2", "3"] {
         let r = cell_exact(&data, &cache, level, &out, "labels");
         assert_exact(&r, &format!("level {level}"));
+        let tree = json(&common::run(&exact_args(
+            "tree",
+            &data,
+            (&cache, level, &out, "random"),
+        )));
+        assert_tree_exact(&tree, &format!("tree, level {level}"));
     }
     // The labels TF hides wrong answers of the same class; every landmark its own colour
     // does not.
@@ -94,6 +134,12 @@ fn every_sample_is_exact_on_a_masked_volume() {
     let args = [data.to_str().unwrap(), "--mask", "auto"];
     let r = cell_exact(&args, &cache, "1", &out, "random");
     assert_exact(&r, "masked, level 1");
+    let tree = json(&common::run(&exact_args(
+        "tree",
+        &args,
+        (&cache, "1", &out, "random"),
+    )));
+    assert_tree_exact(&tree, "tree, masked, level 1");
 }
 
 #[test]

@@ -52,6 +52,9 @@ pub enum NnArg {
     /// sample in it (built the first time a ray reaches the cell): exact answers, scanning
     /// only the set.
     CellExact,
+    /// An exact search over a ball tree of the landmarks: the exact backend's answers,
+    /// passing over the parts of the tree too far from the sample.
+    Tree,
 }
 
 impl NnArg {
@@ -71,6 +74,7 @@ impl NnArg {
             NnArg::CellList => Backend::CellList,
             NnArg::CellListDescent => Backend::CellListDescent { beam: cell_beam },
             NnArg::CellExact => Backend::CellExact(CellExactParams::default()),
+            NnArg::Tree => Backend::Tree,
         }
     }
 }
@@ -688,6 +692,10 @@ fn report(
         "cell_list_mean_len": prepared
             .and_then(PreparedBackend::cell_lists)
             .map(CellLists::mean_len),
+        // The tree backend's searches: distances per sample, as a share of the level.
+        "tree_scan": prepared
+            .and_then(PreparedBackend::landmark_tree)
+            .map(crate::mapping::LandmarkTree::scan),
         "cell_exact_effort": (args.mode == ModeArg::Full && args.nn == NnArg::CellExact)
             .then_some(args.cell_exact),
         // The sets the frame held (the cells its rays reached, built now or loaded from the

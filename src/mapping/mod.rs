@@ -26,6 +26,7 @@ mod listed;
 pub use listed::{lists_pay, two_hops_pay, LISTED_FROM, TWO_HOPS_FROM};
 mod maps;
 mod positions;
+mod tree;
 mod usearch;
 
 pub use brute::{cell_centre_map, nearest_landmark_map};
@@ -43,6 +44,7 @@ pub use maps::{
     MAP_CELL_CENTRE_BEAM, MAP_REFINE_BEAM, MAP_SEARCH_BEAM, MAP_SEARCH_K, MAP_VERIFY_SAMPLE,
 };
 pub use positions::{voxel_positions, weighted_positions, PositionRule};
+pub use tree::{LandmarkTree, TreeBackend, TreeScan};
 pub use usearch::UsearchBackend;
 
 use crate::volume::{Foreground, Volume};

@@ -6,8 +6,8 @@ use super::PipelineError;
 use crate::dr::Progress;
 use crate::mapping::{
     CellExactBackend, CellExactParams, CellExactSets, CellListBackend, CellLists, CellParams,
-    FlatCellSets, HnswParams, LandmarkSet, LevelMaps, NearestLandmark, SampleGrid, UsearchBackend,
-    MAX_BEAM,
+    FlatCellSets, HnswParams, LandmarkSet, LandmarkTree, LevelMaps, NearestLandmark, SampleGrid,
+    TreeBackend, UsearchBackend, MAX_BEAM,
 };
 use crate::volume::Volume;
 
@@ -32,6 +32,9 @@ pub enum Backend {
     /// Per cell a candidate set that provably holds every sample's exact nearest landmark
     /// (built lazily, the first time a ray reaches the cell); a sample scans only its set.
     CellExact(CellExactParams),
+    /// An exact search over a ball tree of the landmarks (built per level in seconds): the
+    /// exact backend's answers without its full scan, and no per-cell table.
+    Tree,
 }
 
 /// Checks a best-first search's list length: 1..=[`MAX_BEAM`].
@@ -76,13 +79,13 @@ impl Backend {
     /// Whether the backend needs the level's maps (every backend but HNSW, which only needs
     /// the landmark rows and so also serves the flat baseline's level 0).
     pub fn needs_maps(&self) -> bool {
-        !matches!(self, Backend::Hnsw(_))
+        !matches!(self, Backend::Hnsw(_) | Backend::Tree)
     }
 
     /// Whether the backend searches from the per-voxel and per-cell nearest landmarks or the
     /// search graph, which only the full maps hold ([`crate::mapping::MapScope::Full`]).
     pub fn needs_full_maps(&self) -> bool {
-        !matches!(self, Backend::Hnsw(_) | Backend::Exact)
+        !matches!(self, Backend::Hnsw(_) | Backend::Exact | Backend::Tree)
     }
 
     /// Short label for reports: `exact`, `hnsw ef 16`, `cell list 8`, `cell-list`,
@@ -95,6 +98,7 @@ impl Backend {
             Backend::CellList => "cell-list".into(),
             Backend::CellListDescent { beam } => format!("cell-list descent {beam}"),
             Backend::CellExact(_) => "cell-exact".into(),
+            Backend::Tree => "tree".into(),
         }
     }
 }
@@ -107,6 +111,7 @@ pub struct PreparedBackend<'a> {
     maps: Option<&'a LevelMaps>,
     volume: &'a Volume,
     hnsw: Option<UsearchBackend<'a>>,
+    tree: Option<LandmarkTree>,
     lists: Option<CellLists>,
     exact_sets: Option<CellExactSets>,
     /// Whether a backend with per-cell candidate sets lets rays skip cells that show nothing.
@@ -144,6 +149,10 @@ impl<'a> PreparedBackend<'a> {
             }
             _ => None,
         };
+        let tree = (choice == Backend::Tree).then(|| {
+            progress.note("building the landmark tree…");
+            LandmarkTree::build(landmarks)
+        });
         let lists = match (choice, maps) {
             (Backend::CellList | Backend::CellListDescent { .. }, Some(m)) => {
                 progress.note("building the per-cell candidate lists…");
@@ -174,6 +183,7 @@ impl<'a> PreparedBackend<'a> {
             maps,
             volume,
             hnsw,
+            tree,
             lists,
             exact_sets,
             skip_empty: true,
@@ -231,6 +241,10 @@ impl<'a> PreparedBackend<'a> {
                 )?
                 .with_skipping(skip_empty),
             ),
+            Backend::Tree => Box::new(TreeBackend::new(
+                self.landmarks,
+                self.tree.as_ref().expect("built in new"),
+            )),
         })
     }
 
@@ -257,6 +271,11 @@ impl<'a> PreparedBackend<'a> {
     /// The per-cell candidate lists, for the cell-list backends.
     pub fn cell_lists(&self) -> Option<&CellLists> {
         self.lists.as_ref()
+    }
+
+    /// The landmark tree, for the tree backend (its scan counts cover every frame so far).
+    pub fn landmark_tree(&self) -> Option<&LandmarkTree> {
+        self.tree.as_ref()
     }
 
     /// The per-cell candidate sets built so far, for the cell-exact backend.

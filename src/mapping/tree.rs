@@ -1,0 +1,505 @@
+//! The tree backend: an exact nearest-landmark search over a ball tree of the level's
+//! landmarks, with no per-cell table, so it costs nothing per cell and nothing per frame
+//! beyond the samples it answers.
+//!
+//! # Why the answer is the exact backend's
+//!
+//! Each node of the tree holds a run of landmarks and a ball `B(c, R)` (centre and radius in
+//! f64) around all of them. For a sample `x` and any landmark `l` of the node,
+//! `|x − l| ≥ |x − c| − R =: b`, so `|x − l|² ≥ b²` whenever `b > 0`. The renderer's squared
+//! distance is the f32 sum of [`super::sq_dist`], a sum of non-negative terms, within a
+//! relative `γ ≤ (D + 3)·u` of the true square (`u = 2⁻²⁴`); so the computed distance of `l` is
+//! at least `b²(1 − ε)` with `ε = max(10⁻⁴, 8D·u) > γ`. A node is passed over only when
+//! `b²(1 − ε)` is *strictly* above the best computed distance found so far, so none of its
+//! landmarks can equal or beat the answer: the landmarks scanned hold every one whose computed
+//! distance is at most the final best, and the scan orders them by (f32 distance, index) with
+//! the exact backend's arithmetic ([`super::block_distances`], lane for lane [`super::sq_dist`]).
+//! Hence the same landmark, ties included. A non-finite sample or distance passes no node
+//! over (every comparison with NaN or +∞ is false), so it is a full scan, and a sample all of
+//! whose distances are non-finite gets landmark 0, as from the exact backend.
+//!
+//! # Cost
+//!
+//! The tree is built per level in `O(L log L · D)`: each node splits its landmarks at the
+//! median of their projections on the line between two far-apart members. A query starts from
+//! the previous sample's landmark on the ray (consecutive samples are near, so its distance is
+//! a tight first bound) and visits the nearer child first. How much it passes over depends on
+//! the data: well-separated classes are passed over whole; inside one noisy class in many
+//! channels the balls overlap and most of the class is scanned.
+
+use super::{block_distances, sq_dist, CellContext, LandmarkSet, NearestLandmark, LANES};
+use std::sync::atomic::{AtomicU64, Ordering};
+
+/// Landmarks per leaf at most: four blocks of eight.
+const LEAF: usize = 4 * LANES;
+
+/// One node: a run of leaf blocks and, for inner nodes, its two children.
+#[derive(Debug, Clone)]
+struct Node {
+    /// First block of the node's run (blocks of [`LandmarkTree::blocks`]).
+    first_block: u32,
+    /// Blocks in the run.
+    block_count: u32,
+    /// Children (`0` for a leaf: the root is never a child).
+    children: [u32; 2],
+    /// Radius of the ball around [`LandmarkTree::centres`]' row of this node, enlarged by its
+    /// own rounding.
+    radius: f64,
+}
+
+/// A ball tree over one level's landmarks, in the block layout of [`LandmarkSet`].
+#[derive(Debug)]
+pub struct LandmarkTree {
+    channels: usize,
+    stride: usize,
+    landmarks: usize,
+    nodes: Vec<Node>,
+    /// Node centres, `channels` f64 per node.
+    centres: Vec<f64>,
+    /// The landmarks in tree order, as blocks of eight lanes (`block[channel][lane]`); lanes
+    /// past a leaf's landmarks are +∞.
+    blocks: Vec<[f32; LANES]>,
+    /// The landmark of each lane of [`Self::blocks`], `u32::MAX` for padding lanes.
+    ids: Vec<u32>,
+    /// `ε` of the module documentation.
+    eps: f64,
+    /// Searches answered through [`TreeBackend`] and the leaf lanes they scanned, for reports.
+    searches: AtomicU64,
+    scanned: AtomicU64,
+}
+
+/// How much of the tree the searches scanned.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct TreeScan {
+    /// Searches counted.
+    pub searches: u64,
+    /// Landmark distances measured per search, leaf padding included (the hint's not).
+    pub distances_per_search: f64,
+    /// That as a share of the level's landmarks (1.0: as many as the exact backend's scan).
+    pub share_of_level: f64,
+}
+
+impl LandmarkTree {
+    /// The tree over `landmarks` (deterministic: the same set gives the same tree).
+    pub fn build(landmarks: &LandmarkSet) -> Self {
+        let (channels, stride, n) = (landmarks.channels(), landmarks.stride(), landmarks.len());
+        let mut order: Vec<u32> = (0..n as u32).collect();
+        let mut tree = Self {
+            channels,
+            stride,
+            landmarks: n,
+            nodes: Vec::new(),
+            centres: Vec::new(),
+            blocks: Vec::new(),
+            ids: Vec::new(),
+            eps: (8.0 * channels as f64 * f32::EPSILON as f64 / 2.0).max(1e-4),
+            searches: AtomicU64::new(0),
+            scanned: AtomicU64::new(0),
+        };
+        tree.split(landmarks, &mut order);
+        tree
+    }
+
+    /// Number of nodes (for reports and tests).
+    pub fn node_count(&self) -> usize {
+        self.nodes.len()
+    }
+
+    /// What the searches through [`TreeBackend`] have scanned so far.
+    pub fn scan(&self) -> TreeScan {
+        let searches = self.searches.load(Ordering::Relaxed);
+        let per = self.scanned.load(Ordering::Relaxed) as f64 / searches.max(1) as f64;
+        TreeScan {
+            searches,
+            distances_per_search: per,
+            share_of_level: per / self.landmarks.max(1) as f64,
+        }
+    }
+
+    /// Builds the node over `members` (which it reorders) and returns its index.
+    fn split(&mut self, set: &LandmarkSet, members: &mut [u32]) -> u32 {
+        let id = self.nodes.len() as u32;
+        let (centre, radius) = ball(set, members);
+        self.centres.extend_from_slice(&centre);
+        self.nodes.push(Node {
+            first_block: 0,
+            block_count: 0,
+            children: [0, 0],
+            radius,
+        });
+        if members.len() <= LEAF {
+            let first = self.blocks.len() / self.stride;
+            for chunk in members.chunks(LANES) {
+                let base = self.blocks.len();
+                self.blocks
+                    .resize(base + self.stride, [f32::INFINITY; LANES]);
+                for (lane, &l) in chunk.iter().enumerate() {
+                    for (c, &x) in set.row(l as usize).iter().enumerate() {
+                        self.blocks[base + c][lane] = x;
+                    }
+                }
+                self.ids.extend(chunk.iter().copied());
+                self.ids
+                    .resize(self.ids.len() + LANES - chunk.len(), u32::MAX);
+            }
+            let node = &mut self.nodes[id as usize];
+            node.first_block = first as u32;
+            node.block_count = members.len().div_ceil(LANES) as u32;
+            return id;
+        }
+        order_along_spread(set, members);
+        let (near, far) = members.split_at_mut(members.len() / 2);
+        let a = self.split(set, near);
+        let b = self.split(set, far);
+        self.nodes[id as usize].children = [a, b];
+        id
+    }
+
+    /// The exact nearest landmark of padded `q` and its squared distance, as
+    /// [`LandmarkSet::nearest`] gives them; `hint`, a landmark that is probably near, only
+    /// changes the time.
+    pub fn nearest(&self, set: &LandmarkSet, q: &[f32], hint: Option<u32>) -> (u32, f32) {
+        self.nearest_counted(set, q, hint).0
+    }
+
+    /// [`Self::nearest`] and the leaf lanes it scanned.
+    fn nearest_counted(
+        &self,
+        set: &LandmarkSet,
+        q: &[f32],
+        hint: Option<u32>,
+    ) -> ((u32, f32), u64) {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU supports AVX2, checked just above.
+                return unsafe { self.nearest_avx2(set, q, hint) };
+            }
+        }
+        self.nearest_generic(set, q, hint)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn nearest_avx2(
+        &self,
+        set: &LandmarkSet,
+        q: &[f32],
+        hint: Option<u32>,
+    ) -> ((u32, f32), u64) {
+        // The generic code compiled for 256-bit lanes, without fused multiply-add: the same
+        // results.
+        self.nearest_generic(set, q, hint)
+    }
+
+    #[inline(always)]
+    fn nearest_generic(
+        &self,
+        set: &LandmarkSet,
+        q: &[f32],
+        hint: Option<u32>,
+    ) -> ((u32, f32), u64) {
+        let mut scanned = 0u64;
+        let mut best = (f32::INFINITY, u32::MAX);
+        if let Some(h) = hint.filter(|&h| (h as usize) < self.landmarks) {
+            let d = sq_dist(q, set.row(h as usize));
+            // A NaN distance is never an answer of the scan either.
+            if !d.is_nan() {
+                best = (d, h);
+            }
+        }
+        // (node, lower bound of its squared distances, ε applied): at most one pending
+        // sibling per level of the tree.
+        let mut stack: Vec<(u32, f64)> = Vec::with_capacity(64);
+        stack.push((0, 0.0));
+        // A node is passed over only when its bound is strictly above the best; a NaN bound
+        // passes nothing over.
+        let passed_over = |bound: f64, best: f32| bound > best as f64;
+        while let Some((node, bound)) = stack.pop() {
+            if passed_over(bound, best.0) {
+                continue;
+            }
+            let n = &self.nodes[node as usize];
+            if n.children[0] == 0 {
+                scanned += (n.block_count as usize * LANES) as u64;
+                self.scan_leaf(n, q, &mut best);
+                continue;
+            }
+            let [a, b] = n.children;
+            let (ba, bb) = (self.bound(a, q), self.bound(b, q));
+            // The nearer child is popped first.
+            let (first, second) = if ba <= bb {
+                ((a, ba), (b, bb))
+            } else {
+                ((b, bb), (a, ba))
+            };
+            for (child, bound) in [second, first] {
+                if !passed_over(bound, best.0) {
+                    stack.push((child, bound));
+                }
+            }
+        }
+        if best.1 == u32::MAX {
+            best = (f32::INFINITY, 0);
+        }
+        ((best.1, best.0), scanned)
+    }
+
+    /// Lower bound on the computed squared distance from `q` to any landmark of `node`
+    /// (module documentation); NaN for a non-finite `q`, which passes nothing over.
+    #[inline(always)]
+    fn bound(&self, node: u32, q: &[f32]) -> f64 {
+        let c = &self.centres[node as usize * self.channels..(node as usize + 1) * self.channels];
+        let mut s = 0.0f64;
+        for (&x, &m) in q.iter().zip(c) {
+            let d = x as f64 - m;
+            s += d * d;
+        }
+        let gap = s.sqrt() - self.nodes[node as usize].radius;
+        if gap > 0.0 {
+            gap * gap * (1.0 - self.eps)
+        } else if gap.is_nan() {
+            f64::NAN
+        } else {
+            0.0
+        }
+    }
+
+    /// Offers every landmark of leaf `n` to `best`, ordered by (distance, index).
+    #[inline(always)]
+    fn scan_leaf(&self, n: &Node, q: &[f32], best: &mut (f32, u32)) {
+        let first = n.first_block as usize;
+        for b in first..first + n.block_count as usize {
+            let d = block_distances(&self.blocks[b * self.stride..(b + 1) * self.stride], q);
+            for (lane, &dl) in d.iter().enumerate() {
+                let id = self.ids[b * LANES + lane];
+                if dl < best.0 || (dl == best.0 && id < best.1) {
+                    *best = (dl, id);
+                }
+            }
+        }
+    }
+}
+
+/// The mean of `members`' rows (f64) and the largest distance from it, enlarged to cover its
+/// own rounding.
+fn ball(set: &LandmarkSet, members: &[u32]) -> (Vec<f64>, f64) {
+    let d = set.channels();
+    let mut centre = vec![0.0f64; d];
+    for &l in members {
+        for (c, &x) in centre.iter_mut().zip(set.row(l as usize)) {
+            *c += x as f64;
+        }
+    }
+    let inv = 1.0 / members.len().max(1) as f64;
+    centre.iter_mut().for_each(|c| *c *= inv);
+    let radius = members
+        .iter()
+        .map(|&l| {
+            let row = set.row(l as usize);
+            centre
+                .iter()
+                .zip(row)
+                .map(|(&c, &x)| (x as f64 - c) * (x as f64 - c))
+                .sum::<f64>()
+                .sqrt()
+        })
+        .fold(0.0f64, f64::max);
+    // f64 sums of at most a few thousand terms: far below a relative 10⁻¹⁰; an absolute
+    // term covers a radius of 0 (duplicates) with non-zero rounding in the centre.
+    let scale = centre.iter().map(|c| c.abs()).fold(radius, f64::max);
+    (centre, radius * (1.0 + 1e-10) + scale * 1e-12)
+}
+
+/// Reorders `members` by their projection on the line from one far member `a` to the member
+/// `b` farthest from `a` (ties by index), so that the halves split the node along its spread.
+fn order_along_spread(set: &LandmarkSet, members: &mut [u32]) {
+    let row = |l: u32| set.row(l as usize);
+    let farthest = |from: &[f32], members: &[u32]| {
+        members
+            .iter()
+            .copied()
+            .max_by(|&x, &y| {
+                sq_dist(from, row(x))
+                    .total_cmp(&sq_dist(from, row(y)))
+                    .then(y.cmp(&x))
+            })
+            .unwrap_or(members[0])
+    };
+    let a = farthest(row(members[0]), members);
+    let b = farthest(row(a), members);
+    let dir: Vec<f64> = row(b)
+        .iter()
+        .zip(row(a))
+        .map(|(&x, &y)| x as f64 - y as f64)
+        .collect();
+    let key = |l: u32| -> f64 {
+        row(l)
+            .iter()
+            .zip(&dir)
+            .map(|(&x, &w)| x as f64 * w)
+            .sum::<f64>()
+    };
+    let mut keyed: Vec<(f64, u32)> = members.iter().map(|&l| (key(l), l)).collect();
+    let mid = keyed.len() / 2;
+    keyed.select_nth_unstable_by(mid, |x, y| x.0.total_cmp(&y.0).then(x.1.cmp(&y.1)));
+    for (m, (_, l)) in members.iter_mut().zip(keyed) {
+        *m = l;
+    }
+}
+
+/// The tree backend over one level: exact answers from [`LandmarkTree`].
+#[derive(Debug)]
+pub struct TreeBackend<'a> {
+    landmarks: &'a LandmarkSet,
+    tree: &'a LandmarkTree,
+}
+
+impl<'a> TreeBackend<'a> {
+    /// The backend over `landmarks` and its `tree` ([`LandmarkTree::build`] of them).
+    pub fn new(landmarks: &'a LandmarkSet, tree: &'a LandmarkTree) -> Self {
+        Self { landmarks, tree }
+    }
+}
+
+impl NearestLandmark for TreeBackend<'_> {
+    fn name(&self) -> &'static str {
+        "tree"
+    }
+
+    fn landmark_count(&self) -> usize {
+        self.landmarks.len()
+    }
+
+    fn channels(&self) -> usize {
+        self.landmarks.channels()
+    }
+
+    fn nearest(&self, sample: &[f32], _ctx: &CellContext) -> u32 {
+        self.tree.nearest(self.landmarks, sample, None).0
+    }
+
+    fn nearest_batch(
+        &self,
+        samples: &[f32],
+        ctxs: &[CellContext],
+        out: &mut [u32],
+        previous: Option<u32>,
+    ) {
+        let stride = self.landmarks.stride();
+        let (mut hint, mut searches, mut scanned) = (previous, 0u64, 0u64);
+        for (s, o) in samples
+            .chunks_exact(stride)
+            .zip(out.iter_mut())
+            .take(ctxs.len())
+        {
+            let ((id, _), lanes) = self.tree.nearest_counted(self.landmarks, s, hint);
+            *o = id;
+            hint = Some(id);
+            searches += 1;
+            scanned += lanes;
+        }
+        // One update per batch: two threads adding per sample would share the line.
+        self.tree.searches.fetch_add(searches, Ordering::Relaxed);
+        self.tree.scanned.fetch_add(scanned, Ordering::Relaxed);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::LandmarkTree;
+    use crate::dr::walk::WalkRng;
+    use crate::mapping::LandmarkSet;
+
+    fn check(set: &LandmarkSet, queries: &[Vec<f32>]) {
+        let tree = LandmarkTree::build(set);
+        let mut padded = vec![0.0f32; set.stride()];
+        for (i, q) in queries.iter().enumerate() {
+            set.pad_into(q, &mut padded);
+            let want = set.nearest(&padded);
+            for hint in [None, Some(0), Some((i % set.len()) as u32), Some(u32::MAX)] {
+                let got = tree.nearest(set, &padded, hint);
+                assert_eq!(
+                    (got.0, got.1.to_bits()),
+                    (want.0, want.1.to_bits()),
+                    "query {i}, hint {hint:?}"
+                );
+            }
+        }
+    }
+
+    fn rng_values(seed: u64) -> impl FnMut() -> f32 {
+        let mut rng = WalkRng::new(seed, 0, 0, 0, 0);
+        move || (rng.next_u64() % 1_000_001) as f32 / 1_000_000.0
+    }
+
+    /// Clustered landmarks (the case the tree is for) and uniform ones, in 3 and 26
+    /// channels: every answer and distance is the brute-force scan's.
+    #[test]
+    fn tree_answers_are_the_exact_backends_bit_for_bit() {
+        for (d, classes) in [(3usize, 1usize), (26, 1), (26, 6), (5, 40)] {
+            let mut u = rng_values(d as u64 * 31 + classes as u64);
+            let centres: Vec<Vec<f32>> = (0..classes)
+                .map(|_| (0..d).map(|_| u() * 20.0).collect())
+                .collect();
+            let n = 2_000;
+            let attributes: Vec<f32> = (0..n)
+                .flat_map(|i| {
+                    let c = &centres[i % classes];
+                    (0..d).map(|j| c[j] + u()).collect::<Vec<_>>()
+                })
+                .collect();
+            let ids: Vec<u32> = (0..n as u32).collect();
+            let set = LandmarkSet::new(&attributes, d, &ids).unwrap();
+            let queries: Vec<Vec<f32>> = (0..300)
+                .map(|i| {
+                    let c = &centres[i % classes];
+                    (0..d).map(|j| c[j] + 1.5 * u() - 0.25).collect()
+                })
+                .collect();
+            check(&set, &queries);
+        }
+    }
+
+    /// Duplicates (ties resolve to the lower index), one landmark, fewer landmarks than a
+    /// leaf, a constant channel, huge and tiny magnitudes, and non-finite queries.
+    #[test]
+    fn tree_survives_the_extremes() {
+        let d = 4;
+        // Every landmark repeated three times, then a leaf's worth of exact copies.
+        let base: Vec<f32> = (0..200)
+            .flat_map(|i| [i as f32, 1.0, (i % 7) as f32, 5.0])
+            .collect();
+        let mut attributes = Vec::new();
+        for _ in 0..3 {
+            attributes.extend_from_slice(&base);
+        }
+        for _ in 0..40 {
+            attributes.extend_from_slice(&[3.0, 1.0, 3.0, 5.0]);
+        }
+        let n = attributes.len() / d;
+        let set = LandmarkSet::new(&attributes, d, &(0..n as u32).collect::<Vec<_>>()).unwrap();
+        let queries: Vec<Vec<f32>> = (0..100)
+            .map(|i| vec![i as f32 * 2.0 + 0.5, 1.0, (i % 7) as f32, 5.0])
+            .chain([
+                vec![3.0, 1.0, 3.0, 5.0],
+                vec![f32::NAN; 4],
+                vec![f32::INFINITY; 4],
+            ])
+            .collect();
+        check(&set, &queries);
+
+        let one = LandmarkSet::new(&[1.0, 2.0], 2, &[0]).unwrap();
+        check(&one, &[vec![5.0, 5.0], vec![f32::NAN, 0.0]]);
+
+        for scale in [1e-20f32, 1e18, 1e30] {
+            let mut u = rng_values(scale.to_bits() as u64);
+            let attributes: Vec<f32> = (0..500 * 3).map(|_| u() * scale).collect();
+            let set = LandmarkSet::new(&attributes, 3, &(0..500u32).collect::<Vec<_>>()).unwrap();
+            let queries: Vec<Vec<f32>> = (0..200)
+                .map(|_| (0..3).map(|_| u() * scale).collect())
+                .collect();
+            check(&set, &queries);
+        }
+    }
+}
