@@ -402,6 +402,15 @@ fn cell_exact_rows_agree_with_exact_and_report_their_sets() {
         .collect();
     assert_eq!(showing[1], built, "{row:?}");
     assert!(showing[0] <= built, "{row:?}");
+    // The tree backend, exact too, joins the trade's rows.
+    let t = csv(&out, "trade");
+    let (backend, agree) = (
+        column(&t, "backend"),
+        column(&t, "sample agreement vs exact"),
+    );
+    let tree: Vec<&Vec<String>> = t[1..].iter().filter(|r| r[backend] == "tree").collect();
+    assert_eq!(tree.len(), 1, "{t:?}");
+    assert_eq!(number(&tree[0][agree]), 1.0, "{:?}", tree[0]);
 }
 
 #[test]

@@ -298,8 +298,9 @@ impl Progress for WithoutNotes {
     }
 }
 
-/// The factory's backends over a level's maps that build nothing beyond them (exact, and
-/// cell at each --cell-beam), held so that [`Backends`] can borrow them.
+/// The factory's backends over a level's maps that build nothing beyond them (exact, cell at
+/// each --cell-beam, and with --cell-exact the tree), held so that [`Backends`] can borrow
+/// them.
 pub(super) struct Views<'m> {
     exact: Option<PreparedBackend<'m>>,
     cells: Vec<(String, PreparedBackend<'m>)>,
@@ -322,7 +323,7 @@ impl<'m> Views<'m> {
         };
         let view =
             |choice| PreparedBackend::new(choice, &m.landmarks, Some(m), volume, &NoProgress);
-        let cells = plan
+        let mut cells = plan
             .args
             .cell_beam
             .iter()
@@ -334,6 +335,10 @@ impl<'m> Views<'m> {
                 Ok((format!("cell beam {beam}"), view(Backend::Cell(params))?))
             })
             .collect::<Result<Vec<_>>>()?;
+        if plan.args.cell_exact {
+            // The other backend that is exact by construction, timed in the same rows.
+            cells.push(("tree".to_string(), view(Backend::Tree)?));
+        }
         let cell_exact = plan
             .args
             .cell_exact
@@ -400,7 +405,8 @@ impl<'b> Backends<'b> {
         })
     }
 
-    /// Every approximate backend but hnsw: cell at each list length, then the cell lists.
+    /// Every backend timed against exact but hnsw: cell at each list length (and the tree,
+    /// with --cell-exact), then the cell lists.
     pub(super) fn approximate(&self) -> Vec<(&str, &dyn NearestLandmark)> {
         self.cells
             .iter()

@@ -158,7 +158,8 @@ pub struct BenchArgs {
     /// empty-space skipping, its agreement with exact under the labels and the random TF,
     /// and its sets. A set costs about 10 ms of CPU at the thesis size's level 3 (and more
     /// on larger levels), and the empty-TF frame builds one per cell its rays cross, so keep
-    /// --image small there (16x16 reaches about 50,000 cells).
+    /// --image small there (16x16 reaches about 50,000 cells). The tree backend (exact too,
+    /// no per-cell table) then joins the cell backend's rows.
     #[arg(long)]
     cell_exact: bool,
     /// Scales to render, comma-separated (0 = the flat baseline, 1.. = levels; default all).
