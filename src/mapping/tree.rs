@@ -4,12 +4,14 @@
 //!
 //! # Why the answer is the exact backend's
 //!
-//! Each node of the tree holds a run of landmarks and a ball `B(c, R)` (centre and radius in
-//! f64) around all of them. For a sample `x` and any landmark `l` of the node,
-//! `|x − l| ≥ |x − c| − R =: b`, so `|x − l|² ≥ b²` whenever `b > 0`. The renderer's squared
-//! distance is the f32 sum of [`super::sq_dist`], a sum of non-negative terms, within a
-//! relative `γ ≤ (D + 3)·u` of the true square (`u = 2⁻²⁴`); so the computed distance of `l` is
-//! at least `b²(1 − ε)` with `ε = max(10⁻⁴, 8D·u) > γ`. A node is passed over only when
+//! Each node of the tree holds a run of landmarks and a ball `B(c, R)` around all of them: an
+//! f32 centre `c` and a radius `R` measured in f64 from `c` itself, enlarged by its own
+//! rounding. The renderer's squared distance is the f32 sum of [`super::sq_dist`], a sum of
+//! non-negative terms, within a relative `γ ≤ (D + 3)·u` of the true square (`u = 2⁻²⁴`);
+//! write `ε = max(10⁻⁴, 8D·u) > γ`. For a sample `x`, the computed `s̃ = sq_dist(x, c)` gives
+//! `|x − c| ≥ √(s̃(1 − ε)) =: a` (an overflowed `s̃` is taken as `f32::MAX`), and for any
+//! landmark `l` of the node `|x − l| ≥ a − R =: b`, so when `b > 0` the computed distance of
+//! `l` is at least `b²(1 − ε)`. A node is passed over only when
 //! `b²(1 − ε)` is *strictly* above the best computed distance found so far, so none of its
 //! landmarks can equal or beat the answer: the landmarks scanned hold every one whose computed
 //! distance is at most the final best, and the scan orders them by (f32 distance, index) with
@@ -30,8 +32,14 @@
 use super::{block_distances, sq_dist, CellContext, LandmarkSet, NearestLandmark, LANES};
 use std::sync::atomic::{AtomicU64, Ordering};
 
-/// Landmarks per leaf at most: four blocks of eight.
-const LEAF: usize = 4 * LANES;
+/// Landmarks per leaf at most: sixteen blocks of eight (4 and 32 blocks were slower on 42,000
+/// clustered landmarks in 26 channels: more bounds per distance, or less passed over).
+const LEAF: usize = 16 * LANES;
+
+/// Room for the search's pending nodes: a node of `n > LEAF` landmarks splits into halves of at
+/// most `⌈n/2⌉`, so below 2³² landmarks the tree has fewer than 32 levels, and a search holds
+/// at most one pending sibling per level and two children.
+const MAX_DEPTH: usize = 64;
 
 /// One node: a run of leaf blocks and, for inner nodes, its two children.
 #[derive(Debug, Clone)]
@@ -50,12 +58,11 @@ struct Node {
 /// A ball tree over one level's landmarks, in the block layout of [`LandmarkSet`].
 #[derive(Debug)]
 pub struct LandmarkTree {
-    channels: usize,
     stride: usize,
     landmarks: usize,
     nodes: Vec<Node>,
-    /// Node centres, `channels` f64 per node.
-    centres: Vec<f64>,
+    /// Node centres, one padded f32 row (`stride` values) per node.
+    centres: Vec<f32>,
     /// The landmarks in tree order, as blocks of eight lanes (`block[channel][lane]`); lanes
     /// past a leaf's landmarks are +∞.
     blocks: Vec<[f32; LANES]>,
@@ -85,7 +92,6 @@ impl LandmarkTree {
         let (channels, stride, n) = (landmarks.channels(), landmarks.stride(), landmarks.len());
         let mut order: Vec<u32> = (0..n as u32).collect();
         let mut tree = Self {
-            channels,
             stride,
             landmarks: n,
             nodes: Vec::new(),
@@ -121,6 +127,8 @@ impl LandmarkTree {
         let id = self.nodes.len() as u32;
         let (centre, radius) = ball(set, members);
         self.centres.extend_from_slice(&centre);
+        self.centres
+            .resize(self.centres.len() + self.stride - centre.len(), 0.0);
         self.nodes.push(Node {
             first_block: 0,
             block_count: 0,
@@ -209,13 +217,16 @@ impl LandmarkTree {
             }
         }
         // (node, lower bound of its squared distances, ε applied): at most one pending
-        // sibling per level of the tree.
-        let mut stack: Vec<(u32, f64)> = Vec::with_capacity(64);
-        stack.push((0, 0.0));
+        // sibling per level of the tree, and the halving splits keep it under
+        // `MAX_DEPTH` levels.
+        let mut stack = [(0u32, 0.0f64); MAX_DEPTH];
+        let mut pending = 1;
         // A node is passed over only when its bound is strictly above the best; a NaN bound
         // passes nothing over.
         let passed_over = |bound: f64, best: f32| bound > best as f64;
-        while let Some((node, bound)) = stack.pop() {
+        while pending > 0 {
+            pending -= 1;
+            let (node, bound) = stack[pending];
             if passed_over(bound, best.0) {
                 continue;
             }
@@ -235,7 +246,8 @@ impl LandmarkTree {
             };
             for (child, bound) in [second, first] {
                 if !passed_over(bound, best.0) {
-                    stack.push((child, bound));
+                    stack[pending] = (child, bound);
+                    pending += 1;
                 }
             }
         }
@@ -249,13 +261,9 @@ impl LandmarkTree {
     /// (module documentation); NaN for a non-finite `q`, which passes nothing over.
     #[inline(always)]
     fn bound(&self, node: u32, q: &[f32]) -> f64 {
-        let c = &self.centres[node as usize * self.channels..(node as usize + 1) * self.channels];
-        let mut s = 0.0f64;
-        for (&x, &m) in q.iter().zip(c) {
-            let d = x as f64 - m;
-            s += d * d;
-        }
-        let gap = s.sqrt() - self.nodes[node as usize].radius;
+        let c = &self.centres[node as usize * self.stride..(node as usize + 1) * self.stride];
+        let s = sq_dist(q, c).min(f32::MAX) as f64;
+        let gap = (s * (1.0 - self.eps)).sqrt() - self.nodes[node as usize].radius;
         if gap > 0.0 {
             gap * gap * (1.0 - self.eps)
         } else if gap.is_nan() {
@@ -271,6 +279,11 @@ impl LandmarkTree {
         let first = n.first_block as usize;
         for b in first..first + n.block_count as usize {
             let d = block_distances(&self.blocks[b * self.stride..(b + 1) * self.stride], q);
+            // Most blocks hold nothing at or below the best: one comparison of their least
+            // (a NaN lane, which is never an answer, drops out of the minimum).
+            if d.iter().fold(f32::INFINITY, |m, &x| m.min(x)) > best.0 {
+                continue;
+            }
             for (lane, &dl) in d.iter().enumerate() {
                 let id = self.ids[b * LANES + lane];
                 if dl < best.0 || (dl == best.0 && id < best.1) {
@@ -281,34 +294,32 @@ impl LandmarkTree {
     }
 }
 
-/// The mean of `members`' rows (f64) and the largest distance from it, enlarged to cover its
-/// own rounding.
-fn ball(set: &LandmarkSet, members: &[u32]) -> (Vec<f64>, f64) {
+/// The mean of `members`' rows, rounded to f32, and the largest distance from that f32 centre
+/// (measured in f64), enlarged to cover its own rounding.
+fn ball(set: &LandmarkSet, members: &[u32]) -> (Vec<f32>, f64) {
     let d = set.channels();
-    let mut centre = vec![0.0f64; d];
+    let mut sum = vec![0.0f64; d];
     for &l in members {
-        for (c, &x) in centre.iter_mut().zip(set.row(l as usize)) {
+        for (c, &x) in sum.iter_mut().zip(set.row(l as usize)) {
             *c += x as f64;
         }
     }
     let inv = 1.0 / members.len().max(1) as f64;
-    centre.iter_mut().for_each(|c| *c *= inv);
+    let centre: Vec<f32> = sum.iter().map(|&c| (c * inv) as f32).collect();
     let radius = members
         .iter()
         .map(|&l| {
-            let row = set.row(l as usize);
             centre
                 .iter()
-                .zip(row)
-                .map(|(&c, &x)| (x as f64 - c) * (x as f64 - c))
+                .zip(set.row(l as usize))
+                .map(|(&c, &x)| (x as f64 - c as f64) * (x as f64 - c as f64))
                 .sum::<f64>()
                 .sqrt()
         })
         .fold(0.0f64, f64::max);
-    // f64 sums of at most a few thousand terms: far below a relative 10⁻¹⁰; an absolute
-    // term covers a radius of 0 (duplicates) with non-zero rounding in the centre.
-    let scale = centre.iter().map(|c| c.abs()).fold(radius, f64::max);
-    (centre, radius * (1.0 + 1e-10) + scale * 1e-12)
+    // Each squared difference of two f32 values is exact in f64 to a relative 2⁻⁵²; the sum
+    // of D of them and the root stay far below a relative 10⁻¹⁰.
+    (centre, radius * (1.0 + 1e-10))
 }
 
 /// Reorders `members` by their projection on the line from one far member `a` to the member
