@@ -32,10 +32,15 @@ for level in 3 2 1; do
 done
 run mni152-level1-256 "${files[@]}" --downsample 2 --mask auto --cache "$cache" --level 1 \
   --size 256x256
+# The random TF does not read the embedding, and level 1's full t-SNE (894 k landmarks) would
+# take longer than the frames: a short one is cached instead.
 for level in 3 1; do
   run thesis-level$level phantom --dims 194,175,175 --cache "$THESIS" --level $level \
-    --size 16x16
+    --size 16x16 --tsne-iterations 50 --exaggeration-iterations 25
 done
+# An exact frame of the thesis's image size on the real volume.
+run mni152-level1-512 "${files[@]}" --downsample 2 --mask auto --cache "$cache" --level 1 \
+  --size 512x512
 python3 - "$OUT" <<'PY'
 import json, pathlib, sys
 out = pathlib.Path(sys.argv[1])
