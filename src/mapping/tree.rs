@@ -7,12 +7,14 @@
 //! Each node of the tree holds a run of landmarks and a ball `B(c, R)` around all of them: an
 //! f32 centre `c` and a radius `R` measured in f64 from `c` itself, enlarged by its own
 //! rounding. The renderer's squared distance is the f32 sum of [`super::sq_dist`], a sum of
-//! non-negative terms, within a relative `γ ≤ (D + 3)·u` of the true square (`u = 2⁻²⁴`);
-//! write `ε = max(10⁻⁴, 8D·u) > γ`. For a sample `x`, the computed `s̃ = sq_dist(x, c)` gives
-//! `|x − c| ≥ √(s̃(1 − ε)) =: a` (an overflowed `s̃` is taken as `f32::MAX`), and for any
-//! landmark `l` of the node `|x − l| ≥ a − R =: b`, so when `b > 0` the computed distance of
-//! `l` is at least `b²(1 − ε)`. A node is passed over only when
-//! `b²(1 − ε)` is *strictly* above the best computed distance found so far, so none of its
+//! non-negative terms rounded at most `S/8 + 5` times each (`S` the padded row length), so it
+//! is within a relative `γ ≤ (S/8 + 5)·u` of the true square (`u = 2⁻²⁴`), except for what
+//! gradual underflow loses: less than `2⁻¹²⁶` a term, `τ = (S + 8)·2⁻¹²⁶` in all. Write
+//! `ε = max(10⁻⁴, 8D·u) > γ`. For a sample `x`, the computed `s̃ = sq_dist(x, c)` gives
+//! `|x − c| ≥ √((s̃ − τ)(1 − ε)) =: a` (an overflowed `s̃` is taken as `f32::MAX`), and for
+//! any landmark `l` of the node `|x − l| ≥ a − R =: b`, so when `b > 0` the computed distance
+//! of `l` is at least `b²(1 − ε) − τ`. A node is passed over only when
+//! `b²(1 − ε) − τ` is *strictly* above the best computed distance found so far, so none of its
 //! landmarks can equal or beat the answer: the landmarks scanned hold every one whose computed
 //! distance is at most the final best, and the scan orders them by (f32 distance, index) with
 //! the exact backend's arithmetic ([`super::block_distances`], lane for lane [`super::sq_dist`]).
@@ -70,6 +72,8 @@ pub struct LandmarkTree {
     ids: Vec<u32>,
     /// `ε` of the module documentation.
     eps: f64,
+    /// `τ` of the module documentation.
+    tiny: f64,
     /// Searches answered through [`TreeBackend`] and the leaf lanes they scanned, for reports.
     searches: AtomicU64,
     scanned: AtomicU64,
@@ -99,6 +103,7 @@ impl LandmarkTree {
             blocks: Vec::new(),
             ids: Vec::new(),
             eps: (8.0 * channels as f64 * f32::EPSILON as f64 / 2.0).max(1e-4),
+            tiny: (stride + LANES) as f64 * f32::MIN_POSITIVE as f64,
             searches: AtomicU64::new(0),
             scanned: AtomicU64::new(0),
         };
@@ -263,9 +268,10 @@ impl LandmarkTree {
     fn bound(&self, node: u32, q: &[f32]) -> f64 {
         let c = &self.centres[node as usize * self.stride..(node as usize + 1) * self.stride];
         let s = sq_dist(q, c).min(f32::MAX) as f64;
-        let gap = (s * (1.0 - self.eps)).sqrt() - self.nodes[node as usize].radius;
+        let gap =
+            ((s - self.tiny).max(0.0) * (1.0 - self.eps)).sqrt() - self.nodes[node as usize].radius;
         if gap > 0.0 {
-            gap * gap * (1.0 - self.eps)
+            gap * gap * (1.0 - self.eps) - self.tiny
         } else if gap.is_nan() {
             f64::NAN
         } else {
@@ -503,7 +509,7 @@ mod tests {
         let one = LandmarkSet::new(&[1.0, 2.0], 2, &[0]).unwrap();
         check(&one, &[vec![5.0, 5.0], vec![f32::NAN, 0.0]]);
 
-        for scale in [1e-20f32, 1e18, 1e30] {
+        for scale in [1e-22f32, 1e-20, 1e-3, 1e18, 1e30] {
             let mut u = rng_values(scale.to_bits() as u64);
             let attributes: Vec<f32> = (0..500 * 3).map(|_| u() * scale).collect();
             let set = LandmarkSet::new(&attributes, 3, &(0..500u32).collect::<Vec<_>>()).unwrap();
