@@ -94,11 +94,12 @@ fn assert_tree_exact(r: &serde_json::Value, what: &str) {
         r["interpolated_samples"].as_u64(),
         "{what}: {scan}"
     );
-    // At least one lane a search, at most every leaf with its padding (under 32 a leaf).
+    // At least one lane a search, at most every leaf with its padding (leaves of 64 to 128
+    // landmarks, or one of fewer, padded to blocks of eight).
     let landmarks = r["landmarks"].as_f64().unwrap();
     let share = scan["share_of_level"].as_f64().unwrap();
     assert!(share * landmarks >= 1.0, "{what}: {scan}");
-    assert!(share <= 2.0 + 64.0 / landmarks, "{what}: {scan}");
+    assert!(share <= 1.125 + 8.0 / landmarks, "{what}: {scan}");
     eprintln!("{what}: {scan}");
 }
 

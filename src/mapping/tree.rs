@@ -18,9 +18,11 @@
 //! landmarks can equal or beat the answer: the landmarks scanned hold every one whose computed
 //! distance is at most the final best, and the scan orders them by (f32 distance, index) with
 //! the exact backend's arithmetic ([`super::block_distances`], lane for lane [`super::sq_dist`]).
-//! Hence the same landmark, ties included. A non-finite sample or distance passes no node
-//! over (every comparison with NaN or +∞ is false), so it is a full scan, and a sample all of
-//! whose distances are non-finite gets landmark 0, as from the exact backend.
+//! Hence the same landmark, ties included. Ties are taken among finite distances only, and a
+//! sample none of whose distances is finite gets landmark 0, as from the exact backend; while
+//! the best is +∞ nothing is passed over, so such a sample is a full scan. A node whose
+//! centre is not finite (a NaN or infinite row, which the loaders refuse) has an infinite
+//! radius and is never passed over.
 //!
 //! # Cost
 //!
@@ -216,8 +218,9 @@ impl LandmarkTree {
         let mut best = (f32::INFINITY, u32::MAX);
         if let Some(h) = hint.filter(|&h| (h as usize) < self.landmarks) {
             let d = sq_dist(q, set.row(h as usize));
-            // A NaN distance is never an answer of the scan either.
-            if !d.is_nan() {
+            // Only a finite distance: the scan never answers with a NaN or +∞ one (it then
+            // falls back to landmark 0, as the exact backend does).
+            if d < f32::INFINITY {
                 best = (d, h);
             }
         }
@@ -263,17 +266,20 @@ impl LandmarkTree {
     }
 
     /// Lower bound on the computed squared distance from `q` to any landmark of `node`
-    /// (module documentation); NaN for a non-finite `q`, which passes nothing over.
+    /// (module documentation); 0, which passes nothing over, when `q` or the centre is not
+    /// finite.
     #[inline(always)]
     fn bound(&self, node: u32, q: &[f32]) -> f64 {
         let c = &self.centres[node as usize * self.stride..(node as usize + 1) * self.stride];
-        let s = sq_dist(q, c).min(f32::MAX) as f64;
+        let s = sq_dist(q, c);
+        if s.is_nan() {
+            return 0.0;
+        }
+        let s = s.min(f32::MAX) as f64;
         let gap =
             ((s - self.tiny).max(0.0) * (1.0 - self.eps)).sqrt() - self.nodes[node as usize].radius;
         if gap > 0.0 {
             gap * gap * (1.0 - self.eps) - self.tiny
-        } else if gap.is_nan() {
-            f64::NAN
         } else {
             0.0
         }
@@ -292,7 +298,8 @@ impl LandmarkTree {
             }
             for (lane, &dl) in d.iter().enumerate() {
                 let id = self.ids[b * LANES + lane];
-                if dl < best.0 || (dl == best.0 && id < best.1) {
+                // Ties only among finite distances: the exact backend never answers +∞.
+                if dl < best.0 || (dl == best.0 && id < best.1 && dl < f32::INFINITY) {
                     *best = (dl, id);
                 }
             }
@@ -323,6 +330,11 @@ fn ball(set: &LandmarkSet, members: &[u32]) -> (Vec<f32>, f64) {
                 .sqrt()
         })
         .fold(0.0f64, f64::max);
+    if !centre.iter().all(|c| c.is_finite()) {
+        // A non-finite row (only from a caller that skipped the loaders' checks) makes the
+        // centre meaningless: an infinite ball, never passed over.
+        return (centre, f64::INFINITY);
+    }
     // Each squared difference of two f32 values is exact in f64 to a relative 2⁻⁵²; the sum
     // of D of them and the root stay far below a relative 10⁻¹⁰.
     (centre, radius * (1.0 + 1e-10))
@@ -392,8 +404,10 @@ impl NearestLandmark for TreeBackend<'_> {
         self.landmarks.channels()
     }
 
-    fn nearest(&self, sample: &[f32], _ctx: &CellContext) -> u32 {
-        self.tree.nearest(self.landmarks, sample, None).0
+    fn nearest(&self, sample: &[f32], ctx: &CellContext) -> u32 {
+        let mut out = [0u32];
+        self.nearest_batch(sample, std::slice::from_ref(ctx), &mut out, None);
+        out[0]
     }
 
     fn nearest_batch(
@@ -517,6 +531,90 @@ mod tests {
                 .map(|_| (0..3).map(|_| u() * scale).collect())
                 .collect();
             check(&set, &queries);
+        }
+    }
+
+    /// Rows that the loaders refuse but `LandmarkSet::new` takes: a NaN row among finite
+    /// ones, and distances that overflow to +∞ beside a NaN one. The brute-force scan never
+    /// answers NaN or +∞ unless nothing is finite, and then answers landmark 0.
+    #[test]
+    fn non_finite_rows_change_nothing_about_the_answer() {
+        let mut rows = vec![f32::NAN];
+        rows.extend((1..256).map(|i| i as f32));
+        let set = LandmarkSet::new(&rows, 1, &(0..256u32).collect::<Vec<_>>()).unwrap();
+        check(&set, &[vec![1.0], vec![200.5], vec![-3.0], vec![f32::NAN]]);
+        for rows in [
+            [f32::NAN, 0.0],
+            [f32::INFINITY, 0.0],
+            [f32::NEG_INFINITY, 1.0],
+        ] {
+            let set = LandmarkSet::new(&rows, 1, &[0, 1]).unwrap();
+            check(
+                &set,
+                &[vec![1e20], vec![f32::INFINITY], vec![0.5], vec![-1e20]],
+            );
+        }
+    }
+
+    /// The landmarks under `node`, from its leaves.
+    fn members(tree: &LandmarkTree, node: u32) -> Vec<u32> {
+        let n = &tree.nodes[node as usize];
+        if n.children[0] == 0 {
+            let lanes = n.first_block as usize * super::LANES
+                ..(n.first_block + n.block_count) as usize * super::LANES;
+            return tree.ids[lanes]
+                .iter()
+                .copied()
+                .filter(|&l| l != u32::MAX)
+                .collect();
+        }
+        n.children.iter().flat_map(|&c| members(tree, c)).collect()
+    }
+
+    /// Every node's bound is at most the least computed distance of its landmarks, and close
+    /// to it where a query lies far out on the line through the centre and the farthest
+    /// member: a bound too large would pass the answer over, one too small passes nothing.
+    #[test]
+    fn node_bounds_are_below_every_members_distance_and_tight_far_away() {
+        for scale in [1e-20f32, 1.0, 1e18] {
+            let mut u = rng_values(7 + scale.to_bits() as u64);
+            let d = 5;
+            let attributes: Vec<f32> = (0..1_500 * d).map(|_| u() * scale).collect();
+            let set = LandmarkSet::new(&attributes, d, &(0..1_500u32).collect::<Vec<_>>()).unwrap();
+            let tree = LandmarkTree::build(&set);
+            for node in 0..tree.nodes.len() as u32 {
+                let ids = members(&tree, node);
+                let c =
+                    &tree.centres[node as usize * tree.stride..(node as usize + 1) * tree.stride];
+                let far = *ids
+                    .iter()
+                    .max_by(|&&a, &&b| {
+                        super::sq_dist(c, set.row(a as usize))
+                            .total_cmp(&super::sq_dist(c, set.row(b as usize)))
+                    })
+                    .unwrap();
+                for t in [1.001f32, 1.1, 2.0, 100.0] {
+                    let q: Vec<f32> = c
+                        .iter()
+                        .zip(set.row(far as usize))
+                        .map(|(&c, &f)| c + t * (f - c))
+                        .collect();
+                    let least = ids
+                        .iter()
+                        .map(|&l| super::sq_dist(&q, set.row(l as usize)) as f64)
+                        .fold(f64::INFINITY, f64::min);
+                    let bound = tree.bound(node, &q);
+                    assert!(bound <= least, "scale {scale}, node {node}, t {t}");
+                    // Near the bottom of the f32 range the underflow allowance τ is the bound;
+                    // past its top the distance is +∞.
+                    if t == 100.0 && least > 1e3 * tree.tiny && least < f64::from(f32::MAX) {
+                        assert!(
+                            bound > 0.5 * least,
+                            "scale {scale}, node {node}: {bound} {least}"
+                        );
+                    }
+                }
+            }
         }
     }
 }
