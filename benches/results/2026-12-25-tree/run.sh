@@ -38,6 +38,9 @@ for level in 3 1; do
   run thesis-level$level phantom --dims 194,175,175 --cache "$THESIS" --level $level \
     --size 16x16 --tsne-iterations 50 --exaggeration-iterations 25
 done
+# One channel, no mask: mostly background of one value (binary of 7576344).
+run mni152-t1-unmasked-level1 "${files[0]}" --downsample 2 --cache "$cache" --level 1 \
+  --size 64x64
 # An exact frame of the thesis's image size on the real volume.
 run mni152-level1-512 "${files[@]}" --downsample 2 --mask auto --cache "$cache" --level 1 \
   --size 512x512
