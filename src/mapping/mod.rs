@@ -65,6 +65,15 @@ fn reduce8(a: [f32; 8]) -> f32 {
     ((a[0] + a[4]) + (a[1] + a[5])) + ((a[2] + a[6]) + (a[3] + a[7]))
 }
 
+/// Writes padded `row` into lane `lane` of the block that starts `block` (layout
+/// `block[channel][lane]`, as [`block_distances`] reads it).
+#[inline]
+fn put_lane(block: &mut [[f32; LANES]], lane: usize, row: &[f32]) {
+    for (chunk, &x) in block.iter_mut().zip(row) {
+        chunk[lane] = x;
+    }
+}
+
 /// Squared Euclidean distance between two padded rows (same length, a multiple of
 /// [`LANES`]); channel `c` accumulates into partial sum `c mod 8`.
 #[inline(always)]
@@ -187,10 +196,7 @@ impl LandmarkSet {
         let nblocks = original_voxel.len().div_ceil(LANES);
         let mut blocks = vec![[f32::INFINITY; LANES]; nblocks * stride];
         for (l, row) in rows.chunks_exact(stride).enumerate() {
-            let (b, lane) = (l / LANES, l % LANES);
-            for (c, &x) in row.iter().enumerate() {
-                blocks[b * stride + c][lane] = x;
-            }
+            put_lane(&mut blocks[l / LANES * stride..], l % LANES, row);
         }
         Ok(Self {
             channels,

@@ -113,11 +113,6 @@ impl LandmarkTree {
         tree
     }
 
-    /// Number of nodes (for reports and tests).
-    pub fn node_count(&self) -> usize {
-        self.nodes.len()
-    }
-
     /// What the searches through [`TreeBackend`] have scanned so far.
     pub fn scan(&self) -> TreeScan {
         let searches = self.searches.load(Ordering::Relaxed);
@@ -149,9 +144,7 @@ impl LandmarkTree {
                 self.blocks
                     .resize(base + self.stride, [f32::INFINITY; LANES]);
                 for (lane, &l) in chunk.iter().enumerate() {
-                    for (c, &x) in set.row(l as usize).iter().enumerate() {
-                        self.blocks[base + c][lane] = x;
-                    }
+                    super::put_lane(&mut self.blocks[base..], lane, set.row(l as usize));
                 }
                 self.ids.extend(chunk.iter().copied());
                 self.ids
@@ -344,16 +337,13 @@ fn ball(set: &LandmarkSet, members: &[u32]) -> (Vec<f32>, f64) {
 /// `b` farthest from `a` (ties by index), so that the halves split the node along its spread.
 fn order_along_spread(set: &LandmarkSet, members: &mut [u32]) {
     let row = |l: u32| set.row(l as usize);
+    // Each member's distance measured once; ties go to the lower index.
     let farthest = |from: &[f32], members: &[u32]| {
         members
             .iter()
-            .copied()
-            .max_by(|&x, &y| {
-                sq_dist(from, row(x))
-                    .total_cmp(&sq_dist(from, row(y)))
-                    .then(y.cmp(&x))
-            })
-            .unwrap_or(members[0])
+            .map(|&l| (sq_dist(from, row(l)), l))
+            .max_by(|x, y| x.0.total_cmp(&y.0).then(y.1.cmp(&x.1)))
+            .map_or(members[0], |(_, l)| l)
     };
     let a = farthest(row(members[0]), members);
     let b = farthest(row(a), members);
