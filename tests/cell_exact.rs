@@ -88,11 +88,21 @@ fn assert_tree_exact(r: &serde_json::Value, what: &str) {
     assert_agrees(r, "tree", what);
     let scan = &r["tree_scan"];
     // Every interpolated sample was searched (a ray's last chunk is interpolated past its
-    // early termination).
+    // early termination), in the timed frame, which settles cells, and in the recorded one
+    // that gave the agreement.
+    let recorded = r["agreement_frame"]["interpolated_samples"]
+        .as_u64()
+        .unwrap();
     assert_eq!(
         scan["searches"].as_u64(),
-        r["interpolated_samples"].as_u64(),
+        Some(r["interpolated_samples"].as_u64().unwrap() + recorded),
         "{what}: {scan}"
+    );
+    // Settled samples are neither interpolated nor searched; the recorded frame settles
+    // none and searches each (the timed one at most as many).
+    assert!(
+        r["interpolated_samples"].as_u64().unwrap() <= recorded,
+        "{what}: {r}"
     );
     // At least one lane a search, at most every leaf with its padding (leaves of 64 to 128
     // landmarks, or one of fewer, padded to blocks of eight).
@@ -118,6 +128,19 @@ fn every_sample_is_exact_at_every_level_of_the_phantom() {
             (&cache, level, &out, "random"),
         )));
         assert_tree_exact(&tree, &format!("tree, level {level}"));
+        // The labels TF paints few colours: most cells are settled, and the frame is still
+        // the exact backend's, sample for sample and pixel for pixel.
+        let tree = json(&common::run(&exact_args(
+            "tree",
+            &data,
+            (&cache, level, &out, "labels"),
+        )));
+        assert_tree_exact(&tree, &format!("tree, labels TF, level {level}"));
+        let (settled, samples) = (
+            tree["settled_samples"].as_u64().unwrap(),
+            tree["samples"].as_u64().unwrap(),
+        );
+        assert!(settled * 2 > samples, "level {level}: {tree}");
     }
     // The labels TF hides wrong answers of the same class; every landmark its own colour
     // does not.
@@ -141,6 +164,22 @@ fn every_sample_is_exact_on_a_masked_volume() {
         (&cache, "1", &out, "random"),
     )));
     assert_tree_exact(&tree, "tree, masked, level 1");
+    // A preset of one widget over half the embedding: two colours, transparent and red.
+    let preset = dir.path().join("half.json");
+    std::fs::write(
+        &preset,
+        r#"{"version": 1, "widgets": [{"kind": "rectangle", "min": [-1e6, -1e6],
+            "max": [0.0, 1e6], "colour": [1.0, 0.2, 0.2], "opacity": 0.6}]}"#,
+    )
+    .unwrap();
+    let preset = preset.to_string_lossy().to_string();
+    let tree = json(&common::run(&exact_args(
+        "tree",
+        &args,
+        (&cache, "1", &out, &preset),
+    )));
+    assert_tree_exact(&tree, "tree, masked, level 1, half painted");
+    assert!(tree["settled_samples"].as_u64().unwrap() > 0, "{tree}");
 }
 
 #[test]

@@ -171,7 +171,9 @@ pub struct RenderArgs {
     #[arg(long, value_name = "IMG.png")]
     out: PathBuf,
     /// Also render with the exact backend (full mode of the same level) and report sample
-    /// agreement, PSNR against it and, in position mode, the share of differing pixels.
+    /// agreement, PSNR against it and the share of differing pixels. With `--nn tree` (and
+    /// skipping on) the timed frame settles cells and a second frame, recorded without
+    /// settling, gives the sample agreement.
     #[arg(long)]
     reference: bool,
     /// Print a JSON summary on stdout.
@@ -187,8 +189,10 @@ pub struct RenderArgs {
     /// `empty_space` in the JSON summary says what it skipped and cost. Full-data mode with
     /// `--nn cell-exact`: samples in cells whose candidate set holds no visible landmark are
     /// neither interpolated nor searched (`interpolated_samples` in the summary counts those
-    /// that were; off with --reference, which records every sample's landmark). It changes
-    /// no pixel.
+    /// that were; off with --reference, which records every sample's landmark). With
+    /// `--nn tree`: a cell whose every sample provably has its nearest landmark among
+    /// landmarks of one colour takes that colour, transparent or not, without a search
+    /// (`settled_samples`). It changes no pixel.
     #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
     skip_empty: bool,
 }
@@ -429,6 +433,7 @@ pub fn run(args: &RenderArgs) -> Result<()> {
             &settings,
         )?)
     };
+    let mut recorded = None;
     let mut empty_space = serde_json::Value::Null;
     let frame = match args.mode {
         ModeArg::Position => {
@@ -442,12 +447,16 @@ pub fn run(args: &RenderArgs) -> Result<()> {
             empty_space = skipped;
             frame
         }
-        ModeArg::Full => full(
-            &*prepared
+        ModeArg::Full => {
+            let backend = prepared
                 .as_ref()
                 .expect("prepared for full mode")
-                .nearest()?,
-        )?,
+                .nearest()?;
+            let scene = (&volume, &camera, &settings);
+            let frame;
+            (frame, recorded) = render_full(args, scene, &*backend, &colouring.landmark_colours)?;
+            frame
+        }
     };
     crate::render::metrics::save_png(&frame.image, &args.out)?;
     if let (Some(sets), Some(m)) = (prepared.as_ref().and_then(|p| p.cell_exact_sets()), &maps) {
@@ -469,7 +478,9 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         None => serde_json::Value::Null,
     };
     let reference = match &exact {
-        Some(exact) if args.reference => reference_summary(args, &frame, &full(exact)?)?,
+        Some(exact) if args.reference => {
+            reference_summary(args, &frame, recorded.as_ref(), &full(exact)?)?
+        }
         None if args.reference => {
             bail!("--reference needs a landmark level (--level 1 or above): level 0 has no maps")
         }
@@ -487,6 +498,28 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         truth,
         [picked, empty_space],
     )
+}
+
+/// A full-mode frame of `backend`. A backend that settles cells does so only in frames that
+/// do not record every sample's landmark: with --reference the timed, saved frame is such a
+/// frame, and a second one, recorded, comes back to give the sample agreement.
+fn render_full(
+    args: &RenderArgs,
+    (volume, camera, settings): (&Volume, &Camera, &RenderSettings),
+    backend: &dyn NearestLandmark,
+    colours: &[crate::tf::Rgba],
+) -> Result<(Frame, Option<Frame>)> {
+    let mode = Mode::Full { backend, colours };
+    if args.reference && backend.settling_tree().is_some() {
+        let unrecorded = RenderSettings {
+            record_samples: false,
+            ..*settings
+        };
+        let frame = render(volume, camera, &mode, &unrecorded)?;
+        Ok((frame, Some(render(volume, camera, &mode, settings)?)))
+    } else {
+        Ok((render(volume, camera, &mode, settings)?, None))
+    }
 }
 
 /// Full mode's backend over `landmarks` as the arguments choose it; a cell-exact backend
@@ -630,13 +663,16 @@ fn pick_summary(
     Ok(serde_json::to_value(found)?)
 }
 
-/// What `--reference` reports: `frame` against `exact_frame`, the exact backend's.
+/// What `--reference` reports: `frame` against `exact_frame`, the exact backend's, with the
+/// sample agreement of `recorded` when the frame itself could not record its samples.
 fn reference_summary(
     args: &RenderArgs,
     frame: &Frame,
+    recorded: Option<&Frame>,
     exact_frame: &Frame,
 ) -> Result<serde_json::Value> {
-    let agreement = match (&frame.samples, &exact_frame.samples) {
+    let samples = recorded.unwrap_or(frame);
+    let agreement = match (&samples.samples, &exact_frame.samples) {
         (Some(a), Some(b)) if args.mode == ModeArg::Full => Some(sample_agreement(b, a)?.share()),
         _ => None,
     };
@@ -645,6 +681,11 @@ fn reference_summary(
         "psnr_vs_exact_db": psnr(&exact_frame.image, &frame.image)?,
         "differing_pixel_share": differing_pixel_share(&exact_frame.image, &frame.image, 0)?,
         "exact_frame_seconds": exact_frame.stats.wall_seconds,
+        // The recorded frame that gave the agreement, when it is not the timed one.
+        "agreement_frame": recorded.map(|f| serde_json::json!({
+            "seconds": f.stats.wall_seconds,
+            "interpolated_samples": f.stats.interpolated,
+        })),
     }))
 }
 
@@ -685,6 +726,10 @@ fn report(
         },
         "samples": st.samples,
         "interpolated_samples": st.interpolated,
+        // The tree backend's cell verdicts: runs of samples in one cell judged, and samples
+        // whose colour a verdict settled without a search.
+        "cells_judged": st.cells_judged,
+        "settled_samples": st.settled,
         "rays": st.rays,
         "rays_hit": st.rays_hit,
         "rays_terminated_early": st.terminated_early,
@@ -714,6 +759,7 @@ fn report(
         "psnr_vs_exact_db": reference.get("psnr_vs_exact_db"),
         "differing_pixel_share_vs_exact": reference.get("differing_pixel_share"),
         "exact_frame_seconds": reference.get("exact_frame_seconds"),
+        "agreement_frame": reference.get("agreement_frame"),
         "psnr_vs_ground_truth_db": truth,
         "pick": picked,
         "empty_space": empty_space,

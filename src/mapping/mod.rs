@@ -44,7 +44,7 @@ pub use maps::{
     MAP_CELL_CENTRE_BEAM, MAP_REFINE_BEAM, MAP_SEARCH_BEAM, MAP_SEARCH_K, MAP_VERIFY_SAMPLE,
 };
 pub use positions::{voxel_positions, weighted_positions, PositionRule};
-pub use tree::{LandmarkTree, TreeBackend, TreeScan};
+pub use tree::{LandmarkTree, TreeBackend, TreeClasses, TreeScan};
 pub use usearch::UsearchBackend;
 
 use crate::volume::{Foreground, Volume};
@@ -659,6 +659,13 @@ pub trait NearestLandmark: Send + Sync {
         false
     }
 
+    /// The landmarks and ball tree the renderer may settle whole cells with
+    /// ([`LandmarkTree::settles`]: every sample of the cell has its exact answer in one class
+    /// of identically coloured landmarks), when the backend offers them.
+    fn settling_tree(&self) -> Option<(&LandmarkSet, &LandmarkTree)> {
+        None
+    }
+
     /// Whether [`Self::nearest`] reads `sample` for this cell.
     fn needs_sample(&self, ctx: &CellContext) -> bool {
         let _ = ctx;
@@ -721,6 +728,10 @@ impl<T: NearestLandmark + ?Sized> NearestLandmark for &T {
 
     fn has_cell_candidates(&self) -> bool {
         (**self).has_cell_candidates()
+    }
+
+    fn settling_tree(&self) -> Option<(&LandmarkSet, &LandmarkTree)> {
+        (**self).settling_tree()
     }
 
     fn nearest(&self, sample: &[f32], ctx: &CellContext) -> u32 {

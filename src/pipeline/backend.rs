@@ -241,15 +241,16 @@ impl<'a> PreparedBackend<'a> {
                 )?
                 .with_skipping(skip_empty),
             ),
-            Backend::Tree => Box::new(TreeBackend::new(
-                self.landmarks,
-                self.tree.as_ref().expect("built in new"),
-            )),
+            Backend::Tree => Box::new(
+                TreeBackend::new(self.landmarks, self.tree.as_ref().expect("built in new"))
+                    .with_settling(skip_empty),
+            ),
         })
     }
 
     /// Turns full-data empty-space skipping on (the default) or off for the backends with
-    /// per-cell candidate sets (cell-exact); it changes no pixel, only the time.
+    /// per-cell candidate sets (cell-exact) or cell verdicts (tree, which also settles cells
+    /// of one visible colour); it changes no pixel, only the time.
     pub fn set_skip_empty(&mut self, on: bool) {
         self.skip_empty = on;
     }

@@ -33,17 +33,23 @@ pub use super::settings::{
 };
 use super::skip::{Occupancy, BRICK};
 use super::RenderError;
-use crate::mapping::{interpolate, padded_len, CellContext, NearestLandmark, SampleGrid};
+use crate::mapping::{
+    interpolate, padded_len, CellContext, LandmarkSet, LandmarkTree, NearestLandmark, SampleGrid,
+    TreeClasses,
+};
 use crate::tf::{RasterFilter, Rgba, TfRaster};
 use crate::volume::Volume;
 use glam::Vec3;
 use image::RgbImage;
 use rayon::prelude::*;
+use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::Instant;
 
 const TILE: u32 = 16;
 const FIRST_CHUNK: usize = 8;
 const MAX_CHUNK: usize = 64;
+/// Cells a ray searches without a verdict at most after verdicts kept failing.
+const MAX_BACKOFF: u32 = 64;
 
 /// What colours a sample.
 #[derive(Clone, Copy)]
@@ -98,6 +104,14 @@ pub struct RenderStats {
     /// transparent without interpolation).
     #[serde(default)]
     pub skipped: u64,
+    /// Cells judged by the tree backend's verdict ([`crate::mapping::TreeClasses`]): once per
+    /// run of a ray's samples in one cell.
+    #[serde(default)]
+    pub cells_judged: u64,
+    /// Samples whose colour such a verdict settled, composited without interpolation or
+    /// search (transparent ones included).
+    #[serde(default)]
+    pub settled: u64,
     /// Pixel → ray, ray–box intersection (nanoseconds summed over threads).
     pub ray_setup_ns: u64,
     /// Sample positions, corner voxels and weights, trilinear reconstruction.
@@ -121,6 +135,8 @@ impl RenderStats {
         self.interpolated += o.interpolated;
         self.terminated_early += o.terminated_early;
         self.skipped += o.skipped;
+        self.cells_judged += o.cells_judged;
+        self.settled += o.settled;
         self.ray_setup_ns += o.ray_setup_ns;
         self.interpolation_ns += o.interpolation_ns;
         self.classify_ns += o.classify_ns;
@@ -259,6 +275,9 @@ enum Prepared<'a> {
         visible: Vec<bool>,
         /// Whether any landmark is visible.
         shows_any: bool,
+        /// The tree backend's landmarks, tree and the table's colour classes over it, for
+        /// cell verdicts.
+        settling: Option<Settling<'a>>,
     },
     Position {
         positions: &'a [[f32; 2]],
@@ -322,7 +341,12 @@ impl<'a> Prepared<'a> {
                         colours.len(),
                     ));
                 }
+                let table: Vec<[f32; 4]> = fix(colours);
+                let settling = backend.settling_tree().map(|(landmarks, tree)| {
+                    Settling::new(landmarks, tree, &table, volume.grid_voxel_count())
+                });
                 Prepared::Full {
+                    settling,
                     data: FullData {
                         backend,
                         attrs: volume.attributes_slice(),
@@ -334,7 +358,7 @@ impl<'a> Prepared<'a> {
                         .map(|&c| corrected(c, step) != [0.0; 4])
                         .collect(),
                     shows_any: colours.iter().any(|&c| corrected(c, step) != [0.0; 4]),
-                    table: fix(colours),
+                    table,
                 }
             }
             Mode::Position {
@@ -390,6 +414,12 @@ struct Scratch {
     samples: Vec<f32>,
     ids: Vec<u32>,
     colours: Vec<[f32; 4]>,
+    /// A cell verdict's padded rows (its centre and corners).
+    verdict: Vec<f32>,
+    /// The current ray's cells left to search without a verdict, and how many cells in a row
+    /// its verdicts have failed: verdicts back off where they keep failing (a TF of many
+    /// colours) and resume at once where one succeeds.
+    backoff: (u32, u32),
 }
 
 impl Scratch {
@@ -401,6 +431,8 @@ impl Scratch {
             samples: vec![0.0; MAX_CHUNK * stride.max(1)],
             ids: vec![0; MAX_CHUNK],
             colours: vec![[0.0; 4]; MAX_CHUNK],
+            verdict: vec![0.0; 9 * stride],
+            backoff: (0, 0),
         }
     }
 }
@@ -465,6 +497,9 @@ struct Marcher<'a> {
     step: f32,
     terminate: Option<f32>,
     record: bool,
+    /// Whether cell verdicts may settle samples (off while recording every sample's
+    /// landmark, and for a pick, which reports the landmark).
+    settle: bool,
 }
 
 impl Marcher<'_> {
@@ -512,6 +547,7 @@ impl Marcher<'_> {
         }
         lap.lap(&mut stats.ray_setup_ns);
         let mut previous = None;
+        s.backoff = (0, 0);
         let mut chunk = if self.terminate.is_some() {
             FIRST_CHUNK
         } else {
@@ -587,8 +623,17 @@ impl Marcher<'_> {
             Prepared::Full {
                 data,
                 table,
+                settling: Some(settling),
+                ..
+            } if self.settle => {
+                self.classify_settled(data, (table, settling), m, s, previous, stats, lap);
+            }
+            Prepared::Full {
+                data,
+                table,
                 visible,
                 shows_any,
+                ..
             } if self.grid.cells.is_masked() || self.skips_full(data) => {
                 let skip = self.skips_full(data).then_some(Visibility {
                     visible,
@@ -799,6 +844,217 @@ impl Marcher<'_> {
     }
 }
 
+impl Marcher<'_> {
+    /// Full mode with the tree backend's cell verdicts: a sample whose cell is settled (every
+    /// sample the cell can hold has its exact answer in the class of the ray's previous
+    /// answer, [`LandmarkTree::settles`]) takes that class's colour without interpolation or
+    /// search. A cell the previous answer does not settle has its first sample searched, and
+    /// is judged once more by that answer when its class differs; the rest of an unsettled
+    /// cell is searched. The class's landmarks share their colour bit for bit, so no pixel
+    /// changes.
+    #[allow(clippy::too_many_arguments)]
+    fn classify_settled(
+        &self,
+        data: &FullData<'_>,
+        (table, settling): (&[[f32; 4]], &Settling<'_>),
+        m: usize,
+        s: &mut Scratch,
+        previous: &mut Option<u32>,
+        stats: &mut RenderStats,
+        lap: &mut Lap,
+    ) {
+        s.colours[..m].fill([0.0; 4]);
+        s.ids[..m].fill(EMPTY_SAMPLE);
+        let mut counts = (0u64, 0u64);
+        // The current cell and its verdict: `Some(h)` settled in `h`'s class, `None` searched.
+        let mut cell: Option<(u32, Option<u32>)> = None;
+        for i in 0..m {
+            let Some(ctx) = self.grid.cells.context(s.points[i]) else {
+                continue;
+            };
+            let settled = match cell {
+                Some((c, v)) if c == ctx.cell => v,
+                _ if settling.known(ctx.cell).is_some() => {
+                    let v = settling.known(ctx.cell).flatten();
+                    cell = Some((ctx.cell, v));
+                    v
+                }
+                _ if s.backoff.0 > 0 => {
+                    s.backoff.0 -= 1;
+                    cell = Some((ctx.cell, None));
+                    None
+                }
+                _ => {
+                    stats.cells_judged += 1;
+                    let v = previous.filter(|&h| settling.settles(data, &ctx, h, &mut s.verdict));
+                    cell = Some((ctx.cell, v));
+                    if v.is_none() {
+                        let id =
+                            settling.search(data, &ctx, &mut s.samples, *previous, &mut counts);
+                        stats.interpolated += 1;
+                        (s.ids[i], s.colours[i]) = (id, table[id as usize]);
+                        let retry = previous.is_none_or(|h| !settling.same_class(h, id))
+                            && settling.settles(data, &ctx, id, &mut s.verdict);
+                        cell = Some((ctx.cell, retry.then_some(id)));
+                        settling.remember(ctx.cell, retry.then_some(id));
+                        s.backoff = if retry {
+                            (0, 0)
+                        } else {
+                            // One failure is a boundary crossed; a run of them, a TF of many
+                            // colours: 0, 1, 2, 4, … cells without a verdict.
+                            let streak = s.backoff.1.saturating_add(1);
+                            let skip = match streak {
+                                1 => 0,
+                                n => (1u32 << (n - 2).min(31)).min(MAX_BACKOFF),
+                            };
+                            (skip, streak)
+                        };
+                        *previous = Some(id);
+                        continue;
+                    }
+                    settling.remember(ctx.cell, v);
+                    s.backoff = (0, 0);
+                    v
+                }
+            };
+            if let Some(h) = settled {
+                s.colours[i] = table[h as usize];
+                stats.settled += 1;
+                continue;
+            }
+            let id = settling.search(data, &ctx, &mut s.samples, *previous, &mut counts);
+            stats.interpolated += 1;
+            (s.ids[i], s.colours[i]) = (id, table[id as usize]);
+            *previous = Some(id);
+        }
+        settling.tree.add_counts(counts);
+        lap.lap(&mut stats.classify_ns);
+    }
+}
+
+/// The tree backend's landmarks and tree, with the frame's colour classes summarised over it:
+/// landmarks whose corrected, premultiplied colours are equal bit for bit share a class.
+struct Settling<'a> {
+    landmarks: &'a LandmarkSet,
+    tree: &'a LandmarkTree,
+    classes: TreeClasses,
+    /// Per grid cell, what the frame's verdicts found: [`UNJUDGED`], [`UNSETTLED`] (no
+    /// verdict settled it, after a retry with the cell's own answer), or `h + 2` for a cell
+    /// settled in landmark `h`'s class. A settled cell is settled for every ray (the verdict
+    /// is a fact about the cell, whatever hint proved it), so rays share them; which ray
+    /// judges first changes only the time, never a pixel.
+    verdicts: Vec<AtomicU32>,
+}
+
+/// A cell no verdict has judged yet.
+const UNJUDGED: u32 = 0;
+/// A cell whose verdicts failed.
+const UNSETTLED: u32 = 1;
+
+impl<'a> Settling<'a> {
+    fn new(
+        landmarks: &'a LandmarkSet,
+        tree: &'a LandmarkTree,
+        table: &[[f32; 4]],
+        cells: usize,
+    ) -> Self {
+        let mut seen = std::collections::HashMap::new();
+        let class_of: Vec<u32> = table
+            .iter()
+            .map(|c| {
+                let next = seen.len() as u32;
+                *seen.entry(c.map(f32::to_bits)).or_insert(next)
+            })
+            .collect();
+        Self {
+            landmarks,
+            tree,
+            classes: tree.classes(&class_of),
+            verdicts: (0..cells).map(|_| AtomicU32::new(UNJUDGED)).collect(),
+        }
+    }
+
+    /// What an earlier verdict found for `cell`: `Some(Some(h))` settled in `h`'s class,
+    /// `Some(None)` unsettled, `None` not judged.
+    #[inline]
+    fn known(&self, cell: u32) -> Option<Option<u32>> {
+        match self.verdicts.get(cell as usize)?.load(Ordering::Relaxed) {
+            UNJUDGED => None,
+            UNSETTLED => Some(None),
+            v => Some(Some(v - 2)),
+        }
+    }
+
+    /// Records a verdict on `cell`; a failure never overwrites a success.
+    #[inline]
+    fn remember(&self, cell: u32, settled: Option<u32>) {
+        let Some(slot) = self.verdicts.get(cell as usize) else {
+            return;
+        };
+        match settled {
+            Some(h) if h < u32::MAX - 2 => slot.store(h + 2, Ordering::Relaxed),
+            Some(_) => {}
+            None => {
+                let _ = slot.compare_exchange(
+                    UNJUDGED,
+                    UNSETTLED,
+                    Ordering::Relaxed,
+                    Ordering::Relaxed,
+                );
+            }
+        }
+    }
+
+    /// Whether `ctx`'s cell is settled in `hint`'s class.
+    #[inline]
+    fn settles(
+        &self,
+        data: &FullData<'_>,
+        ctx: &CellContext,
+        hint: u32,
+        scratch: &mut [f32],
+    ) -> bool {
+        let d = data.channels;
+        // A cell's inside corners are its context's distinct rows (an outside corner repeats
+        // an inside one's).
+        let mut rows = [0u32; 8];
+        let mut k = 0;
+        for &r in &ctx.corners {
+            if !rows[..k].contains(&r) {
+                rows[k] = r;
+                k += 1;
+            }
+        }
+        let corners: [&[f32]; 8] = rows.map(|r| &data.attrs[r as usize * d..(r as usize + 1) * d]);
+        self.tree
+            .settles(self.landmarks, &self.classes, &corners[..k], hint, scratch)
+    }
+
+    /// Whether landmarks `a` and `b` share a class.
+    fn same_class(&self, a: u32, b: u32) -> bool {
+        self.classes.of(a) == self.classes.of(b)
+    }
+
+    /// The exact answer of the sample `ctx` interpolates (into `buffer`), counting the
+    /// search into `counts` (searches, lanes scanned).
+    #[inline]
+    fn search(
+        &self,
+        data: &FullData<'_>,
+        ctx: &CellContext,
+        buffer: &mut [f32],
+        hint: Option<u32>,
+        counts: &mut (u64, u64),
+    ) -> u32 {
+        let sample = &mut buffer[..data.stride];
+        interpolate(data.attrs, data.channels, ctx, sample);
+        let ((id, _), lanes) = self.tree.nearest_counted(self.landmarks, sample, hint);
+        counts.0 += 1;
+        counts.1 += lanes;
+        id
+    }
+}
+
 /// Which landmarks show under the frame's TF, for full-data empty-space skipping.
 #[derive(Clone, Copy)]
 struct Visibility<'a> {
@@ -844,6 +1100,7 @@ impl<'a> Marcher<'a> {
             step: settings.step,
             terminate: (settings.early_termination < 1.0).then_some(settings.early_termination),
             record: settings.record_samples && !matches!(mode, Mode::Position { .. }),
+            settle: !settings.record_samples,
         };
         Ok((marcher, rays))
     }
@@ -877,7 +1134,8 @@ pub fn pick(
     settings: &RenderSettings,
     pixel: [u32; 2],
 ) -> Result<Option<Pick>, RenderError> {
-    let (marcher, rays) = Marcher::new(volume, camera, mode, settings)?;
+    let (mut marcher, rays) = Marcher::new(volume, camera, mode, settings)?;
+    marcher.settle = false;
     if pixel[0] >= settings.width || pixel[1] >= settings.height {
         return Err(RenderError::BadSettings(format!(
             "pixel {},{} lies outside the {}×{} image",

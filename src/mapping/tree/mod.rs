@@ -34,6 +34,9 @@
 //! channels the balls overlap and most of the class is scanned.
 
 use super::{block_distances, sq_dist, CellContext, LandmarkSet, NearestLandmark, LANES};
+
+mod classes;
+pub use classes::TreeClasses;
 use std::sync::atomic::{AtomicU64, Ordering};
 
 /// Landmarks per leaf at most: sixteen blocks of eight (4 and 32 blocks were slower on 42,000
@@ -124,6 +127,13 @@ impl LandmarkTree {
         }
     }
 
+    /// Adds searches made outside [`TreeBackend`] (searches, leaf lanes scanned) to
+    /// [`Self::scan`]'s counts.
+    pub fn add_counts(&self, (searches, scanned): (u64, u64)) {
+        self.searches.fetch_add(searches, Ordering::Relaxed);
+        self.scanned.fetch_add(scanned, Ordering::Relaxed);
+    }
+
     /// Builds the node over `members` (which it reorders) and returns its index.
     fn split(&mut self, set: &LandmarkSet, members: &mut [u32]) -> u32 {
         let id = self.nodes.len() as u32;
@@ -171,7 +181,7 @@ impl LandmarkTree {
     }
 
     /// [`Self::nearest`] and the leaf lanes it scanned.
-    fn nearest_counted(
+    pub fn nearest_counted(
         &self,
         set: &LandmarkSet,
         q: &[f32],
@@ -372,12 +382,24 @@ fn order_along_spread(set: &LandmarkSet, members: &mut [u32]) {
 pub struct TreeBackend<'a> {
     landmarks: &'a LandmarkSet,
     tree: &'a LandmarkTree,
+    /// Whether the renderer may settle whole cells by [`LandmarkTree::settles`].
+    settling: bool,
 }
 
 impl<'a> TreeBackend<'a> {
     /// The backend over `landmarks` and its `tree` ([`LandmarkTree::build`] of them).
     pub fn new(landmarks: &'a LandmarkSet, tree: &'a LandmarkTree) -> Self {
-        Self { landmarks, tree }
+        Self {
+            landmarks,
+            tree,
+            settling: true,
+        }
+    }
+
+    /// The same backend, letting the renderer settle cells by class (the default) or not.
+    pub fn with_settling(mut self, on: bool) -> Self {
+        self.settling = on;
+        self
     }
 }
 
@@ -392,6 +414,10 @@ impl NearestLandmark for TreeBackend<'_> {
 
     fn channels(&self) -> usize {
         self.landmarks.channels()
+    }
+
+    fn settling_tree(&self) -> Option<(&LandmarkSet, &LandmarkTree)> {
+        self.settling.then_some((self.landmarks, self.tree))
     }
 
     fn nearest(&self, sample: &[f32], ctx: &CellContext) -> u32 {
@@ -449,7 +475,8 @@ mod tests {
         }
     }
 
-    fn rng_values(seed: u64) -> impl FnMut() -> f32 {
+    /// Uniform values in [0, 1] from `seed`.
+    pub(super) fn rng_values(seed: u64) -> impl FnMut() -> f32 {
         let mut rng = WalkRng::new(seed, 0, 0, 0, 0);
         move || (rng.next_u64() % 1_000_001) as f32 / 1_000_000.0
     }
