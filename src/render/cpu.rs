@@ -417,8 +417,8 @@ struct Scratch {
     /// A cell verdict's padded rows (its centre and corners).
     verdict: Vec<f32>,
     /// The current ray's cells left to search without a verdict, and how many cells in a row
-    /// its verdicts have failed: verdicts back off where they keep failing (a TF of many
-    /// colours) and resume at once where one succeeds.
+    /// the thread's verdicts have failed: verdicts back off where they keep failing (a TF of
+    /// many colours) and resume at once where one succeeds.
     backoff: (u32, u32),
 }
 
@@ -547,7 +547,9 @@ impl Marcher<'_> {
         }
         lap.lap(&mut stats.ray_setup_ns);
         let mut previous = None;
-        s.backoff = (0, 0);
+        // A ray starts judging at once; the run of failures carries over from the thread's
+        // rays before (a TF whose verdicts keep failing does so on every ray).
+        s.backoff.0 = 0;
         let mut chunk = if self.terminate.is_some() {
             FIRST_CHUNK
         } else {
@@ -893,8 +895,11 @@ impl Marcher<'_> {
                             settling.search(data, &ctx, &mut s.samples, *previous, &mut counts);
                         stats.interpolated += 1;
                         (s.ids[i], s.colours[i]) = (id, table[id as usize]);
-                        let retry = previous.is_none_or(|h| !settling.same_class(h, id))
-                            && settling.settles(data, &ctx, id, &mut s.verdict);
+                        // Judged again by its own answer at a ray's start, or where a ray has
+                        // just crossed into another class (not amid a run of failures).
+                        let crossed = previous
+                            .is_none_or(|h| s.backoff.1 == 0 && !settling.same_class(h, id));
+                        let retry = crossed && settling.settles(data, &ctx, id, &mut s.verdict);
                         cell = Some((ctx.cell, retry.then_some(id)));
                         settling.remember(ctx.cell, retry.then_some(id));
                         s.backoff = if retry {

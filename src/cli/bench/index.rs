@@ -336,8 +336,12 @@ impl<'m> Views<'m> {
             })
             .collect::<Result<Vec<_>>>()?;
         if plan.args.cell_exact {
-            // The other backend that is exact by construction, timed in the same rows.
-            cells.push(("tree".to_string(), view(Backend::Tree)?));
+            // The other backend that is exact by construction, timed in the same rows, searching
+            // every sample as they do (its cell verdicts would settle every cell of an empty
+            // TF at once; `render --nn tree` times them).
+            let mut tree = view(Backend::Tree)?;
+            tree.set_skip_empty(false);
+            cells.push(("tree".to_string(), tree));
         }
         let cell_exact = plan
             .args
