@@ -901,7 +901,11 @@ impl Marcher<'_> {
                             .is_none_or(|h| s.backoff.1 == 0 && !settling.same_class(h, id));
                         let retry = crossed && settling.settles(data, &ctx, id, &mut s.verdict);
                         cell = Some((ctx.cell, retry.then_some(id)));
-                        settling.remember(ctx.cell, retry.then_some(id));
+                        // Unsettled is kept only once the cell's own answer has been tried: a
+                        // verdict that failed on another class's hint says little.
+                        if crossed {
+                            settling.remember(ctx.cell, retry.then_some(id));
+                        }
                         s.backoff = if retry {
                             (0, 0)
                         } else {

@@ -9,11 +9,11 @@
 //! Let `v₁…v_k` be the cell's inside corner rows and `h` any landmark (the ray's previous
 //! answer). A sample is a convex combination `x` of the corners, computed in f32 as `x̃` within
 //! `δ = 128u·maxᵢ‖vᵢ‖` of it (`u = 2⁻²⁴`; the bound [`super::super::cell_exact`] derives). The
-//! computed squared distance `ŝ` is within a relative `γ < ε` of the true square `S`, less at
-//! most `τ` for gradual underflow (module [`super`]): `(1 − ε)S − τ ≤ ŝ ≤ (1 + ε)S`. The exact
-//! backend answers with the least computed distance, so a landmark `o` with
-//! `ŝ(x̃, o) > ŝ(x̃, h)` is not its answer, and that holds when
-//! `S(x̃, o) − S(x̃, h) > ε(S(x̃, o) + S(x̃, h)) + τ`.
+//! computed squared distance `ŝ` is within a relative `γ < ε` of the true square `S`, and
+//! gradual underflow moves it by less than `τ` either way (module [`super`]):
+//! `(1 − ε)S − τ ≤ ŝ ≤ (1 + ε)S + τ`. The exact backend answers with the least computed
+//! distance, so a landmark `o` with `ŝ(x̃, o) > ŝ(x̃, h)` is not its answer, and that holds
+//! when `S(x̃, o) − S(x̃, h) > ε(S(x̃, o) + S(x̃, h)) + 2τ`.
 //!
 //! **Corner test.** `f(y) = |y − o|² − |y − h|² = 2y·(h − o) + |o|² − |h|²` is linear, so over
 //! the hull it is least at a corner, and `f(x̃) = f(x) + 2(x̃ − x)·(h − o) ≥ minᵢ f(vᵢ) −
@@ -21,7 +21,7 @@
 //! largest at a corner), `S(x̃, o) ≤ (A_o + δ)²`, `S(x̃, h) ≤ (A_h + δ)²` and
 //! `|h − o| ≤ A_h + A_o`. So `o` is never the answer in the cell when
 //!
-//! `minᵢ (|vᵢ − o|² − |vᵢ − h|²) > M(A_o) := 2δ(A_h + A_o) + ε((A_o + δ)² + (A_h + δ)²) + τ`.
+//! `minᵢ (|vᵢ − o|² − |vᵢ − h|²) > M(A_o) := 2δ(A_h + A_o) + ε((A_o + δ)² + (A_h + δ)²) + 2τ`.
 //!
 //! The hint's corner distances are measured in f64; a landmark's come from the f32 kernel
 //! ([`super::super::block_distances`]) and are bounded both ways by the relation above; a
@@ -30,7 +30,7 @@
 //! **Ball test** (the cheap first filter). With `c̃` the corners' f32 mean and
 //! `ρ = maxᵢ |vᵢ − c̃| + δ`, every `x̃` lies within `ρ` of `c̃`, `S(x̃, h) ≤ U² ` with
 //! `U = |c̃ − h| + ρ`, and `S(x̃, o) ≥ (|c̃ − o| − ρ)²`; so every `o` with
-//! `|c̃ − o| > ρ + √((U²(1 + ε) + τ)/(1 − ε))` loses to `h`. Only what the ball test leaves
+//! `|c̃ − o| > ρ + √((U²(1 + ε) + 2τ)/(1 − ε))` loses to `h`. Only what the ball test leaves
 //! goes through the corner test.
 //!
 //! The verdict holds when every landmark *outside* `h`'s class passes one of the tests: then
@@ -128,7 +128,13 @@ impl LandmarkTree {
         scratch: &mut [f32],
     ) -> bool {
         let class = classes.of(hint);
-        if class == MIXED || corners.is_empty() || corners.len() > 8 {
+        // Classes, landmarks and corners that do not belong to this tree settle nothing.
+        let foreign = classes.node.len() != self.nodes.len()
+            || classes.landmark.len() != self.landmarks
+            || set.len() != self.landmarks
+            || set.stride() != self.stride
+            || corners.iter().any(|v| v.len() < set.channels());
+        if foreign || class == MIXED || corners.is_empty() || corners.len() > 8 {
             return false;
         }
         if classes.node[0] == class {
@@ -182,13 +188,15 @@ impl LandmarkTree {
         let delta = 128.0 * (f32::EPSILON as f64 / 2.0) * norm;
         let rho = (radius * (1.0 + 1e-10)) + delta;
         let u = (square64(h, &centre[..d]).sqrt() * (1.0 + 1e-10)) + rho;
-        let hint_square = u * u * (1.0 + self.eps);
+        // Above the hint's computed squared distance from any sample (underflow included).
+        let hint_square = u * u * (1.0 + self.eps) + self.tiny;
         let far = hint_squares[..k]
             .iter()
             .fold(0.0f64, |m, &x| m.max(x))
             .sqrt();
         let ball_reach =
             (rho + ((hint_square + self.tiny) / (1.0 - self.eps)).sqrt()) * (1.0 + 1e-10);
+        // (hint_square holds one τ already: the reach is ρ + √((U²(1 + ε) + 2τ)/(1 − ε)).)
         let finite = hint_square < f32::MAX as f64
             && ball_reach.is_finite()
             && far.is_finite()
@@ -230,13 +238,14 @@ impl LandmarkTree {
         let (a_h, dl) = (cell.hint_far, cell.delta);
         let margin = 2.0 * dl * (a_h + above)
             + self.eps * ((above + dl) * (above + dl) + (a_h + dl) * (a_h + dl))
-            + self.tiny;
+            + 2.0 * self.tiny;
         let least = below
             .iter()
             .zip(&cell.hint_squares)
             .map(|(&b, &h)| b * b - h)
+            // A NaN term bounds nothing (`f64::min` would drop it).
+            .map(|f| if f.is_nan() { f64::NEG_INFINITY } else { f })
             .fold(f64::INFINITY, f64::min);
-        // NaN fails.
         least > margin * (1.0 + 1e-10)
     }
 
@@ -436,7 +445,16 @@ mod tests {
     /// holds only answers of its hint's class.
     #[test]
     fn settled_cells_hold_only_answers_of_the_hints_class() {
-        for (d, clusters, scale) in [(3usize, 12usize, 1.0f32), (26, 6, 1.0), (3, 12, 1e18)] {
+        // (channels, clusters, scale, offset): 10⁴ makes the interpolation's rounding (δ)
+        // large beside the clusters' spread; 10⁻¹⁹ brings squares near f32's underflow.
+        let cases = [
+            (3usize, 12usize, 1.0f32, 0.0f32),
+            (26, 6, 1.0, 0.0),
+            (3, 12, 1e18, 0.0),
+            (3, 12, 1e-19, 0.0),
+            (3, 12, 1.0, 1e4),
+        ];
+        for (d, clusters, scale, offset) in cases {
             let mut u = uniform(d as u64 * 7 + clusters as u64);
             let centres: Vec<Vec<f32>> = (0..clusters)
                 .map(|_| (0..d).map(|_| u() * 40.0).collect())
@@ -445,7 +463,9 @@ mod tests {
             let rows: Vec<f32> = (0..n)
                 .flat_map(|i| {
                     let c = &centres[i % clusters];
-                    (0..d).map(|j| (c[j] + u()) * scale).collect::<Vec<_>>()
+                    (0..d)
+                        .map(|j| (c[j] + u()) * scale + offset)
+                        .collect::<Vec<_>>()
                 })
                 .collect();
             let set = LandmarkSet::new(&rows, d, &(0..n as u32).collect::<Vec<_>>()).unwrap();
@@ -468,6 +488,7 @@ mod tests {
                                     0.0
                                 };
                                 (centres[a][j] + 0.5 + 0.3 * (u() - 0.5) + u() * towards) * scale
+                                    + offset
                             })
                             .collect()
                     })
@@ -483,10 +504,10 @@ mod tests {
             }
             assert!(
                 settled_inside * 2 > inside,
-                "d {d}, scale {scale}: {settled_inside} of {inside} cells inside a cluster settled"
+                "d {d}, scale {scale}, offset {offset}: {settled_inside} of {inside} cells inside a cluster settled"
             );
             eprintln!(
-                "d {d}, scale {scale}: inside {settled_inside}/{inside}, across {across}/100"
+                "d {d}, scale {scale}, offset {offset}: inside {settled_inside}/{inside}, across {across}/100"
             );
         }
     }
@@ -551,6 +572,42 @@ mod tests {
                 "hint {hint}"
             );
         }
+        // Landmarks 0 and 2 apart, bisector at 1: a cell up to 0.999 settles in 0's class, one
+        // that reaches the bisector does not (the margin is strict), and none in 1's class.
+        let pair = LandmarkSet::new(&[0.0, 0.0, 2.0, 0.0], 2, &[0, 1]).unwrap();
+        let pair_tree = LandmarkTree::build(&pair);
+        let pair_classes = pair_tree.classes(&[0, 1]);
+        let span = |hi: f32| -> Vec<Vec<f32>> {
+            (0..8)
+                .map(|c| vec![if c % 2 == 0 { 0.9 } else { hi }, 0.0])
+                .collect()
+        };
+        assert!(judge(
+            &pair,
+            &pair_tree,
+            &pair_classes,
+            &span(0.999),
+            0,
+            &mut u
+        ));
+        assert!(!judge(
+            &pair,
+            &pair_tree,
+            &pair_classes,
+            &span(1.0),
+            0,
+            &mut u
+        ));
+        assert!(!judge(
+            &pair,
+            &pair_tree,
+            &pair_classes,
+            &span(0.999),
+            1,
+            &mut u
+        ));
+        // Classes of another tree settle nothing.
+        assert!(!judge(&pair, &pair_tree, &split, &span(0.999), 0, &mut u));
         let shared = tree.classes(&[0, 0, 2]);
         assert!(judge(&set, &tree, &shared, &cell, 1, &mut u));
         assert!(
