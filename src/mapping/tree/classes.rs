@@ -68,11 +68,6 @@ impl TreeClasses {
     pub fn of(&self, l: u32) -> u32 {
         self.landmark.get(l as usize).copied().unwrap_or(MIXED)
     }
-
-    /// Whether every landmark is in one class (a TF of one colour, e.g. the empty TF).
-    pub fn single(&self) -> bool {
-        self.node.first().is_some_and(|&c| c != MIXED)
-    }
 }
 
 impl LandmarkTree {
@@ -550,8 +545,8 @@ mod tests {
             uniform_nodes += (want != MIXED) as usize;
         }
         assert!(uniform_nodes > 0);
-        assert!(!classes.single());
-        assert!(tree.classes(&vec![3; n]).single());
+        assert_eq!(classes.node[0], MIXED);
+        assert_eq!(tree.classes(&vec![3; n]).node[0], 3);
     }
 
     /// Ties between classes, one landmark, one class, non-finite corners and a hint past the
