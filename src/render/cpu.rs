@@ -876,8 +876,7 @@ impl Marcher<'_> {
             };
             let settled = match cell {
                 Some((c, v)) if c == ctx.cell => v,
-                _ if settling.known(ctx.cell).is_some() => {
-                    let v = settling.known(ctx.cell).flatten();
+                _ if let Some(v) = settling.known(ctx.cell) => {
                     cell = Some((ctx.cell, v));
                     v
                 }

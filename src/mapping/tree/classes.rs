@@ -367,7 +367,7 @@ fn square64(a: &[f32], b: &[f32]) -> f64 {
 
 #[cfg(test)]
 mod tests {
-    use super::super::tests::rng_values as uniform;
+    use super::super::tests::{clustered, rng_values as uniform};
     use super::{TreeClasses, MIXED};
     use crate::mapping::{LandmarkSet, LandmarkTree};
 
@@ -451,18 +451,8 @@ mod tests {
         ];
         for (d, clusters, scale, offset) in cases {
             let mut u = uniform(d as u64 * 7 + clusters as u64);
-            let centres: Vec<Vec<f32>> = (0..clusters)
-                .map(|_| (0..d).map(|_| u() * 40.0).collect())
-                .collect();
             let n = 1_500;
-            let rows: Vec<f32> = (0..n)
-                .flat_map(|i| {
-                    let c = &centres[i % clusters];
-                    (0..d)
-                        .map(|j| (c[j] + u()) * scale + offset)
-                        .collect::<Vec<_>>()
-                })
-                .collect();
+            let (centres, rows) = clustered(&mut u, [d, clusters, n], 40.0, (scale, offset));
             let set = LandmarkSet::new(&rows, d, &(0..n as u32).collect::<Vec<_>>()).unwrap();
             let tree = LandmarkTree::build(&set);
             let class_of: Vec<u32> = (0..n).map(|i| ((i % clusters) / 2) as u32).collect();

@@ -475,6 +475,28 @@ mod tests {
         }
     }
 
+    /// `k` cluster centres in `[0, width]^d` (`[d, k, n]`), then `n` rows, row `i` the centre
+    /// `i mod k` plus uniform noise in [0, 1], times `scale` plus `offset`.
+    pub(super) fn clustered(
+        u: &mut impl FnMut() -> f32,
+        [d, k, n]: [usize; 3],
+        width: f32,
+        (scale, offset): (f32, f32),
+    ) -> (Vec<Vec<f32>>, Vec<f32>) {
+        let centres: Vec<Vec<f32>> = (0..k)
+            .map(|_| (0..d).map(|_| u() * width).collect())
+            .collect();
+        let rows = (0..n)
+            .flat_map(|i| {
+                let c = &centres[i % k];
+                (0..d)
+                    .map(|j| (c[j] + u()) * scale + offset)
+                    .collect::<Vec<_>>()
+            })
+            .collect();
+        (centres, rows)
+    }
+
     /// Uniform values in [0, 1] from `seed`.
     pub(super) fn rng_values(seed: u64) -> impl FnMut() -> f32 {
         let mut rng = WalkRng::new(seed, 0, 0, 0, 0);
@@ -487,16 +509,8 @@ mod tests {
     fn tree_answers_are_the_exact_backends_bit_for_bit() {
         for (d, classes) in [(3usize, 1usize), (26, 1), (26, 6), (5, 40)] {
             let mut u = rng_values(d as u64 * 31 + classes as u64);
-            let centres: Vec<Vec<f32>> = (0..classes)
-                .map(|_| (0..d).map(|_| u() * 20.0).collect())
-                .collect();
             let n = 2_000;
-            let attributes: Vec<f32> = (0..n)
-                .flat_map(|i| {
-                    let c = &centres[i % classes];
-                    (0..d).map(|j| c[j] + u()).collect::<Vec<_>>()
-                })
-                .collect();
+            let (centres, attributes) = clustered(&mut u, [d, classes, n], 20.0, (1.0, 0.0));
             let ids: Vec<u32> = (0..n as u32).collect();
             let set = LandmarkSet::new(&attributes, d, &ids).unwrap();
             let queries: Vec<Vec<f32>> = (0..300)
